@@ -180,6 +180,37 @@ def test_strip_update_never_nested_when_strip_boundary_crosses() -> None:
             assert E.containment_ratio(E1) ** 2 == pytest.approx(1 + q * gamma**2, rel=1e-7)
 
 
+def test_no_proper_nested_ellipsoid_contains_set_cut_by_one_strip() -> None:
+    # Docstring claim of SetMembershipEstimator: the boundary patch of Theta inside an open
+    # strip lies in Theta ∩ S, so any ellipsoid between Theta ∩ S and Theta has those points on
+    # its boundary. A quadric through them is unique: the monomial matrix at patch points has a
+    # one-dimensional null space, spanned by Theta's own quadric.
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        m = int(rng.integers(2, 4))
+        c = rng.normal(size=m)
+        shape = random_spd(m, rng)
+        L = np.linalg.cholesky(shape)
+        phi = rng.normal(size=m)
+        half = float(np.sqrt(phi @ shape @ phi))
+        y = float(phi @ c) + rng.uniform(-0.5, 0.5) * half
+        gamma = rng.uniform(0.05, 0.3) * half
+        u = rng.normal(size=(4000, m))
+        p = c + (u / np.linalg.norm(u, axis=1, keepdims=True)) @ L.T
+        patch = p[np.abs(p @ phi - y) < gamma]
+        iu = np.triu_indices(m)
+        quad = np.stack([np.outer(x, x)[iu] for x in patch])
+        M = np.hstack([quad, patch, np.ones((len(patch), 1))])
+        assert M.shape[0] > 3 * M.shape[1]
+        sv = np.linalg.svd(M / np.linalg.norm(M, axis=0), compute_uv=False)
+        assert sv[-1] < 1e-9 * sv[0] and sv[-2] > 1e-5 * sv[0]
+        # Theta's quadric (x-c)' shape^-1 (x-c) - 1 is that null vector
+        Si = np.linalg.inv(shape)
+        Qc = (2 * Si - np.diag(np.diag(Si)))[iu]
+        coef = np.concatenate([Qc, -2 * Si @ c, [c @ Si @ c - 1]])
+        assert np.max(np.abs(M @ coef)) < 1e-9 * np.max(np.abs(coef)) * np.max(np.abs(M))
+
+
 # ------------------------------------------------------------------- outer bounding (sampled)
 
 

@@ -113,6 +113,19 @@ class SetMembershipEstimator:
     boundary crosses ``E_k`` is never nested for any weight (see
     :func:`~robmpc.estimation.obe.strip_update_nested`; THEORY E4).
 
+    In fact no ellipsoid does better, for any update rule. *If the open strip* ``S`` *meets the
+    boundary of* ``Theta``, *the only ellipsoid* ``E'`` *with* ``Theta ∩ S ⊆ E' ⊆ Theta`` *is*
+    ``Theta`` *itself* (``m >= 2``). Proof: every point ``p`` of the relatively open patch
+    ``∂Theta ∩ S`` lies in ``E' ⊆ Theta``, so ``p ∈ ∂E'``; the quadratic forms of ``E'`` and
+    ``Theta`` then agree on an open piece of an ``(m-1)``-dimensional quadric surface, which
+    determines the quadric, so ``E' = Theta`` (checked numerically in
+    ``tests/test_estimation.py``). So a nested shrink needs several strips whose intersection
+    stays away from ``∂Theta``: that is why the raw set is accumulated over many steps and
+    accepted only from time to time (each acceptance makes ``Theta = E_k``, after which the
+    raw set must shrink clear of the new boundary before the next acceptance). A denser rule
+    would need non-ellipsoidal sets (e.g. ``Theta ∩ E_k``), which the SOCP tightening of
+    :class:`robmpc.AdaptiveTubeMPC` does not support.
+
     Parameters
     ----------
     prior : robmpc.Ellipsoid or (center, shape)
