@@ -37,7 +37,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from robmpc.exceptions import DimensionError, ValidationError
 
-__all__ = ["QP", "SOCP", "Layout", "RotatedSecondOrderCone", "SecondOrderCone"]
+__all__ = [
+    "QP",
+    "SOCP",
+    "Layout",
+    "RotatedSecondOrderCone",
+    "SecondOrderCone",
+    "cones_with_values",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -660,6 +667,110 @@ class SOCP(QP):
     def cone_dims(self) -> list[int]:
         """Dimension of each cone block."""
         return [c.dim for c in self.cones]
+
+    @property
+    def cone_nnz(self) -> int:
+        """Length of the cone value vector ``Gx``: ``sum_i nnz(G_i)``."""
+        return int(sum(c.G.nnz for c in self.cones))
+
+    @property
+    def cone_rows(self) -> int:
+        """Length of the cone offset vector ``g``: ``sum_i dim_i``."""
+        return int(sum(c.dim for c in self.cones))
+
+    def cone_values(self) -> tuple[FloatArray, FloatArray]:
+        """The cone data as two flat vectors ``(Gx, g)``.
+
+        ``Gx`` is the concatenation of ``cones[i].G.data`` (CSC order, sorted indices,
+        explicit zeros kept) over ``i``, ``g`` the concatenation of ``cones[i].g``. These
+        are the orders of the in-place cone updates ``Solver.solve(Gx=..., g=...)``.
+        """
+        if not self.cones:
+            return np.zeros(0), np.zeros(0)
+        return (
+            np.concatenate([c.G.data for c in self.cones]),
+            np.concatenate([c.g for c in self.cones]),
+        )
+
+    def with_cone_values(self, Gx: ArrayLike | None = None, g: ArrayLike | None = None) -> SOCP:
+        """A copy with new cone values on the same sparsity pattern (checked).
+
+        Parameters
+        ----------
+        Gx : (cone_nnz,) array_like, optional
+            New values of all cone matrices in the order of :meth:`cone_values`.
+        g : (cone_rows,) array_like, optional
+            New offsets in the order of :meth:`cone_values`.
+
+        Raises
+        ------
+        DimensionError
+            Wrong length, NaN or inf.
+        ValidationError
+            The program has no cones.
+        """
+        if not self.cones:
+            raise ValidationError("the program has no cone blocks; Gx / g need an SOCP with cones")
+        Gv = None if Gx is None else _as_vec("Gx", Gx, self.cone_nnz, allow_inf=False)
+        gv = None if g is None else _as_vec("g", g, self.cone_rows, allow_inf=False)
+        out = QP._unchecked(self.P, self.q, self.A, self.l, self.u, self.cones)
+        out.cones = cones_with_values(self.cones, Gv, gv)
+        return out  # type: ignore[return-value]
+
+
+def cones_with_values(
+    cones: Sequence[SecondOrderCone], Gx: FloatArray | None, g: FloatArray | None
+) -> tuple[SecondOrderCone, ...]:
+    """Cones with the patterns of ``cones`` and the values ``Gx`` / ``g`` (unchecked).
+
+    ``Gx`` / ``g`` are flat in the order of :meth:`SOCP.cone_values` (None keeps the current
+    values); the lengths must already be right. The new matrices own copies of the values.
+    """
+    out: list[SecondOrderCone] = []
+    kG = kg = 0
+    for c in cones:
+        G = c.G
+        if Gx is not None:
+            G = sp.csc_matrix((Gx[kG : kG + G.nnz].copy(), G.indices, G.indptr), shape=G.shape)
+        gi = c.g if g is None else g[kg : kg + c.dim].copy()
+        kG += c.G.nnz
+        kg += c.dim
+        new = object.__new__(SecondOrderCone)
+        new.G, new.g, new.dim = G, gi, c.dim
+        out.append(new)
+    return tuple(out)
+
+
+class _ConeValuesSOCP(SOCP):
+    """An SOCP whose cones carry updated values, built on first access (a solve's program).
+
+    :class:`robmpc.Solver` attaches one to each :class:`robmpc.Solution` after a cone update,
+    so the per-step hot path does not build ``len(cones)`` sparse matrices that are only
+    needed when the caller asks for residuals.
+    """
+
+    __slots__ = ("_base_cones", "_built", "_cone_Gx", "_cone_g")
+    _base_cones: tuple[SecondOrderCone, ...]
+    _built: tuple[SecondOrderCone, ...] | None
+    _cone_Gx: FloatArray | None
+    _cone_g: FloatArray | None
+
+    @classmethod
+    def _make(cls, base: QP, Gx: FloatArray | None, g: FloatArray | None) -> _ConeValuesSOCP:
+        obj = object.__new__(cls)
+        obj.P, obj.q, obj.A, obj.l, obj.u = base.P, base.q, base.A, base.l, base.u
+        obj.n, obj.m = base.n, base.m
+        obj._P_dense = None
+        obj._base_cones = base.cones
+        obj._cone_Gx, obj._cone_g = Gx, g
+        obj._built = None
+        return obj
+
+    @property  # type: ignore[override]
+    def cones(self) -> tuple[SecondOrderCone, ...]:  # type: ignore[override]
+        if self._built is None:
+            self._built = cones_with_values(self._base_cones, self._cone_Gx, self._cone_g)
+        return self._built
 
 
 # ----------------------------------------------------------------------------------------------

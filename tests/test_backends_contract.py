@@ -140,7 +140,7 @@ def oracle_solver(name: str, soc: bool = False) -> str:
     return "CLARABEL"
 
 
-def cvxpy_reference(qp: QP, solver: str) -> np.ndarray:
+def cvxpy_reference(qp: QP, solver: str, eps: float = 1e-9) -> np.ndarray:
     x = cp.Variable(qp.n)
     A = qp.A.toarray()
     cons = []
@@ -158,9 +158,9 @@ def cvxpy_reference(qp: QP, solver: str) -> np.ndarray:
     obj = 0.5 * cp.quad_form(x, cp.psd_wrap(qp.P.toarray())) + qp.q @ x
     prob = cp.Problem(cp.Minimize(obj), cons)
     kw: dict = {
-        "CLARABEL": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9},
-        "ECOS": {"abstol": 1e-9, "reltol": 1e-9, "feastol": 1e-9},
-        "PIQP": {"eps_abs": 1e-9, "eps_rel": 1e-9},
+        "CLARABEL": {"tol_gap_abs": eps, "tol_gap_rel": eps, "tol_feas": eps},
+        "ECOS": {"abstol": eps, "reltol": eps, "feastol": eps},
+        "PIQP": {"eps_abs": eps, "eps_rel": eps},
     }[solver]
     prob.solve(solver=solver, **kw)
     assert prob.status == cp.OPTIMAL
@@ -288,6 +288,89 @@ def test_socp_matches_cvxpy_oracle(name):
     assert sol.z[0][0] > 1e-3  # the ball is active
 
 
+def _scratch_socp(prog: SOCP, Gx: np.ndarray, g: np.ndarray) -> SOCP:
+    """The SOCP with cone values (Gx, g) built from scratch (dense G from the CSC data)."""
+    cones = []
+    kG = kg = 0
+    for c in prog.cones:
+        G = sp.csc_matrix((Gx[kG : kG + c.G.nnz], c.G.indices, c.G.indptr), shape=c.G.shape)
+        cones.append(SecondOrderCone(G.toarray(), g[kg : kg + c.dim]))
+        kG += c.G.nnz
+        kg += c.dim
+    return SOCP(prog.P.toarray(), prog.q, prog.A.toarray(), prog.l, prog.u, cones=cones)
+
+
+@pytest.mark.parametrize("name", SOC_BACKENDS)
+def test_cone_value_updates_equal_fresh_socp(name):
+    """Solver.solve(Gx=, g=) = a freshly built SOCP with the new cone data = a cvxpy oracle."""
+    prog = _socp()
+    # "high" (1e-9) where the solver reaches it: with P = I an objective 1e-6 off allows x
+    # ~ sqrt(2e-6) off; ECOS / SCS / CVXOPT at the default preset and their loose tolerance
+    preset = "high" if name in ("clarabel", "cvxpy:CLARABEL") else None
+    solver = Solver(prog, name, preset=preset)
+    solver.solve()
+    Gx0, g0 = prog.cone_values()
+    assert Gx0.size == prog.cone_nnz and g0.size == prog.cone_rows
+    rng = np.random.default_rng(12)
+    tol = 1e-5 if preset else xtol(name)
+    oracle = oracle_solver(name, soc=True)
+    prev_Gx = Gx0
+    for k in range(3):
+        Gx = Gx0 * (1.0 + 0.1 * rng.standard_normal(Gx0.size))
+        g = g0 + 0.05 * rng.standard_normal(g0.size)
+        g[0] = 0.5 + 0.1 * k  # keep the ball nonempty: ||G_w x + g_w|| <= 0.5 + 0.1 k
+        if k == 2:  # only the offsets this time (Gx stays at the previous values)
+            Gx = prev_Gx
+            sol = solver.solve(g=g)
+        else:
+            sol = solver.solve(Gx=Gx, g=g)
+        prev_Gx = Gx
+        fresh_prog = _scratch_socp(prog, Gx, g)
+        fresh = robmpc.solve(fresh_prog, name, preset=preset)
+        x_ref = cvxpy_reference(fresh_prog, oracle, eps=1e-8)
+        assert sol.status.is_success and fresh.status.is_success, (sol, fresh)
+        np.testing.assert_allclose(sol.x, fresh.x, atol=tol)
+        np.testing.assert_allclose(sol.x, x_ref, atol=5 * tol)
+        assert abs(sol.objective - fresh_prog.objective(x_ref)) <= 10 * tol * (
+            1 + abs(sol.objective)
+        )
+        # the solution's program carries the new cone data: residuals are computed with it
+        for c_sol, c_new in zip(sol.program.cones, fresh_prog.cones):
+            np.testing.assert_array_equal(c_sol.G.toarray(), c_new.G.toarray())
+            np.testing.assert_array_equal(c_sol.g, c_new.g)
+        assert sol.primal_residual() <= 50 * tol
+        assert sol.dual_residual() <= 50 * tol
+        # ... and the fresh oracle point violates the *old* cones somewhere (data did change)
+        assert max(c.residual(x_ref) for c in prog.cones) + np.linalg.norm(sol.x - x_ref) > 0
+    # the solver's current program also has the new values; then a structural change (the
+    # row turns into an equality) re-setups and keeps the cone values
+    cur = solver.current_program()
+    np.testing.assert_array_equal(cur.cone_values()[1], g)
+    sol_eq = solver.solve(l=[0.3], u=[0.3])
+    eq_prog = _scratch_socp(prog, Gx, g)
+    eq_prog = SOCP(eq_prog.P, eq_prog.q, eq_prog.A, [0.3], [0.3], cones=eq_prog.cones)
+    assert sol_eq.status.is_success, sol_eq
+    np.testing.assert_allclose(sol_eq.x, cvxpy_reference(eq_prog, oracle, 1e-8), atol=5 * tol)
+
+
+@pytest.mark.parametrize("name", SOC_BACKENDS)
+def test_cone_and_matrix_values_in_one_update(name):
+    """Gx together with Ax (one clarabel update of its stacked A) = the fresh problem."""
+    prog = _socp(seed=6)
+    preset = "high" if name in ("clarabel", "cvxpy:CLARABEL") else None
+    solver = Solver(prog, name, preset=preset)
+    Gx0, g0 = prog.cone_values()
+    Gx = 1.2 * Gx0
+    Ax = np.array([1.0, 0.5, -0.5, 2.0])
+    sol = solver.solve(Ax=Ax, Gx=Gx)
+    fresh_prog = _scratch_socp(
+        SOCP(prog.P, prog.q, Ax.reshape(1, -1), prog.l, prog.u, cones=prog.cones), Gx, g0
+    )
+    x_ref = cvxpy_reference(fresh_prog, oracle_solver(name, soc=True), eps=1e-8)
+    assert sol.status.is_success, sol
+    np.testing.assert_allclose(sol.x, x_ref, atol=1e-5 if preset else 5 * xtol(name))
+
+
 @pytest.mark.parametrize("name", QP_ONLY)
 def test_socp_to_qp_only_backend_fails_before_solving(name):
     with pytest.raises(ValidationError, match="clarabel") as info:
@@ -401,6 +484,8 @@ def test_capabilities_declared():
     if "daqp" in BACKENDS:
         assert caps("daqp").prefers == "dense"
     assert caps("cvxpy:CLARABEL").soc and caps("cvxpy:ECOS").soc
+    assert caps("clarabel").cone_update  # native; the cvxpy routes rebuild
+    assert not caps("cvxpy:CLARABEL").cone_update and not caps("osqp").cone_update
     assert not caps("cvxpy:OSQP").soc
     assert not caps("qpsolvers:osqp").vector_update
 

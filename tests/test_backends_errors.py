@@ -246,6 +246,53 @@ def test_update_shapes_are_checked(qp):
     assert s.solve(q=[0.5, 0.5]).status.is_success
 
 
+def _ball_socp() -> SOCP:
+    """min 1/2||x||^2 + (1, 1)'x  s.t.  ||x|| <= 0.5 (active: x = -0.5 (1, 1)/sqrt 2)."""
+    cone = SecondOrderCone(np.vstack([np.zeros(2), np.eye(2)]), [0.5, 0.0, 0.0])
+    return SOCP(np.eye(2), [1.0, 1.0], cones=[cone])
+
+
+@pytest.mark.parametrize("name", ["clarabel", "cvxpy:CLARABEL"])
+def test_cone_update_lengths_are_checked_and_leave_the_data(name):
+    prog = _ball_socp()
+    s = Solver(prog, name)
+    x0 = s.solve().x
+    np.testing.assert_allclose(x0, -0.5 / np.sqrt(2) * np.ones(2), atol=1e-5)
+    with pytest.raises(DimensionError, match="Gx must have shape \\(2,\\)"):
+        s.solve(Gx=np.ones(3))
+    with pytest.raises(DimensionError, match="g must have shape \\(3,\\)"):
+        s.solve(g=np.ones(2))
+    with pytest.raises(DimensionError, match="g must have shape"):  # Gx fine, g not: neither
+        s.solve(Gx=[2.0, 2.0], g=np.ones(4))
+    # nothing was loaded by the failed calls: same answer, same cone data
+    sol = s.solve()
+    np.testing.assert_allclose(sol.x, x0, atol=1e-7)
+    np.testing.assert_array_equal(s.current_program().cone_values()[0], [1.0, 1.0])
+    # a valid update: ||2 x|| <= 0.5 is ||x|| <= 0.25
+    np.testing.assert_allclose(s.solve(Gx=[2.0, 2.0]).x, -0.25 / np.sqrt(2) * np.ones(2), atol=1e-5)
+
+
+def test_cone_update_of_a_program_without_cones_is_an_error(qp):
+    s = Solver(qp, "clarabel")
+    with pytest.raises(ValidationError, match="no cones"):
+        s.solve(Gx=np.ones(1))
+    with pytest.raises(ValidationError, match="no cones"):
+        s.update(g=np.ones(1))
+    with pytest.raises(ValidationError, match="no cone blocks"):
+        SOCP(qp.P, qp.q, qp.A, qp.l, qp.u).with_cone_values(g=[1.0])
+    assert s.solve().status.is_success
+
+
+def test_with_cone_values_checks_lengths_and_values():
+    prog = _ball_socp()
+    with pytest.raises(DimensionError, match="Gx must have shape"):
+        prog.with_cone_values(Gx=[1.0])
+    with pytest.raises(DimensionError, match="g contains NaN"):
+        prog.with_cone_values(g=[np.nan, 0.0, 0.0])
+    new = prog.with_cone_values(g=[0.25, 0.0, 0.0])
+    assert new.cones[0].g[0] == 0.25 and prog.cones[0].g[0] == 0.5  # a copy
+
+
 # -- limits ------------------------------------------------------------------------------------
 
 

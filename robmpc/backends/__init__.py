@@ -360,12 +360,18 @@ class Solver:
         self._backend = backend
         self._n = program.n
         self._m = program.m
+        self._cone_nnz = int(sum(c.G.nnz for c in program.cones))
+        self._cone_rows = int(sum(c.dim for c in program.cones))
         # current data overrides relative to self.program: q, l, u, Px, Ax
         self._q: FloatArray | None = None
         self._l: FloatArray | None = None
         self._u: FloatArray | None = None
         self._Px: FloatArray | None = None
         self._Ax: FloatArray | None = None
+        # current cone values (None: those of self.program) and the program handed to solutions
+        self._Gx: FloatArray | None = None
+        self._g: FloatArray | None = None
+        self._sol_program: QP = program
         self._last: Solution | None = None
         self._setup(program)
 
@@ -434,11 +440,13 @@ class Solver:
             prog = SOCP(prog.P, prog.q, prog.A, prog.l, prog.u, cur.cones)
         self.program = prog
         self._q = self._l = self._u = self._Px = self._Ax = None
+        self._Gx = self._g = None
+        self._sol_program = prog
         self._setup(prog)
 
     def current_program(self) -> QP:
-        """The program with the data currently loaded in the solver."""
-        p = self.program
+        """The program with the data currently loaded in the solver (cone values included)."""
+        p = self._sol_program
         if (
             self._q is None
             and self._l is None
@@ -466,6 +474,29 @@ class Solver:
             p.cones,
         )
 
+    def _check_cones(self, Gx: Any, g: Any) -> tuple[FloatArray | None, FloatArray | None]:
+        """Cone values checked for length (hot path: shape only) and copied."""
+        if not self.program.cones:
+            raise ValidationError(
+                "Gx / g update the values of cone blocks, but the program has no cones "
+                "(a QP); pass an SOCP, or update A / Ax instead"
+            )
+        if Gx is not None:
+            Gx = _as_update_vector("Gx", Gx, self._cone_nnz)
+        if g is not None:
+            g = _as_update_vector("g", g, self._cone_rows)
+        return Gx, g
+
+    def _commit_cones(self, Gx: FloatArray | None, g: FloatArray | None) -> None:
+        """Record the loaded cone values; solutions get a program with them (built lazily)."""
+        from robmpc.programs import _ConeValuesSOCP
+
+        if Gx is not None:
+            self._Gx = Gx
+        if g is not None:
+            self._g = g
+        self._sol_program = _ConeValuesSOCP._make(self.program, self._Gx, self._g)
+
     @_keyword_errors
     def update(
         self,
@@ -477,12 +508,29 @@ class Solver:
         A: Any = None,
         Px: Any = None,
         Ax: Any = None,
+        Gx: Any = None,
+        g: Any = None,
     ) -> None:
         """Load new data without solving (see :meth:`solve` for the arguments)."""
-        self._update(q, l, u, P, A, Px, Ax)
+        self._update(q, l, u, P, A, Px, Ax, Gx, g)
 
-    def _update(self, q: Any, l: Any, u: Any, P: Any, A: Any, Px: Any, Ax: Any) -> None:
+    def _update(
+        self,
+        q: Any,
+        l: Any,
+        u: Any,
+        P: Any,
+        A: Any,
+        Px: Any,
+        Ax: Any,
+        Gx: Any = None,
+        g: Any = None,
+    ) -> None:
         prog = self.program
+        cones = Gx is not None or g is not None
+        if cones:
+            # checked first, so that a wrong length leaves the loaded data unchanged
+            Gx, g = self._check_cones(Gx, g)
         pattern_changed = False
         newPx = newAx = None
         if P is not None or A is not None:
@@ -506,7 +554,9 @@ class Solver:
             u = _as_update_vector("u", u, self._m)
             self._u = u
         if pattern_changed:
-            # sparsity pattern changed: the vectors are applied, now rebuild
+            # sparsity pattern changed: the vectors (and cone values) are applied, now rebuild
+            if cones:
+                self._commit_cones(Gx, g)
             self._resetup_with(P if newPx is None else None, A if newAx is None else None)
             # Raw data of the matrix whose pattern did not change still applies after the rebuild.
             px = newPx if newPx is not None else Px
@@ -520,8 +570,14 @@ class Solver:
         if Ax is not None:
             Ax = _as_update_vector("Ax", Ax, prog.A.nnz)
             self._Ax = Ax
+        if cones:
+            self._commit_cones(Gx, g)
         try:
-            self._backend.update(q, l, u, Px, Ax)
+            if cones:  # SOC-capable backends take the cone keywords (see Backend.update)
+                cone_update: Any = self._backend.update
+                cone_update(q, l, u, Px, Ax, Gx=Gx, g=g)
+            else:
+                self._backend.update(q, l, u, Px, Ax)
         except RobMPCError:
             raise
         except Exception as exc:
@@ -538,6 +594,8 @@ class Solver:
         A: Any = None,
         Px: Any = None,
         Ax: Any = None,
+        Gx: Any = None,
+        g: Any = None,
         warm_start: bool | Solution | Any = True,
         check: bool = False,
     ) -> Solution:
@@ -553,6 +611,15 @@ class Solver:
         Px, Ax : array_like, optional
             Raw CSC data in the order of ``solver.program.P.data`` (P full symmetric) /
             ``solver.program.A.data``.
+        Gx : array_like, optional
+            New values of the cone matrices, ``(solver.program.cone_nnz,)``: the concatenated
+            CSC data ``cones[i].G.data`` (sorted indices, explicit zeros kept) in cone order,
+            the order of :meth:`robmpc.SOCP.cone_values`. The patterns stay fixed.
+        g : array_like, optional
+            New cone offsets, ``(solver.program.cone_rows,)``: the concatenated ``cones[i].g``.
+            Cone values are updated in place where ``capabilities.cone_update`` (clarabel);
+            the cvxpy routes rebuild the problem. A program without cones raises
+            :class:`ValidationError`, a wrong length :class:`DimensionError`.
         warm_start : bool, Solution, ndarray or (x, y)
             True: start from the previous solution where the solver can; False: cold start;
             otherwise an explicit starting point.
@@ -560,7 +627,7 @@ class Solver:
             Call :meth:`Solution.raise_for_status` before returning.
         """
         t0 = time.perf_counter()
-        if P is None and A is None and Px is None and Ax is None:
+        if P is None and A is None and Px is None and Ax is None and Gx is None and g is None:
             # hot path (vectors only): _update inlined
             if q is not None or l is not None or u is not None:
                 if q is not None:
@@ -576,7 +643,7 @@ class Solver:
                 except Exception as exc:
                     raise BackendError(f"{self.name}: update failed: {exc}") from exc
         else:
-            self._update(q, l, u, P, A, Px, Ax)
+            self._update(q, l, u, P, A, Px, Ax, Gx, g)
         if warm_start is True or warm_start is False:
             ws: Any = warm_start
         elif isinstance(warm_start, Solution):
@@ -594,7 +661,7 @@ class Solver:
         except Exception as exc:
             raise BackendError(f"{self.name}: solve failed: {exc}") from exc
         sol._q, sol._l, sol._u, sol._Px, sol._Ax = self._q, self._l, self._u, self._Px, self._Ax
-        sol._program = self.program
+        sol._program = self._sol_program
         self._last = sol
         sol.wall_time = time.perf_counter() - t0
         if check:

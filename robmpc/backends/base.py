@@ -4,10 +4,12 @@ A backend wraps one solver behind three calls:
 
 ``setup(program, settings)``
     build the solver object once (factorizations, workspace);
-``update(q=None, l=None, u=None, Px=None, Ax=None)``
+``update(q=None, l=None, u=None, Px=None, Ax=None, *, Gx=None, g=None)``
     change vectors and matrix *values* (CSC data in the order of ``program.P.data`` /
     ``program.A.data``; P full symmetric) inside the fixed sparsity pattern — natively where the
-    solver can, otherwise by re-setup;
+    solver can, otherwise by re-setup. ``Gx`` / ``g`` (cone values in the order of
+    :meth:`robmpc.SOCP.cone_values`) are passed only to SOC-capable backends, and only when
+    given, so QP-only backends keep the five-argument form;
 ``solve(warm_start)``
     solve and return a :class:`robmpc.Solution` with robmpc's dual sign convention.
 
@@ -72,6 +74,10 @@ class BackendCapabilities:
     """q, l, u can be updated in place without a new setup."""
     matrix_update: bool = False
     """Values of P and A inside a fixed sparsity pattern can be updated in place."""
+    cone_update: bool = False
+    """Values of the cone blocks (``G_i`` data inside their fixed patterns, offsets ``g_i``)
+    can be updated in place. SOC-capable backends without it accept the same update by
+    rebuilding (the cvxpy routes); QP-only backends never receive cones."""
     prefers: Literal["sparse", "dense"] = "sparse"
     """Matrix format the solver works with internally."""
     time_limit: bool = False
@@ -285,7 +291,13 @@ class Backend(ABC):
         Px: FloatArray | None = None,
         Ax: FloatArray | None = None,
     ) -> None:
-        """Update vectors and matrix values (CSC data of the setup pattern)."""
+        """Update vectors and matrix values (CSC data of the setup pattern).
+
+        SOC-capable backends also take the keywords ``Gx`` (concatenated ``G_i.data``) and
+        ``g`` (concatenated offsets ``g_i``), in the order of :meth:`robmpc.SOCP.cone_values`;
+        :class:`robmpc.Solver` passes them only when the caller gives them, so QP-only
+        backends may implement the five positional arguments alone.
+        """
 
     @abstractmethod
     def solve(

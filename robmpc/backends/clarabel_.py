@@ -85,6 +85,7 @@ class ClarabelBackend(Backend):
         warm_start=False,
         vector_update=True,
         matrix_update=True,
+        cone_update=True,
         prefers="sparse",
         time_limit=True,
     )
@@ -96,6 +97,9 @@ class ClarabelBackend(Backend):
         self._q = program.q
         self._l = program.l
         self._u = program.u
+        cones = program.cones
+        self._cone_data = np.concatenate([c.G.data for c in cones]) if cones else np.zeros(0)
+        self._g = np.concatenate([c.g for c in cones]) if cones else np.zeros(0)
         self._build(program.P.data, program.A.data)
 
     def _build(self, Px: np.ndarray, Ax: np.ndarray) -> None:
@@ -113,8 +117,6 @@ class ClarabelBackend(Backend):
         signs = np.concatenate([np.ones(neq + nup), -np.ones(nlo)])
         S = sp.csc_matrix((signs, (np.arange(rows.size), rows)), shape=(rows.size, m))
         blocks = [S @ lab_A]
-        cone_data = []
-        gs = []
         offset = prog.A.nnz
         for c in prog.cones:
             G = c.G.tocsc()
@@ -124,16 +126,12 @@ class ClarabelBackend(Backend):
                     shape=G.shape,
                 )
             )
-            cone_data.append(G.data)
-            gs.append(c.g)
             offset += G.nnz
         L = sp.vstack(blocks, format="csc") if blocks else sp.csc_matrix((0, n))
         L.sort_indices()
         lab = L.data
         self._perm = (np.abs(lab) - 1).astype(np.int64)
         self._sign = np.sign(lab)
-        self._cone_data = np.concatenate(cone_data) if cone_data else np.zeros(0)
-        self._g = np.concatenate(gs) if gs else np.zeros(0)
         self._Lpattern = (L.indices.astype(np.int64), L.indptr.astype(np.int64), L.shape)
         self._Pmask = triu_mask(prog.P)
         Pt = triu_csc(prog.P, self._Pmask, Px)
@@ -166,8 +164,19 @@ class ClarabelBackend(Backend):
         p = self._part
         return np.concatenate([self._l[p.eq], self._u[p.up], -self._l[p.lo], self._g])
 
-    def update(self, q=None, l=None, u=None, Px=None, Ax=None) -> None:  # type: ignore[no-untyped-def]
+    def update(self, q=None, l=None, u=None, Px=None, Ax=None, *, Gx=None, g=None) -> None:  # type: ignore[no-untyped-def]
+        """Vectors, matrix values and cone values in place (one ``solver.update`` call).
+
+        The cone rows are rows of Clarabel's ``A`` and ``b`` (``-G x + s = g``), so new cone
+        values ``Gx`` / ``g`` are a value update of ``A`` / ``b`` with the setup pattern.
+        """
         kw: dict[str, Any] = {}
+        if Gx is not None:
+            self._cone_data = Gx
+            if Ax is None:
+                Ax = self._Ax_cur
+        if g is not None:
+            self._g = g
         if q is not None:
             self._q = q
             kw["q"] = q
@@ -179,6 +188,8 @@ class ClarabelBackend(Backend):
             if not self._part.same(self._l, self._u):
                 self._build(self._Px_cur if Px is None else Px, self._Ax_cur if Ax is None else Ax)
                 return
+            kw["b"] = self._b()
+        elif g is not None:
             kw["b"] = self._b()
         if Px is not None:
             self._Px_cur = Px

@@ -3,7 +3,7 @@
 For modeling freedom, offline work and as the test oracle — not the online path. The problem is
 built once with ``cp.Parameter`` for ``q`` and the finite parts of ``l, u`` (DPP), so re-solves
 with new vectors reuse cvxpy's canonicalization; new matrix values, or a change of which rows are
-equalities / have finite bounds, rebuild it.
+equalities / have finite bounds, rebuild it; so do new cone values (``Gx`` / ``g``).
 
 Constraints: ``A_eq x == b``, ``A_up x <= u``, ``A_lo x >= l`` and ``cp.SOC(G[0]x + g[0],
 G[1:]x + g[1:])``. cvxpy's duals are nonnegative for the inequalities and its equality dual
@@ -28,7 +28,7 @@ from robmpc.backends.base import (
     mapped_options,
 )
 from robmpc.exceptions import OptionError
-from robmpc.programs import QP
+from robmpc.programs import QP, cones_with_values
 from robmpc.solution import Solution
 from robmpc.status import Status
 
@@ -142,6 +142,7 @@ class CvxpyBackend(Backend):
         self._kw = cvxpy_options(self.sub, settings)
         self._q, self._l, self._u = program.q, program.l, program.u
         self._Px, self._Ax = program.P.data, program.A.data
+        self._cones = program.cones
         self._build()
 
     def _build(self) -> None:
@@ -175,7 +176,7 @@ class CvxpyBackend(Backend):
             cons.append(self._clo)
             self._pars["l"] = lo
         self._csoc = []
-        for c in prog.cones:
+        for c in self._cones:
             G = c.G.tocsr()
             t = G[0] @ x + c.g[0]
             w = G[1:] @ x + c.g[1:]
@@ -186,8 +187,12 @@ class CvxpyBackend(Backend):
         self._prob = cp.Problem(cp.Minimize(obj), cons)
         self._P = P
 
-    def update(self, q=None, l=None, u=None, Px=None, Ax=None) -> None:  # type: ignore[no-untyped-def]
+    def update(self, q=None, l=None, u=None, Px=None, Ax=None, *, Gx=None, g=None) -> None:  # type: ignore[no-untyped-def]
+        """New vectors go into the Parameters; new P, A or cone values rebuild the problem."""
         rebuild = False
+        if Gx is not None or g is not None:
+            self._cones = cones_with_values(self._cones, Gx, g)
+            rebuild = True
         if q is not None:
             self._q = q
         if l is not None:
