@@ -438,8 +438,66 @@ def _terminal_design(
 # ----------------------------------------------------------------------------------------------
 
 
+class _Triplets:
+    """COO triplets of a sparse matrix with a fixed pattern; each block remembers its slice."""
+
+    def __init__(self) -> None:
+        self.rows: list[NDArray[np.int64]] = []
+        self.cols: list[NDArray[np.int64]] = []
+        self.vals: list[FloatArray] = []
+        self.count = 0
+
+    def add(self, r: ArrayLike, c: ArrayLike, val: ArrayLike) -> slice:
+        r_arr = np.asarray(r, dtype=np.int64)
+        rr = r_arr.ravel()
+        cc = np.broadcast_to(np.asarray(c, dtype=np.int64), r_arr.shape).ravel()
+        vv = np.broadcast_to(np.asarray(val, dtype=float), r_arr.shape).ravel()
+        self.rows.append(rr)
+        self.cols.append(cc)
+        self.vals.append(np.array(vv))
+        s = slice(self.count, self.count + rr.size)
+        self.count += rr.size
+        return s
+
+    def labelled(self, shape: tuple[int, int]) -> tuple[sp.csc_matrix, FloatArray]:
+        """CSC matrix whose data are the triplet numbers + 1, and the triplet values."""
+        R = np.concatenate(self.rows) if self.rows else np.zeros(0, np.int64)
+        C = np.concatenate(self.cols) if self.cols else np.zeros(0, np.int64)
+        lab = sp.csc_matrix((np.arange(1, R.size + 1, dtype=float), (R, C)), shape=shape)
+        lab.sort_indices()
+        if lab.nnz != R.size:  # pragma: no cover - construction bug guard
+            raise RuntimeError("duplicate entries in the adaptive SOCP pattern")
+        vals = np.concatenate(self.vals) if self.vals else np.zeros(0)
+        return lab, vals
+
+
+def _grid(r0: NDArray[np.int64], c0: NDArray[np.int64], nr: int, nc: int) -> tuple:
+    """Dense blocks, one per stage: r0, c0 (K,) start indices -> (K, nr, nc) index grids."""
+    R_ = r0[:, None, None] + np.arange(nr)[None, :, None] + 0 * np.arange(nc)[None, None]
+    C_ = c0[:, None, None] + 0 * np.arange(nr)[None, :, None] + np.arange(nc)[None, None]
+    return R_, C_
+
+
 class _TubeSOCP:
-    """Builds the SOCP once and maps new data to ``(Ax, l, u)`` with a fixed pattern."""
+    r"""The SOCP of the module docstring with a fixed structure; per step only values change.
+
+    Decision vector (:class:`robmpc.Layout`): ``z`` (N+1, nx), ``v`` (N, nu), ``s`` (N+1),
+    ``t`` (N), ``zh`` (N, nx) = :math:`\hat z_1..\hat z_N` (:math:`\hat z_0 = x` is
+    substituted). Cones, with the set/estimate-dependent coefficients in their values:
+
+    * :math:`\|S z_0 - S x\| \le s_0` (offset :math:`S x`);
+    * :math:`\|S A_k(c) z_k + S B_k(c) v_k - S z_{k+1} + S a_k(c)\| \le s_{k+1} - \rho s_k
+      - t_k - \bar w` (the mismatch :math:`r_k` of the module docstring is the norm; its
+      epigraph variable is eliminated into the tube row);
+    * :math:`\|\mathrm{vec}(S D_k(z_k, v_k)\Sigma^{1/2})\| \le t_k`, rows ordered
+      :math:`(j, r)`: :math:`\sum_i \Sigma^{1/2}_{ij}(S A_{ik} z_k + S B_{ik} v_k +
+      S d_{ik})_r`;
+    * :math:`\|S z_N - S x_r\| \le \alpha`.
+
+    Linear rows: the point-estimate prediction (equalities; row 0 has :math:`x` in its
+    bound), the tightened state and input rows, :math:`s_N \le \bar s`. The cost is
+    :math:`\frac12 y^T P y + q(x)^T y + \text{const}(x)` with a constant ``P``.
+    """
 
     def __init__(
         self,
@@ -463,20 +521,16 @@ class _TubeSOCP:
 
         self.nx, self.nu, self.p, self.N = nx, nu, p, N
         self.S = S
-        K = design.K
+        self.K = K = design.K
+        self.rho, self.w_bar = design.rho, design.w_bar
         self.x_r, self.u_r = x_r, u_r
         lay = Layout()
         self.layout = lay
         iz = lay.add("z", (N + 1, nx))
         iv = lay.add("v", (N, nu))
         i_s = lay.add("s", N + 1)
-        ir = lay.add("r", N)
         it = lay.add("t", N)
-        izh = lay.add("zh", (N + 1, nx))
-        iym = lay.add("yr", (N, nx))
-        iyt = lay.add("yt", (N, nx * p))
-        iy0 = lay.add("y0", nx)
-        iyf = lay.add("yf", nx)
+        izh = lay.add("zh", (N, nx))  # zh_1 .. zh_N
         n = lay.size
 
         def z(k: int) -> int:
@@ -485,182 +539,153 @@ class _TubeSOCP:
         def v(k: int) -> int:
             return iv.start + k * nu
 
-        def zh(k: int) -> int:
-            return izh.start + k * nx
-
-        rows: list[NDArray[np.int64]] = []
-        cols: list[NDArray[np.int64]] = []
-        vals: list[FloatArray] = []
-        lo: list[FloatArray] = []
-        up: list[FloatArray] = []
-        self._m = 0
-        ntrip = [0]
-
-        def add(r: ArrayLike, c: ArrayLike, val: ArrayLike) -> slice:
-            r_arr = np.asarray(r, dtype=np.int64)
-            rr = r_arr.ravel()
-            cc = np.broadcast_to(np.asarray(c, dtype=np.int64), r_arr.shape).ravel()
-            vv = np.broadcast_to(np.asarray(val, dtype=float), r_arr.shape).ravel()
-            rows.append(rr)
-            cols.append(cc)
-            vals.append(np.array(vv))
-            s = slice(ntrip[0], ntrip[0] + rr.size)
-            ntrip[0] += rr.size
-            return s
-
-        def block(r0: NDArray[np.int64], c0: NDArray[np.int64], nr: int, nc: int) -> tuple:
-            """Dense blocks, one per stage: r0, c0 (N,) start indices -> (N, nr, nc) grids."""
-            R_ = r0[:, None, None] + np.arange(nr)[None, :, None] + 0 * np.arange(nc)[None, None]
-            C_ = c0[:, None, None] + 0 * np.arange(nr)[None, :, None] + np.arange(nc)[None, None]
-            return R_, C_
-
-        def new_rows(k: int) -> int:
-            r0 = self._m
-            self._m += k
-            return r0
+        def zh(k: int) -> int:  # k = 1..N
+            return izh.start + (k - 1) * nx
 
         ks = np.arange(N, dtype=np.int64)
-        eye_x = np.eye(nx)
-        # G1: yr_k + S z_{k+1} - S A_k(c) z_k - S B_k(c) v_k = S a_k(c)
-        r1 = new_rows(N * nx)
-        self.rows_r = slice(r1, r1 + N * nx)
-        rb = r1 + ks * nx
-        add(rb[:, None] + np.arange(nx)[None], iym.start + ks[:, None] * nx + np.arange(nx), 1.0)
-        R_, C_ = block(rb, iz.start + (ks + 1) * nx, nx, nx)
-        add(R_, C_, np.broadcast_to(S, (N, nx, nx)))
-        R_, C_ = block(rb, iz.start + ks * nx, nx, nx)
-        self.dyn_rz = add(R_, C_, 0.0)
-        R_, C_ = block(rb, iv.start + ks * nu, nx, nu)
-        self.dyn_rv = add(R_, C_, 0.0)
+        ks1 = np.arange(1, N, dtype=np.int64)
+
+        # ---- linear rows ----------------------------------------------------------------
+        A = _Triplets()
+        lo: list[FloatArray] = []
+        up: list[FloatArray] = []
+        m = 0
+        # zh_{k+1} - (A_h - B_h K) zh_k - B_h v_k - B_h K z_k = a_h  (zh_0 = x: row 0 has
+        # (A_h - B_h K) x in its bound)
+        self.rows_h = slice(m, m + N * nx)
+        rb = m + ks * nx
+        A.add(rb[:, None] + np.arange(nx)[None], izh.start + ks[:, None] * nx + np.arange(nx), 1.0)
+        R_, C_ = _grid(m + ks1 * nx, izh.start + (ks1 - 1) * nx, nx, nx)
+        self.a_hzh = A.add(R_, C_, 0.0)
+        R_, C_ = _grid(rb, iv.start + ks * nu, nx, nu)
+        self.a_hv = A.add(R_, C_, 0.0)
+        R_, C_ = _grid(rb, iz.start + ks * nx, nx, nx)
+        self.a_hz = A.add(R_, C_, 0.0)
         lo.append(np.zeros(N * nx))
         up.append(np.zeros(N * nx))
-        # G2: yt_k - C_z z_k - C_v v_k = c_d   (rows ordered (k, j, r))
-        r2 = new_rows(N * nx * p)
-        self.rows_t = slice(r2, r2 + N * nx * p)
-        rb2 = r2 + ks * nx * p
-        add(
-            rb2[:, None] + np.arange(nx * p)[None],
-            iyt.start + ks[:, None] * nx * p + np.arange(nx * p),
-            1.0,
-        )
-        R_, C_ = block(rb2, iz.start + ks * nx, nx * p, nx)
-        self.dyn_tz = add(R_, C_, 0.0)
-        R_, C_ = block(rb2, iv.start + ks * nu, nx * p, nu)
-        self.dyn_tv = add(R_, C_, 0.0)
-        lo.append(np.zeros(N * nx * p))
-        up.append(np.zeros(N * nx * p))
-        # G3: y0 + S z_0 = S x
-        r3 = new_rows(nx)
-        self.rows_0 = slice(r3, r3 + nx)
-        add(r3 + np.arange(nx), iy0.start + np.arange(nx), 1.0)
-        R_, C_ = block(np.array([r3]), np.array([z(0)]), nx, nx)
-        add(R_, C_, S[None])
-        lo.append(np.zeros(nx))
-        up.append(np.zeros(nx))
-        # G4: yf - S z_N = -S x_r
-        r4 = new_rows(nx)
-        add(r4 + np.arange(nx), iyf.start + np.arange(nx), 1.0)
-        R_, C_ = block(np.array([r4]), np.array([z(N)]), nx, nx)
-        add(R_, C_, -S[None])
-        lo.append(-S @ x_r)
-        up.append(-S @ x_r)
-        # G5: zh_0 = x
-        r5 = new_rows(nx)
-        self.rows_zh0 = slice(r5, r5 + nx)
-        add(r5 + np.arange(nx), zh(0) + np.arange(nx), 1.0)
-        lo.append(np.zeros(nx))
-        up.append(np.zeros(nx))
-        # G6: zh_{k+1} - (A_h - B_h K) zh_k - B_h v_k - B_h K z_k = a_h
-        r6 = new_rows(N * nx)
-        self.rows_h = slice(r6, r6 + N * nx)
-        rb6 = r6 + ks * nx
-        add(
-            rb6[:, None] + np.arange(nx)[None],
-            izh.start + (ks[:, None] + 1) * nx + np.arange(nx),
-            1.0,
-        )
-        R_, C_ = block(rb6, izh.start + ks * nx, nx, nx)
-        self.dyn_hzh = add(R_, C_, 0.0)
-        R_, C_ = block(rb6, iv.start + ks * nu, nx, nu)
-        self.dyn_hv = add(R_, C_, 0.0)
-        R_, C_ = block(rb6, iz.start + ks * nx, nx, nx)
-        self.dyn_hz = add(R_, C_, 0.0)
-        lo.append(np.zeros(N * nx))
-        up.append(np.zeros(N * nx))
-        # G7: s_{k+1} - rho s_k - r_k - t_k >= w_bar
-        r7 = new_rows(N)
-        add(r7 + ks, i_s.start + ks + 1, 1.0)
-        add(r7 + ks, i_s.start + ks, -design.rho)
-        add(r7 + ks, ir.start + ks, -1.0)
-        add(r7 + ks, it.start + ks, -1.0)
-        lo.append(np.full(N, design.w_bar))
-        up.append(np.full(N, np.inf))
-        # G8: F z_k + cx s_k <= f   (k = 0..N)
+        m += N * nx
+        # F z_k + cx s_k <= f   (k = 0..N)
         mx = Fx.shape[0]
         if mx:
-            r8 = new_rows((N + 1) * mx)
             kk = np.arange(N + 1, dtype=np.int64)
-            rb8 = r8 + kk * mx
-            R_, C_ = block(rb8, iz.start + kk * nx, mx, nx)
-            add(R_, C_, np.broadcast_to(Fx, (N + 1, mx, nx)))
-            add(
-                rb8[:, None] + np.arange(mx)[None],
+            rb = m + kk * mx
+            R_, C_ = _grid(rb, iz.start + kk * nx, mx, nx)
+            A.add(R_, C_, np.broadcast_to(Fx, (N + 1, mx, nx)))
+            A.add(
+                rb[:, None] + np.arange(mx)[None],
                 (i_s.start + kk)[:, None] + 0 * np.arange(mx)[None],
                 np.broadcast_to(design.state_row_norms, (N + 1, mx)),
             )
             lo.append(np.full((N + 1) * mx, -np.inf))
             up.append(np.tile(fx, N + 1))
-        # G9: G v_k + cu s_k <= g   (k = 0..N-1)
+            m += (N + 1) * mx
+        # G v_k + cu s_k <= g   (k = 0..N-1)
         mu = Gu.shape[0]
         if mu:
-            r9 = new_rows(N * mu)
-            rb9 = r9 + ks * mu
-            R_, C_ = block(rb9, iv.start + ks * nu, mu, nu)
-            add(R_, C_, np.broadcast_to(Gu, (N, mu, nu)))
-            add(
-                rb9[:, None] + np.arange(mu)[None],
+            rb = m + ks * mu
+            R_, C_ = _grid(rb, iv.start + ks * nu, mu, nu)
+            A.add(R_, C_, np.broadcast_to(Gu, (N, mu, nu)))
+            A.add(
+                rb[:, None] + np.arange(mu)[None],
                 (i_s.start + ks)[:, None] + 0 * np.arange(mu)[None],
                 np.broadcast_to(design.input_row_norms, (N, mu)),
             )
             lo.append(np.full(N * mu, -np.inf))
             up.append(np.tile(gu, N))
-        # G10: s_N <= s_bar
-        r10 = new_rows(1)
-        add([r10], [i_s.start + N], 1.0)
+            m += N * mu
+        # s_N <= s_bar
+        A.add([m], [i_s.start + N], 1.0)
         lo.append(np.array([-np.inf]))
         up.append(np.array([design.s_bar]))
-
-        m = self._m
-        R_all = np.concatenate(rows)
-        C_all = np.concatenate(cols)
-        self.vals = np.concatenate(vals)
-        lab = sp.csc_matrix(
-            (np.arange(1, R_all.size + 1, dtype=float), (R_all, C_all)), shape=(m, n)
-        )
-        lab.sort_indices()
-        if lab.nnz != R_all.size:  # pragma: no cover - construction bug guard
-            raise RuntimeError("duplicate entries in the adaptive SOCP pattern")
-        self.perm = (lab.data - 1.0).astype(np.int64)
-        self._indices = lab.indices.copy()
-        self._indptr = lab.indptr.copy()
+        m += 1
+        labA, self.vals = A.labelled((m, n))
+        self.perm = (labA.data - 1.0).astype(np.int64)
+        self._indices, self._indptr = labA.indices.copy(), labA.indptr.copy()
         self.shape = (m, n)
         self.l = np.concatenate(lo)
         self.u = np.concatenate(up)
 
-        # cost: zh and uh = v - K zh + K z (constant Hessian); q and the constant are linear /
-        # quadratic in the target (x_r, u_r): q = Lx x_r + Lu u_r
+        # ---- cone rows (stacked; cone i is a contiguous row range, its first row is "t") ---
+        C = _Triplets()
+        ranges: list[tuple[int, int]] = []
+        g_parts: list[FloatArray] = []
+        mc = 0
+        # ||S z_0 - S x|| <= s_0
+        C.add([mc], [i_s.start], 1.0)
+        C.add(*_grid(np.array([mc + 1]), np.array([z(0)]), nx, nx), -S[None])
+        self.g_0 = slice(mc + 1, mc + 1 + nx)
+        ranges.append((mc, mc + 1 + nx))
+        g_parts.append(np.zeros(1 + nx))
+        mc += 1 + nx
+        # mismatch: ||S A_k(c) z_k + S B_k(c) v_k - S z_{k+1} + S a_k(c)||
+        #           <= s_{k+1} - rho s_k - t_k - w_bar
+        d = 1 + nx
+        rb = mc + ks * d
+        C.add(rb, i_s.start + ks + 1, 1.0)
+        C.add(rb, i_s.start + ks, -design.rho)
+        C.add(rb, it.start + ks, -1.0)
+        R_, C_ = _grid(rb + 1, iz.start + ks * nx, nx, nx)
+        self.c_rz = C.add(R_, C_, 0.0)
+        R_, C_ = _grid(rb + 1, iv.start + ks * nu, nx, nu)
+        self.c_rv = C.add(R_, C_, 0.0)
+        R_, C_ = _grid(rb + 1, iz.start + (ks + 1) * nx, nx, nx)
+        C.add(R_, C_, np.broadcast_to(-S, (N, nx, nx)))
+        self.g_r = (rb[:, None] + 1 + np.arange(nx)[None]).ravel()
+        for k in range(N):
+            ranges.append((int(rb[k]), int(rb[k]) + d))
+            g_parts.append(np.concatenate([[-design.w_bar], np.zeros(nx)]))
+        mc += N * d
+        # parametric term: ||vec(S D_k(z_k, v_k) Sigma^{1/2})|| <= t_k, rows (j, r)
+        d = 1 + nx * p
+        rb = mc + ks * d
+        C.add(rb, it.start + ks, 1.0)
+        R_, C_ = _grid(rb + 1, iz.start + ks * nx, nx * p, nx)
+        self.c_tz = C.add(R_, C_, 0.0)
+        R_, C_ = _grid(rb + 1, iv.start + ks * nu, nx * p, nu)
+        self.c_tv = C.add(R_, C_, 0.0)
+        self.g_t = (rb[:, None] + 1 + np.arange(nx * p)[None]).ravel()
+        for k in range(N):
+            ranges.append((int(rb[k]), int(rb[k]) + d))
+            g_parts.append(np.zeros(d))
+        mc += N * d
+        # terminal: ||S z_N - S x_r|| <= alpha
+        C.add(*_grid(np.array([mc + 1]), np.array([z(N)]), nx, nx), S[None])
+        ranges.append((mc, mc + 1 + nx))
+        g_parts.append(np.concatenate([[design.alpha], -S @ x_r]))
+        mc += 1 + nx
+        labC, self.cvals = C.labelled((mc, n))
+        labC_r = labC.tocsr()
+        cperm: list[NDArray[np.int64]] = []
+        cpatterns = []
+        for a, b in ranges:
+            sub = labC_r[a:b].tocsc()
+            sub.sort_indices()
+            cperm.append((sub.data - 1.0).astype(np.int64))
+            cpatterns.append((sub.indices.astype(np.int64), sub.indptr.astype(np.int64), sub.shape))
+        self.cperm = np.concatenate(cperm)
+        self.gvec = np.concatenate(g_parts)
+
+        # ---- cost ------------------------------------------------------------------------
+        # stage 0: uh_0 = v_0 + K z_0 - K x (zh_0 = x); stages k >= 1: uh_k = M [v_k; zh_k;
+        # z_k] with M = [I, -K, K]. q and the constant are affine / quadratic in (x, x_r, u_r).
         Pm = sp.lil_matrix((n, n))
         Lx = np.zeros((n, nx))
         Lu = np.zeros((n, nu))
-        Wsum = np.zeros((nx, nx))
-        for k in range(N + 1):
+        Lxx = np.zeros((n, nx))
+        Wsum = np.zeros((nx, nx))  # weights of zh_1..zh_N
+        for k in range(1, N + 1):
             W = Q if k < N else Pf
             sl = slice(zh(k), zh(k) + nx)
             Pm[sl, sl] = Pm[sl, sl].toarray() + 2.0 * W
             Lx[sl] += -2.0 * W
             Wsum += W
-        for k in range(N):
-            # uh_k - u_r = M [v_k; zh_k; z_k] - u_r with M = [I, -K, K]
+        idx0 = np.concatenate([np.arange(v(0), v(0) + nu), np.arange(z(0), z(0) + nx)])
+        M0 = np.hstack([np.eye(nu), K])
+        Pm[np.ix_(idx0, idx0)] = Pm[np.ix_(idx0, idx0)].toarray() + 2.0 * M0.T @ R @ M0
+        Lu[idx0] += -2.0 * M0.T @ R
+        Lxx[idx0] += -2.0 * M0.T @ R @ K
+        M = np.hstack([np.eye(nu), -K, K])
+        for k in range(1, N):
             idx = np.concatenate(
                 [
                     np.arange(v(k), v(k) + nu),
@@ -668,52 +693,60 @@ class _TubeSOCP:
                     np.arange(z(k), z(k) + nx),
                 ]
             )
-            M = np.hstack([np.eye(nu), -K, K])
-            H = 2.0 * M.T @ R @ M
-            Pm[np.ix_(idx, idx)] = Pm[np.ix_(idx, idx)].toarray() + H
+            Pm[np.ix_(idx, idx)] = Pm[np.ix_(idx, idx)].toarray() + 2.0 * M.T @ R @ M
             Lu[idx] += -2.0 * M.T @ R
-        self._Lx, self._Lu, self._Wsum, self._RN = Lx, Lu, Wsum, N * R
-        qv, self.objective_constant = self.target_terms(x_r, u_r)
+        self._Lx, self._Lu, self._Lxx = Lx, Lu, Lxx
+        self._Wsum, self._RN, self._Q, self._R = Wsum, N * R, Q, R
+        qv, self.objective_constant = self.cost_terms(np.zeros(nx), x_r, u_r)
         Pc = sp.csc_matrix(Pm)
 
-        def sel(idx: Any, t_idx: int | None, t_const: float = 0.0) -> SecondOrderCone:
-            idx = np.asarray(idx, dtype=np.int64)
-            k = idx.size + 1
-            Gm = sp.lil_matrix((k, n))
-            g = np.zeros(k)
-            if t_idx is None:
-                g[0] = t_const
-            else:
-                Gm[0, t_idx] = 1.0
-            for j, c in enumerate(idx):
-                Gm[j + 1, c] = 1.0
-            return SecondOrderCone(sp.csc_matrix(Gm), g)
-
-        cones = [sel(np.arange(iy0.start, iy0.stop), i_s.start)]
-        for k in range(N):
-            cones.append(sel(np.arange(iym.start + k * nx, iym.start + (k + 1) * nx), ir.start + k))
-        for k in range(N):
-            cones.append(
-                sel(np.arange(iyt.start + k * nx * p, iyt.start + (k + 1) * nx * p), it.start + k)
-            )
-        cones.append(sel(np.arange(iyf.start, iyf.stop), None, design.alpha))
+        cones = []
+        k0 = 0
+        for (a, b), (ind, ptr, shp) in zip(ranges, cpatterns):
+            nnz = int(ptr[-1])
+            G = sp.csc_matrix((self.cvals[self.cperm[k0 : k0 + nnz]], ind, ptr), shape=shp)
+            cones.append(SecondOrderCone(G, self.gvec[a:b]))
+            k0 += nnz
         self.program = SOCP(Pc, qv, self.matrix(), self.l, self.u, cones)
+        prog = self.program
         if not (
-            np.array_equal(self.program.A.indices, self._indices)
-            and np.array_equal(self.program.A.indptr, self._indptr)
-        ):  # pragma: no cover - the program must keep the pattern and its order
+            np.array_equal(prog.A.indices, self._indices)
+            and np.array_equal(prog.A.indptr, self._indptr)
+            and all(
+                np.array_equal(c.G.indices, ind) and np.array_equal(c.G.indptr, ptr)
+                for c, (ind, ptr, _) in zip(prog.cones, cpatterns)
+            )
+        ):  # pragma: no cover - the program must keep the patterns and their order
             raise RuntimeError("the SOCP changed the constraint pattern")
-        self._eye_x = eye_x
         self._prep_key: StageModel | None = None
         self._prep: tuple[FloatArray, ...] = ()
+
+    @property
+    def n_cone_rows(self) -> int:
+        return int(self.gvec.size)
 
     def matrix(self) -> sp.csc_matrix:
         return sp.csc_matrix((self.vals[self.perm], self._indices, self._indptr), shape=self.shape)
 
-    def target_terms(self, x_r: FloatArray, u_r: FloatArray) -> tuple[FloatArray, float]:
-        """Linear cost ``q`` and objective constant for the target ``(x_r, u_r)``."""
-        q = self._Lx @ x_r + self._Lu @ u_r
-        const = float(x_r @ self._Wsum @ x_r + u_r @ self._RN @ u_r)
+    def cost_terms(
+        self, x: FloatArray, x_r: FloatArray, u_r: FloatArray
+    ) -> tuple[FloatArray, float]:
+        r"""Linear cost ``q`` and objective constant at the state ``x`` for the target.
+
+        With :math:`\hat z_0 = x` substituted, the constant holds
+        :math:`\|x - x_r\|_Q^2 + \sum_{k \ge 1}\|x_r\|_{W_k}^2 + N\|u_r\|_R^2` and the
+        :math:`x`-parts of :math:`\|v_0 + K z_0 - K x - u_r\|_R^2`.
+        """
+        q = self._Lx @ x_r + self._Lu @ u_r + self._Lxx @ x
+        Kx_u = self.K @ x + u_r
+        e = x - x_r
+        const = float(
+            x_r @ self._Wsum @ x_r
+            + u_r @ self._RN @ u_r
+            - u_r @ self._R @ u_r
+            + Kx_u @ self._R @ Kx_u
+            + e @ self._Q @ e
+        )
         return q, const
 
     def _prepare(self, tube: StageModel) -> tuple[FloatArray, ...]:
@@ -740,49 +773,56 @@ class _TubeSOCP:
         center: FloatArray,
         sqrt_shape: FloatArray,
         theta_hat: FloatArray,
-        K: FloatArray,
+        x: FloatArray,
     ) -> None:
-        r"""Write the values that depend on the set, the point estimate and the stage model.
+        r"""Write the values that depend on the set, the point estimate, the stage model and x.
 
-        Rows of the mismatch get ``-S A_k(c)``, ``-S B_k(c)`` and ``S a_k(c)``; rows ``(k, j,
-        r)`` of the parametric term get :math:`\sum_i \Sigma^{1/2}_{ij} (S A_{ik})_r` (and
-        the same for ``B`` and ``d``); the cost rows get the point-estimate model. Only the
-        values change: every block is stored dense, explicit zeros included.
+        Mismatch cones get ``S A_k(c)``, ``S B_k(c)`` and the offset ``S a_k(c)``; rows
+        ``(k, j, r)`` of the parametric cones get :math:`\sum_i \Sigma^{1/2}_{ij} (S
+        A_{ik})_r` (and the same for ``B`` and ``d``); the prediction rows get the
+        point-estimate model; the initial cone the offset :math:`S x`. Only values change:
+        every block is stored dense, explicit zeros included.
         """
         N, nx, nu = self.N, self.nx, self.nu
         SA, SB, Sa, SAi, SBi, Sdi, Ai, Bi = self._prepare(tube)
-        vals = self.vals
-        vals[self.dyn_rz] = -(SA + center @ SAi).ravel()
-        vals[self.dyn_rv] = -(SB + center @ SBi).ravel()
-        ar = (Sa + center @ Sdi).ravel()
-        self.l[self.rows_r] = ar
-        self.u[self.rows_r] = ar
+        cv = self.cvals
+        cv[self.c_rz] = (SA + center @ SAi).ravel()
+        cv[self.c_rv] = (SB + center @ SBi).ravel()
+        g = self.gvec
+        g[self.g_r] = (Sa + center @ Sdi).ravel()
         ShT = sqrt_shape.T
-        vals[self.dyn_tz] = -np.matmul(ShT, SAi).ravel()
-        vals[self.dyn_tv] = -np.matmul(ShT, SBi).ravel()
-        cd = np.matmul(ShT, Sdi).ravel()
-        self.l[self.rows_t] = cd
-        self.u[self.rows_t] = cd
+        cv[self.c_tz] = np.matmul(ShT, SAi).ravel()
+        cv[self.c_tv] = np.matmul(ShT, SBi).ravel()
+        g[self.g_t] = np.matmul(ShT, Sdi).ravel()
+        g[self.g_0] = self.S @ x
         # cost model with the point estimate
         A_h = tube.A + (theta_hat @ Ai).reshape(N, nx, nx)
         B_h = tube.B + (theta_hat @ Bi).reshape(N, nx, nu)
-        a_h = (tube.a + theta_hat @ tube.di).ravel()
-        BK = np.matmul(B_h, K)
-        vals[self.dyn_hzh] = (BK - A_h).ravel()
-        vals[self.dyn_hv] = -B_h.ravel()
-        vals[self.dyn_hz] = -BK.ravel()
-        self.l[self.rows_h] = a_h
-        self.u[self.rows_h] = a_h
-
-    def set_state(self, x: FloatArray) -> None:
-        Sx = self.S @ x
-        self.l[self.rows_0] = Sx
-        self.u[self.rows_0] = Sx
-        self.l[self.rows_zh0] = x
-        self.u[self.rows_zh0] = x
+        a_h = tube.a + theta_hat @ tube.di
+        BK = np.matmul(B_h, self.K)
+        vals = self.vals
+        vals[self.a_hzh] = (BK[1:] - A_h[1:]).ravel()
+        vals[self.a_hv] = -B_h.ravel()
+        vals[self.a_hz] = -BK.ravel()
+        a_h[0] += (A_h[0] - BK[0]) @ x
+        ah = a_h.ravel()
+        self.l[self.rows_h] = ah
+        self.u[self.rows_h] = ah
 
     def Ax(self) -> FloatArray:
         return np.asarray(self.vals[self.perm])
+
+    def Gx(self) -> FloatArray:
+        return np.asarray(self.cvals[self.cperm])
+
+    def mismatch(
+        self, parts: dict[str, FloatArray], tube: StageModel, center: FloatArray
+    ) -> FloatArray:
+        r""":math:`r_k = \|S(A_k(c) z_k + B_k(c) v_k + a_k(c) - z_{k+1})\|` of a solution."""
+        A, B, a = tube.at(center)
+        Z, V = parts["z"], parts["v"]
+        e = np.einsum("kij,kj->ki", A, Z[:-1]) + np.einsum("kij,kj->ki", B, V) + a - Z[1:]
+        return np.asarray(np.linalg.norm(e @ self.S.T, axis=1))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1055,12 +1095,12 @@ class _AdaptiveBase(Controller):
 
     def _solve_once(self, x: FloatArray, tube: StageModel) -> tuple[Any, dict[str, FloatArray]]:
         soc = self.socp
-        soc.load(tube, self._set_center, self._sqrt_shape, self._theta_hat, self.design.K)
-        soc.set_state(x)
-        q = None
-        if self._cost_target is not None:
-            q, soc.objective_constant = soc.target_terms(*self._cost_target)
-        sol = self.solver.solve(q=q, l=soc.l, u=soc.u, Ax=soc.Ax(), warm_start=False)
+        soc.load(tube, self._set_center, self._sqrt_shape, self._theta_hat, x)
+        target = self._cost_target if self._cost_target is not None else (self.x_r, self.u_r)
+        q, soc.objective_constant = soc.cost_terms(x, *target)
+        sol = self.solver.solve(
+            q=q, l=soc.l, u=soc.u, Ax=soc.Ax(), Gx=soc.Gx(), g=soc.gvec, warm_start=False
+        )
         parts = soc.layout.unpack(sol.x) if sol.x is not None else {}
         return sol, parts
 
@@ -1088,7 +1128,7 @@ class _AdaptiveBase(Controller):
         Z, V = parts["z"].copy(), parts["v"].copy()
         info["tube"] = parts["s"].copy()
         info["param_terms"] = parts["t"].copy()
-        info["mismatch"] = parts["r"].copy()
+        info["mismatch"] = self.socp.mismatch(parts, tube, self._set_center)
         self._last_tube = (tube, Z, V)
         self.history.tube.append(parts["s"].copy())
         self.history.param_terms.append(parts["t"].copy())
