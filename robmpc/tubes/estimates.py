@@ -1,8 +1,19 @@
-r"""Sampled offline estimates: Lipschitz constants, Jacobian boxes, disturbance bounds and
+r"""Offline bounds: Lipschitz constants, Jacobian boxes, disturbance bounds and
 linearization-error (Hessian) bounds (THEORY.md §1.3, §1.5, §6.2).
 
-Everything computed from samples is an *estimate* (a lower estimate of a supremum) and says
-so (``is_estimate=True`` and a ``method`` string); inflate with ``safety_factor`` where needed.
+Two methods for the suprema over a box :math:`C = X \times U`:
+
+* ``method="sampled"`` (default): the model's exact Jacobians at grid and random points.
+  The result is an *estimate* (a lower estimate of a supremum) and says so
+  (``is_estimate=True``, ``certified=False``, ``method`` starting with ``"estimate"``);
+  inflate with ``safety_factor`` where needed.
+* ``method="interval"``: interval arithmetic with outward rounding (:mod:`robmpc.interval`)
+  on the model's discrete map (RK4 as the model builds it), with forward-mode interval
+  derivatives, over a grid of ``subdivisions`` sub-boxes of :math:`C`; the bound is the
+  maximum over the sub-boxes. The result is a **certified** upper bound (``certified=True``,
+  ``is_estimate=False``, ``method`` starting with ``"certified"``), at the price of the
+  overestimation of interval arithmetic, which shrinks as the sub-boxes shrink (roughly
+  linearly in their width).
 """
 
 from __future__ import annotations
@@ -16,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from robmpc._validation import as_matrix, as_square, as_vector, check_pd
-from robmpc.exceptions import DimensionError, ValidationError
+from robmpc.exceptions import DimensionError, OptionError, ValidationError
 from robmpc.tubes._common import (
     FloatArray,
     _as_gain,
@@ -125,21 +136,23 @@ def _closed_loop(A: FloatArray, B: FloatArray, K: FloatArray | None) -> FloatArr
 
 @dataclass(frozen=True, eq=False)
 class LipschitzEstimate:
-    r"""Sampled estimate of a Lipschitz constant (:func:`lipschitz_constant`).
+    r"""A Lipschitz constant from :func:`lipschitz_constant`: sampled estimate or certified bound.
 
     Attributes
     ----------
     value : float
-        ``safety_factor * raw_value``: the number to use as :math:`L` (an *estimate*).
+        ``safety_factor * raw_value``: the number to use as :math:`L` (an *estimate* if
+        ``certified`` is False, a proven upper bound if it is True).
     raw_value : float
-        Largest induced norm of the exact Jacobian found among the samples (a lower bound of
-        the true supremum over the region).
+        Sampled: largest induced norm of the exact Jacobian found among the samples (a lower
+        bound of the true supremum over the region). Interval: the certified upper bound.
     method : str
-        How it was computed (sampling, norm, refinement).
+        How it was computed (``"estimate: ..."`` or ``"certified: ..."``).
     n_samples : int
-        Number of Jacobian evaluations.
+        Number of Jacobian evaluations (sampled) or of sub-boxes (interval).
     max_point : tuple of ndarray
-        ``(x, u)`` where the largest norm was found.
+        ``(x, u)`` where the largest norm was found (interval: centre of the sub-box with the
+        largest bound).
     norm : str
         The norm, ``"2"``, ``"inf"``, ``"1"`` or ``"P"``.
     safety_factor : float
@@ -147,7 +160,15 @@ class LipschitzEstimate:
     closed_loop : bool
         True if the Jacobian is that of the pre-stabilized loop :math:`A - B K`.
     is_estimate : bool
-        Always True: sampling cannot certify a supremum.
+        True for sampled values (sampling cannot certify a supremum), False for certified.
+    certified : bool
+        True if ``value`` is a proven upper bound (``method="interval"``).
+    subdivisions : tuple of int or None
+        Sub-boxes per dimension of :math:`(x, u)` (interval method).
+    lower_bound : float or None
+        Interval method: largest induced norm of the exact Jacobians at the sub-box centres,
+        a lower bound of the true constant (``value / lower_bound`` measures the
+        overestimation).
     """
 
     value: float
@@ -159,6 +180,9 @@ class LipschitzEstimate:
     safety_factor: float
     closed_loop: bool
     is_estimate: bool = True
+    certified: bool = False
+    subdivisions: tuple[int, ...] | None = None
+    lower_bound: float | None = None
 
     def __float__(self) -> float:
         return self.value
@@ -179,8 +203,11 @@ def lipschitz_constant(
     grid_points: int = 5,
     refine: bool = True,
     safety_factor: float = 1.0,
+    method: str = "sampled",
+    subdivisions: int | ArrayLike = 4,
+    interval_f: Any = None,
 ) -> LipschitzEstimate:
-    r"""Estimate the Lipschitz constant of the discrete map in :math:`x` over a box (sampling).
+    r"""Lipschitz constant of the discrete map in :math:`x` over a box (sampled or certified).
 
     By the mean-value inequality on a convex region :math:`C`,
     :math:`\|F(x,u) - F(y,u)\| \le \sup_{C} \|\partial F/\partial x\| \, \|x - y\|`, so
@@ -203,6 +230,23 @@ def lipschitz_constant(
     For the closed loop the Jacobians are evaluated at the actual inputs :math:`u` in the
     box ``[u_lb, u_ub]`` (the inputs the loop applies), i.e. at points :math:`(x, u)` of
     :math:`C`.
+
+    With ``method="interval"`` the value is a **certified upper bound** instead: the box
+    :math:`C` is cut into a grid of sub-boxes :math:`C_b` (``subdivisions`` per dimension),
+    interval arithmetic with forward-mode derivatives (:func:`robmpc.interval.discrete_map_jet`)
+    encloses :math:`\{J(x, u) : (x, u) \in C_b\}` in an interval matrix :math:`[J_b]`, and
+
+    .. math::
+
+        L = \max_b \sup_{M \in [J_b]} \|M\| \ \ge\ \sup_C \|J\|,
+
+    with the sup over an interval matrix bounded exactly for ``"inf"``/``"1"`` (row/column
+    sums of magnitudes) and by :math:`\min(\|\,|M|\,\|_2, \|m\|_2 + \|r\|_2)`
+    (magnitude; midpoint plus radius) for the spectral and P-norms (P-norm: of
+    :math:`P^{1/2}[J_b]P^{-1/2}`). The closed loop is differentiated along
+    :math:`(I, -K)`, which keeps the correlation of :math:`A` and :math:`B`. The sampling
+    arguments are then unused; ``lower_bound`` reports the largest norm at the sub-box
+    centres, so ``value / lower_bound`` bounds the overestimation.
 
     Parameters
     ----------
@@ -227,12 +271,28 @@ def lipschitz_constant(
     refine : bool
         Local random refinement around the best sample.
     safety_factor : float
-        Factor >= 1 applied to the sampled maximum.
+        Factor >= 1 applied to the sampled maximum (or to the certified bound).
+    method : {"sampled", "interval"}
+        Sampled estimate (default) or certified interval bound.
+    subdivisions : int or array_like (nx + nu,)
+        Interval method: sub-boxes per dimension of :math:`(x, u)` (``k^{nx+nu}`` boxes for an
+        int ``k``; the bound shrinks towards the true constant as ``k`` grows).
+    interval_f : callable, optional
+        Interval method: a function equal to ``model.f`` (same signature and batching) to
+        evaluate on intervals when ``model.f`` itself cannot be (e.g. it writes into float
+        buffers).
 
     Returns
     -------
     LipschitzEstimate
+
+    Raises
+    ------
+    robmpc.interval.IntervalError
+        ``method="interval"`` and the model cannot be evaluated on intervals (the message
+        says why; use ``method="sampled"``, pass ``interval_f`` or provide the constant).
     """
+    meth = _check_method(method)
     xl, xu, ul, uu = _region(model, region_lb, region_ub, u_lb, u_ub)
     if P is not None:
         if not (isinstance(norm, str) and norm == "2"):
@@ -247,6 +307,10 @@ def lipschitz_constant(
     safety = float(safety_factor)
     if not (math.isfinite(safety) and safety >= 1.0):
         raise ValidationError(f"safety_factor must be >= 1, got {safety_factor!r}")
+    if meth == "interval":
+        return _interval_lipschitz(
+            model, xl, xu, ul, uu, kind, Pm, Km, subdivisions, interval_f, safety
+        )
     gen = rng if rng is not None else np.random.default_rng()
     X, U, n_grid = _samples(xl, xu, ul, uu, n_samples, gen, grid_points)
 
@@ -315,7 +379,12 @@ class JacobianPolytope:
     kind : str
         ``"box"`` or ``"hull"``.
     is_estimate : bool
-        Always True: sampled extremes need not be the true ones.
+        True for sampled polytopes (sampled extremes need not be the true ones).
+    certified : bool
+        True if the polytope provably contains every Jacobian over the region
+        (``method="interval"``: the interval hull of certified enclosures).
+    subdivisions : tuple of int or None
+        Sub-boxes per dimension of :math:`(x, u)` (interval method).
     """
 
     A_lb: FloatArray
@@ -328,6 +397,8 @@ class JacobianPolytope:
     inflation: float
     kind: str = "box"
     is_estimate: bool = True
+    certified: bool = False
+    subdivisions: tuple[int, ...] | None = None
 
     @property
     def n_vertices(self) -> int:
@@ -379,11 +450,14 @@ def jacobian_polytope(
     *,
     kind: str = "box",
     grid_points: int = 3,
-    inflation: float = 0.05,
+    inflation: float | None = None,
     abs_margin: float = 0.0,
     max_vertices: int = 1024,
+    method: str = "sampled",
+    subdivisions: int | ArrayLike = 4,
+    interval_f: Any = None,
 ) -> JacobianPolytope:
-    r"""Estimate a polytope of matrices containing the Jacobians of the discrete map.
+    r"""A polytope of matrices containing the Jacobians of the discrete map (sampled or certified).
 
     The Jacobians :math:`(A, B) = (\partial F/\partial x, \partial F/\partial u)` are
     evaluated exactly (``model.jacobians``) at a tensor grid of the box
@@ -407,6 +481,16 @@ def jacobian_polytope(
     "vertices of a polytope containing the Jacobians"). Either is an **estimate**: the true
     extremes may lie between samples (the inflation is meant to cover that; it is no proof).
 
+    ``method="interval"`` (``kind="box"`` only) gives a **certified** box instead: interval
+    arithmetic with forward-mode derivatives encloses :math:`\{(A, B)(x, u) : (x, u) \in
+    C_b\}` over each sub-box :math:`C_b` of a grid (``subdivisions`` per dimension), and the
+    box is the interval hull of these enclosures; every Jacobian over the region lies in it
+    (``A_lb <= A <= A_ub``, ``B_lb <= B <= B_ub``) and so in the convex hull of its
+    vertices, except that entries whose enclosure is narrower than :math:`10^{-12}` relative
+    (constant entries, a few ulps wide) are put at their midpoint in the vertices instead of
+    doubling their number. ``inflation`` (default 0 here) and ``abs_margin`` widen it further
+    if asked.
+
     Parameters
     ----------
     model : NonlinearModel or LinearModel
@@ -419,27 +503,60 @@ def jacobian_polytope(
     kind : {"box", "hull"}
     grid_points : int
         Grid points per dimension (>= 2).
-    inflation : float
-        Relative widening (>= 0), default 5 %.
+    inflation : float, optional
+        Relative widening (>= 0); default 5 % (sampled), 0 (interval).
     abs_margin : float
         Absolute widening (>= 0) of each interval (``kind="box"`` only).
     max_vertices : int
         :class:`ValidationError` if the polytope has more vertices.
+    method : {"sampled", "interval"}
+    subdivisions : int or array_like (nx + nu,)
+        Interval method: sub-boxes per dimension of :math:`(x, u)`.
+    interval_f : callable, optional
+        Interval method: replacement for ``model.f`` (see :func:`lipschitz_constant`).
 
     Returns
     -------
     JacobianPolytope
     """
+    meth = _check_method(method)
     xl, xu, ul, uu = _region(model, region_lb, region_ub, u_lb, u_ub)
+    if inflation is None:
+        inflation = 0.05 if meth == "sampled" else 0.0
     inflation = _check_positive("inflation", inflation, strict=False)
     abs_margin = _check_positive("abs_margin", abs_margin, strict=False)
     if kind not in ("box", "hull"):
         raise ValidationError(f"kind must be 'box' or 'hull', got {kind!r}")
-    X, U, _ = _samples(xl, xu, ul, uu, n_samples, rng, grid_points)
-    A, B = model.jacobians(X, U)
-    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
     nx, nu = xl.size, ul.size
-    J = np.concatenate([A, B], axis=2).reshape(X.shape[0], -1)
+    per: tuple[int, ...] | None = None
+    if meth == "interval":
+        if kind != "box":
+            raise ValidationError(
+                "kind='hull' is not available with method='interval' (the certified set is "
+                "the box of the interval Jacobians); use kind='box'"
+            )
+        lo_z, hi_z = np.concatenate([xl, ul]), np.concatenate([xu, uu])
+        Lb, Hb, per = _sub_boxes(lo_z, hi_z, subdivisions)
+        nz = nx + nu
+        seed = np.eye(nz)
+
+        def reduce(jet: Any, rows: slice) -> tuple[FloatArray, FloatArray]:
+            return jet.der.lo.min(axis=0), jet.der.hi.max(axis=0)
+
+        parts = _enclose(model, Lb, Hb, nx, seed[:nx], seed[nx:], 1, interval_f, reduce)
+        J = np.stack(
+            [
+                np.min([p[0] for p in parts], axis=0).ravel(),
+                np.max([p[1] for p in parts], axis=0).ravel(),
+            ]
+        )
+        n_eval = int(Lb.shape[0])
+    else:
+        X, U, _ = _samples(xl, xu, ul, uu, n_samples, rng, grid_points)
+        A, B = model.jacobians(X, U)
+        A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+        J = np.concatenate([A, B], axis=2).reshape(X.shape[0], -1)
+        n_eval = int(X.shape[0])
     if kind == "hull":
         verts = _hull_vertices(J, inflation)
         if verts.shape[0] > max_vertices:
@@ -457,7 +574,11 @@ def jacobian_polytope(
         varying = width > 1e-12 * np.maximum(scale, 1.0)
         delta = np.where(varying, inflation * width + abs_margin, abs_margin)
         lo, hi = lo - delta, hi + delta
-        var_idx = np.flatnonzero(hi > lo)
+        if meth == "interval" and np.any(delta > 0):  # keep the widened box outward-rounded
+            lo, hi = np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf)
+        # interval enclosures of constant entries are a few ulps wide: those (width <= 1e-12
+        # relative) are put at their midpoint in the vertices, not enumerated
+        var_idx = np.flatnonzero(varying if meth == "interval" else hi > lo)
         n_vert = 2**var_idx.size
         if n_vert > max_vertices:
             raise ValidationError(
@@ -478,9 +599,12 @@ def jacobian_polytope(
         B_ub=hi_m[:, nx:],
         A_vertices=np.ascontiguousarray(verts[:, :, :nx]),
         B_vertices=np.ascontiguousarray(verts[:, :, nx:]),
-        n_samples=int(X.shape[0]),
+        n_samples=n_eval,
         inflation=inflation,
         kind=kind,
+        is_estimate=meth == "sampled",
+        certified=meth == "interval",
+        subdivisions=per,
     )
 
 
@@ -618,7 +742,7 @@ def disturbance_bound_P(P: ArrayLike, W: Any) -> float:
 
 @dataclass(frozen=True, eq=False)
 class LinearizationErrorEstimate:
-    r"""Sampled estimate of second-derivative bounds (:func:`linearization_error_bound`).
+    r"""Second-derivative bounds (:func:`linearization_error_bound`), sampled or certified.
 
     With :math:`\xi = (x, u)` and :math:`F(\xi) = F(\bar\xi) + J(\bar\xi)(\xi - \bar\xi) +
     r(\xi)` on a convex region :math:`C`:
@@ -635,7 +759,7 @@ class LinearizationErrorEstimate:
     Attributes
     ----------
     H : ndarray (nx,)
-        Per-component Hessian-norm estimates (times ``safety_factor``).
+        Per-component Hessian-norm estimates, or certified bounds (times ``safety_factor``).
     L_J : float
         :math:`(\sum_i H_i^2)^{1/2}`.
     n_samples : int
@@ -643,11 +767,16 @@ class LinearizationErrorEstimate:
     max_points : ndarray (nx, nx+nu)
         Point :math:`\xi` where each :math:`H_i` was found.
     step : ndarray (nx+nu,)
-        Central finite-difference steps.
+        Central finite-difference steps (zeros for the interval method).
     method : str
+        ``"estimate: ..."`` or ``"certified: ..."``.
     safety_factor : float
     is_estimate : bool
-        Always True.
+        True for sampled values.
+    certified : bool
+        True if ``H`` and ``L_J`` are proven bounds (``method="interval"``).
+    subdivisions : tuple of int or None
+        Sub-boxes per dimension of :math:`(x, u)` (interval method).
     """
 
     H: FloatArray
@@ -658,6 +787,8 @@ class LinearizationErrorEstimate:
     method: str
     safety_factor: float
     is_estimate: bool = True
+    certified: bool = False
+    subdivisions: tuple[int, ...] | None = None
 
     def remainder_bound(self, distance: ArrayLike) -> Any:
         r""":math:`\tfrac12 L_J d^2`: bound on :math:`\|r\|` at distance :math:`d = \|\xi -
@@ -679,8 +810,11 @@ def linearization_error_bound(
     fd_step: float = 1e-4,
     P: ArrayLike | None = None,
     safety_factor: float = 1.0,
+    method: str = "sampled",
+    subdivisions: int | ArrayLike = 4,
+    interval_f: Any = None,
 ) -> LinearizationErrorEstimate:
-    r"""Estimate Hessian bounds :math:`H_i` and :math:`L_J` of the discrete map over a region.
+    r"""Hessian bounds :math:`H_i` and :math:`L_J` of the discrete map over a region.
 
     THEORY.md §6.2 [R]: the linearization error of successive-linearization MPC is bounded by
     :math:`\tfrac12 H_i \|\xi - \bar\xi\|^2` per component, or :math:`\tfrac12 L_J \|\xi -
@@ -692,6 +826,20 @@ def linearization_error_bound(
     the sampled maximum: an **estimate** (``is_estimate=True``), inflate it with
     ``safety_factor`` where a margin is wanted. The norm :math:`\|\xi\|_2` mixes states and
     inputs: scale the model first if their units differ.
+
+    With ``method="interval"`` the bounds are **certified**: second-order interval jets
+    (:func:`robmpc.interval.discrete_map_jet`, ``order=2``) enclose every Hessian
+    :math:`\nabla^2 F_i` over each sub-box :math:`C_b` of a grid (``subdivisions`` per
+    dimension) in a symmetric interval matrix :math:`[H_{i,b}]`, and
+
+    .. math::
+
+        H_i = \max_b \min\big(\|\,|[H_{i,b}]|\,\|_2,\ \|m_{i,b}\|_2 + \|r_{i,b}\|_2\big)
+        \ \ge\ \sup_C \|\nabla^2 F_i\|_2
+
+    (magnitude; midpoint plus radius). With ``P``, the Hessians of :math:`P^{1/2} F` are the
+    interval combinations :math:`\sum_j (P^{1/2})_{ij} [\nabla^2 F_j]`. The sampling
+    arguments are then unused.
 
     Parameters
     ----------
@@ -708,12 +856,18 @@ def linearization_error_bound(
     P : array_like (nx, nx), optional
         Bound the remainder in :math:`\|\cdot\|_P` (components of :math:`P^{1/2} F`).
     safety_factor : float
-        Factor >= 1 applied to the sampled maxima.
+        Factor >= 1 applied to the sampled maxima (or the certified bounds).
+    method : {"sampled", "interval"}
+    subdivisions : int or array_like (nx + nu,)
+        Interval method: sub-boxes per dimension of :math:`(x, u)`.
+    interval_f : callable, optional
+        Interval method: replacement for ``model.f`` (see :func:`lipschitz_constant`).
 
     Returns
     -------
     LinearizationErrorEstimate
     """
+    meth = _check_method(method)
     xl, xu, ul, uu = _region(model, region_lb, region_ub, u_lb, u_ub)
     fd_step = _check_positive("fd_step", fd_step, strict=True)
     safety = float(safety_factor)
@@ -725,6 +879,8 @@ def linearization_error_bound(
     if P is not None:
         Pm = check_pd("P", as_square("P", P, nx))
         S, _ = _sqrt_and_inv_sqrt(Pm)
+    if meth == "interval":
+        return _interval_hessian(model, xl, xu, ul, uu, S, subdivisions, interval_f, safety)
     X, U, n_grid = _samples(xl, xu, ul, uu, n_samples, rng, grid_points)
     Z = np.hstack([X, U])
     k = Z.shape[0]
@@ -763,4 +919,231 @@ def linearization_error_bound(
         step=h,
         method=method,
         safety_factor=safety,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# certified (interval) enclosures
+# ----------------------------------------------------------------------------------------------
+
+_MAX_BOXES = 200_000
+_CHUNK = 4096
+_NORM_REL = 1e-12  # relative margin on float norms/sums of enclosing matrices (>> n eps)
+
+
+def _check_method(method: Any) -> str:
+    if method not in ("sampled", "interval"):
+        raise OptionError(f"method must be 'sampled' or 'interval', got {method!r}")
+    return str(method)
+
+
+def _sub_boxes(
+    lo: FloatArray, hi: FloatArray, subdivisions: Any
+) -> tuple[FloatArray, FloatArray, tuple[int, ...]]:
+    """Grid of sub-boxes of ``[lo, hi]`` (``subdivisions`` per dimension, int or per-dim)."""
+    from robmpc.interval import subdivide_box
+
+    try:
+        s = np.broadcast_to(np.asarray(subdivisions), lo.shape)
+    except ValueError as exc:
+        raise DimensionError(
+            f"subdivisions must be an int or have one entry per box dimension ({lo.size}: "
+            f"states then inputs), got {subdivisions!r}"
+        ) from exc
+    if s.dtype.kind not in "iu" or np.any(s < 1):
+        raise ValidationError(f"subdivisions must be positive integers, got {subdivisions!r}")
+    per = tuple(int(v) if hi[j] > lo[j] else 1 for j, v in enumerate(s))
+    count = math.prod(per)
+    if count > _MAX_BOXES:
+        raise ValidationError(
+            f"subdivisions={subdivisions!r} gives {count} sub-boxes > {_MAX_BOXES}; use fewer "
+            "per dimension (an array lets you split only the dimensions that matter)"
+        )
+    L, H = subdivide_box(lo, hi, np.asarray(per))
+    return L, H, per
+
+
+def _enclose(
+    model: Any,
+    L: FloatArray,
+    H: FloatArray,
+    nx: int,
+    x_seed: FloatArray,
+    u_seed: FloatArray,
+    order: int,
+    interval_f: Any,
+    reduce: Any,
+) -> list[Any]:
+    """Evaluate interval jets of F on the sub-boxes in chunks; ``reduce(jet, rows)`` per chunk."""
+    from robmpc.interval import IntervalError, discrete_map_jet
+
+    out = []
+    for start in range(0, L.shape[0], _CHUNK):
+        rows = slice(start, min(start + _CHUNK, L.shape[0]))
+        try:
+            jet = discrete_map_jet(
+                model,
+                L[rows, :nx],
+                H[rows, :nx],
+                L[rows, nx:],
+                H[rows, nx:],
+                x_seed=x_seed,
+                u_seed=u_seed,
+                order=order,
+                interval_f=interval_f,
+            )
+        except IntervalError as exc:
+            raise IntervalError(f"method='interval': {exc}") from exc
+        out.append(reduce(jet, rows))
+    return out
+
+
+def _mid_rad(lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Midpoint and a radius with ``[lo, hi] within [mid - rad, mid + rad]`` (rounded up)."""
+    mid = 0.5 * lo + 0.5 * hi
+    rad = np.nextafter(np.maximum(hi - mid, mid - lo), np.inf)
+    return mid, rad
+
+
+def _spectral_upper(lo: FloatArray, hi: FloatArray) -> FloatArray:
+    r"""Upper bound of :math:`\sup\{\|M\|_2 : lo \le M \le hi\}` per stacked matrix.
+
+    :math:`\|M\|_2 \le \min(\|\,|M|_{\max}\|_2,\ \|m\|_2 + \|r\|_2)` with the
+    elementwise magnitude :math:`|M|_{\max}`, midpoint :math:`m` and radius :math:`r` (the
+    spectral norm is monotone on nonnegative matrices and :math:`\|M - m\|_2 \le
+    \|\,|M - m|\,\|_2 \le \|r\|_2`), times :math:`1 + 10^{-12}` for the rounding of the
+    float SVDs.
+    """
+    mag = np.maximum(np.abs(lo), np.abs(hi))
+    mid, rad = _mid_rad(lo, hi)
+    with np.errstate(invalid="ignore"):
+        if not (np.all(np.isfinite(mag))):
+            return np.full(lo.shape[0], np.inf)
+        a = np.linalg.norm(mag, ord=2, axis=(-2, -1))
+        b = np.linalg.norm(mid, ord=2, axis=(-2, -1)) + np.linalg.norm(rad, ord=2, axis=(-2, -1))
+    return np.nextafter(np.minimum(a, b) * (1.0 + _NORM_REL), np.inf)
+
+
+def _induced_upper(lo: FloatArray, hi: FloatArray, kind: str, P: FloatArray | None) -> FloatArray:
+    """Certified upper bound of the induced norm over interval matrices ``(k, n, n)``."""
+    n = lo.shape[-1]
+    if kind in ("inf", "1"):
+        mag = np.maximum(np.abs(lo), np.abs(hi))
+        sums = np.sum(mag, axis=2 if kind == "inf" else 1)
+        return np.nextafter(np.max(sums, axis=1) * (1.0 + (n + 2) * 2.3e-16), np.inf)
+    if kind == "2":
+        return _spectral_upper(lo, hi)
+    from robmpc.interval import _linmap, _make
+
+    assert P is not None
+    S, Si = _sqrt_and_inv_sqrt(P)
+    M = _linmap(_make(lo, hi), S, 1)  # S J
+    M = _linmap(M, Si.T, 2)  # (S J) Si
+    return _spectral_upper(M.lo, M.hi)
+
+
+def _interval_lipschitz(
+    model: Any,
+    xl: FloatArray,
+    xu: FloatArray,
+    ul: FloatArray,
+    uu: FloatArray,
+    kind: str,
+    Pm: FloatArray | None,
+    Km: FloatArray | None,
+    subdivisions: Any,
+    interval_f: Any,
+    safety: float,
+) -> LipschitzEstimate:
+    nx, nu = xl.size, ul.size
+    lo, hi = np.concatenate([xl, ul]), np.concatenate([xu, uu])
+    L, H, per = _sub_boxes(lo, hi, subdivisions)
+    u_seed = np.zeros((nu, nx)) if Km is None else -Km
+
+    def reduce(jet: Any, rows: slice) -> FloatArray:
+        return _induced_upper(jet.der.lo, jet.der.hi, kind, Pm)
+
+    bounds = np.concatenate(_enclose(model, L, H, nx, np.eye(nx), u_seed, 1, interval_f, reduce))
+    i = int(np.argmax(bounds))
+    best = float(bounds[i])
+    centres = 0.5 * (L + H)
+    A, B = model.jacobians(centres[:, :nx], centres[:, nx:])
+    lower = float(np.max(_induced_norms(_closed_loop(np.asarray(A), np.asarray(B), Km), kind, Pm)))
+    what = "A - B K (pre-stabilized loop)" if Km is not None else "dF/dx"
+    method = (
+        f"certified: interval arithmetic (outward rounding) with forward-mode interval "
+        f"derivatives of the discrete map over {L.shape[0]} sub-boxes ({'x'.join(map(str, per))}"
+        f" per dimension of (x, u)); upper bound of the induced {_norm_label(kind, Pm)} of the "
+        f"Jacobian {what} over each sub-box, maximum over the sub-boxes"
+        + (f", times safety factor {safety:g}" if safety != 1.0 else "")
+    )
+    return LipschitzEstimate(
+        value=best * safety,
+        raw_value=best,
+        method=method,
+        n_samples=int(L.shape[0]),
+        max_point=(centres[i, :nx].copy(), centres[i, nx:].copy()),
+        norm=kind,
+        safety_factor=safety,
+        closed_loop=Km is not None,
+        is_estimate=False,
+        certified=True,
+        subdivisions=per,
+        lower_bound=lower,
+    )
+
+
+def _interval_hessian(
+    model: Any,
+    xl: FloatArray,
+    xu: FloatArray,
+    ul: FloatArray,
+    uu: FloatArray,
+    S: FloatArray | None,
+    subdivisions: Any,
+    interval_f: Any,
+    safety: float,
+) -> LinearizationErrorEstimate:
+    from robmpc.interval import _linmap
+
+    nx, nu = xl.size, ul.size
+    nz = nx + nu
+    lo, hi = np.concatenate([xl, ul]), np.concatenate([xu, uu])
+    L, H, per = _sub_boxes(lo, hi, subdivisions)
+    seed = np.eye(nz)
+
+    def reduce(jet: Any, rows: slice) -> FloatArray:
+        hess = jet.hess
+        if S is not None:
+            hess = _linmap(hess, S, 1)  # components of P^(1/2) F
+        k = hess.lo.shape[0]
+        flat_lo = hess.lo.reshape(k * nx, nz, nz)
+        flat_hi = hess.hi.reshape(k * nx, nz, nz)
+        return _spectral_upper(flat_lo, flat_hi).reshape(k, nx)
+
+    bounds = np.concatenate(
+        _enclose(model, L, H, nx, seed[:nx], seed[nx:], 2, interval_f, reduce), axis=0
+    )
+    idx = np.argmax(bounds, axis=0)
+    Hb = bounds[idx, np.arange(nx)] * safety
+    centres = 0.5 * (L + H)
+    LJ = float(np.nextafter(np.sqrt(np.sum(Hb * Hb)) * (1.0 + _NORM_REL), np.inf))
+    method = (
+        "certified: second-order interval jets (outward rounding) of the discrete map"
+        + (" (components of P^(1/2) F)" if S is not None else "")
+        + f" over {L.shape[0]} sub-boxes ({'x'.join(map(str, per))} per dimension of (x, u)); "
+        "upper bound of ||Hessian of F_i||_2 over each sub-box, maximum over the sub-boxes"
+        + (f", times safety factor {safety:g}" if safety != 1.0 else "")
+    )
+    return LinearizationErrorEstimate(
+        H=Hb,
+        L_J=LJ,
+        n_samples=int(L.shape[0]),
+        max_points=centres[idx],
+        step=np.zeros(nz),
+        method=method,
+        safety_factor=safety,
+        is_estimate=False,
+        certified=True,
+        subdivisions=per,
     )
