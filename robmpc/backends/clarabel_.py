@@ -198,7 +198,9 @@ class ClarabelBackend(Backend):
             self._Ax_cur = Ax
             kw["A"] = self._Ac_data(Ax)
         if kw:
-            self._solver.update(**kw)
+            # Python lists, not arrays: clarabel 0.11 reads an ndarray element by element
+            # (~70 ns each: 40 us for a 558-entry A), a list about 4x faster including tolist()
+            self._solver.update(**{k: v.tolist() for k, v in kw.items()})
 
     def solve(self, warm_start=True) -> Solution:  # type: ignore[no-untyped-def]
         r = self._solver.solve()

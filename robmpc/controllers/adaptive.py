@@ -471,7 +471,9 @@ class _Triplets:
         return lab, vals
 
 
-def _grid(r0: NDArray[np.int64], c0: NDArray[np.int64], nr: int, nc: int) -> tuple:
+def _grid(
+    r0: NDArray[np.int64], c0: NDArray[np.int64], nr: int, nc: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Dense blocks, one per stage: r0, c0 (K,) start indices -> (K, nr, nc) index grids."""
     R_ = r0[:, None, None] + np.arange(nr)[None, :, None] + 0 * np.arange(nc)[None, None]
     C_ = c0[:, None, None] + 0 * np.arange(nr)[None, :, None] + np.arange(nc)[None, None]
@@ -612,7 +614,8 @@ class _TubeSOCP:
         mc = 0
         # ||S z_0 - S x|| <= s_0
         C.add([mc], [i_s.start], 1.0)
-        C.add(*_grid(np.array([mc + 1]), np.array([z(0)]), nx, nx), -S[None])
+        R_, C_ = _grid(np.array([mc + 1]), np.array([z(0)]), nx, nx)
+        C.add(R_, C_, -S[None])
         self.g_0 = slice(mc + 1, mc + 1 + nx)
         ranges.append((mc, mc + 1 + nx))
         g_parts.append(np.zeros(1 + nx))
@@ -649,7 +652,8 @@ class _TubeSOCP:
             g_parts.append(np.zeros(d))
         mc += N * d
         # terminal: ||S z_N - S x_r|| <= alpha
-        C.add(*_grid(np.array([mc + 1]), np.array([z(N)]), nx, nx), S[None])
+        R_, C_ = _grid(np.array([mc + 1]), np.array([z(N)]), nx, nx)
+        C.add(R_, C_, S[None])
         ranges.append((mc, mc + 1 + nx))
         g_parts.append(np.concatenate([[design.alpha], -S @ x_r]))
         mc += 1 + nx
