@@ -281,3 +281,160 @@ def test_soft_rti_closed_loop_with_active_temperature_bound(soft_problem, x_phys
     for X in (X_sqp, X_rti):
         assert np.max(np.abs(X[-1] - sysc.x_ref)) < 1e-5
         assert np.max(X[:, 1]) <= 0.1 + 1e-3  # within 0.01 K of T = 351 K on the plant
+
+
+# -- condensed form (states eliminated) vs sparse form ----------------------------------------
+
+
+def _sqp_pair(ocp, solver="daqp", **kw):
+    out = {}
+    for form in ("sparse", "condensed"):
+        out[form] = SuccessiveLinearizationMPC(
+            ocp, solver, eps_abs=1e-10, settings=SQPSettings(step_tol=1e-9, form=form, **kw)
+        )
+    assert out["condensed"].form == "condensed" and out["sparse"].form == "sparse"
+    return out
+
+
+@pytest.mark.parametrize("x_phys", [(0.3, 335.0), (0.6, 335.0)])
+def test_condensed_sqp_iterates_equal_sparse_cstr(cstr_problem, x_phys) -> None:
+    """Same QP solutions, so the same SQP iterates, step sizes and cost (an independent
+    elimination: the sparse QP keeps the states and the dynamics as equality rows)."""
+    sysc, ocp = cstr_problem
+    x0 = sysc.to_scaled_state(x_phys)
+    c = _sqp_pair(ocp)
+    s, d = c["sparse"].step(x0), c["condensed"].step(x0)
+    rs, rd = s.info["sqp"], d.info["sqp"]
+    assert rs.converged and rd.converged
+    assert rs.iterations == rd.iterations
+    assert rs.step_sizes == rd.step_sizes
+    np.testing.assert_allclose(rd.step_norms, rs.step_norms, rtol=1e-6, atol=1e-8)
+    # the penalty comes from the multipliers of the eliminated dynamics rows (adjoint)
+    assert abs(rd.penalty - rs.penalty) <= 1e-6 * max(rs.penalty, 1.0)
+    np.testing.assert_allclose(d.plan.states, s.plan.states, atol=1e-8)
+    np.testing.assert_allclose(d.plan.inputs, s.plan.inputs, atol=1e-8)
+    assert abs(d.plan.cost - s.plan.cost) <= 1e-8 * max(s.plan.cost, 1.0)
+
+
+def test_condensed_dynamics_multipliers_satisfy_sparse_kkt(cstr_problem) -> None:
+    """expand() returns multipliers of the sparse QP's rows: P y + q + A^T lambda = 0 with the
+    sparse matrices (a check in the sparse QP's own terms), and the states follow the
+    linearized dynamics."""
+    sysc, ocp = cstr_problem
+    ctrl = SuccessiveLinearizationMPC(ocp, "daqp", settings=SQPSettings(form="condensed"))
+    x0 = sysc.to_scaled_state((0.6, 335.0))
+    X = np.tile(x0, (N + 1, 1))
+    U = np.tile(sysc.u_ref, (N, 1))
+    A, B, c, _ = ctrl._linearize_values(X, U)
+    q = ctrl._q_refs
+    Ax = ctrl.cqp.condense(A, B, c, q)
+    qz, lo, up = ctrl.cqp.vectors(x0)
+    sol = ctrl.solver.solve(q=qz, l=lo, u=up, Ax=Ax)
+    assert sol.status.is_success
+    y, lam = ctrl.cqp.expand(sol.x, sol.y, x0)
+    lqp = ctrl.lqp
+    Asp = lqp.qp.A.copy()
+    Asp.data = lqp.constraint_values(A, B)
+    l, u = lqp.bounds(x0, c)
+    r = Asp @ y
+    eq = l == u
+    assert np.max(np.abs(r[eq] - l[eq])) < 1e-9
+    assert np.all(r <= u + 1e-8) and np.all(r >= l - 1e-8)
+    kkt = lqp.H @ y + q + Asp.T @ lam
+    assert np.max(np.abs(kkt)) < 1e-7
+    assert np.max(np.abs(lam)) > 1.0  # the dynamics multipliers are not trivially zero
+
+
+def test_condensed_closed_loop_equals_sparse_cstr_and_rti(cstr_problem) -> None:
+    sysc, ocp = cstr_problem
+    plant = _cstr_plant(sysc)
+    x0 = sysc.to_scaled_state((0.2, 340.0))
+    args = (x0, sysc.x_ref, sysc.u_ref, sysc.Q, sysc.R, 25)
+    c = _sqp_pair(ocp)
+    J_s, X_s = _closed_loop(c["sparse"], plant, *args)
+    J_d, X_d = _closed_loop(c["condensed"], plant, *args)
+    assert abs(J_d - J_s) <= 1e-8 * J_s
+    np.testing.assert_allclose(X_d, X_s, atol=1e-8)
+    r = {
+        f: SuccessiveLinearizationMPC(
+            ocp, "daqp", eps_abs=1e-10, settings=SQPSettings(mode="rti", form=f)
+        )
+        for f in ("sparse", "condensed")
+    }
+    J_rs, X_rs = _closed_loop(r["sparse"], plant, *args)
+    J_rd, X_rd = _closed_loop(r["condensed"], plant, *args)
+    assert abs(J_rd - J_rs) <= 1e-8 * J_rs
+    np.testing.assert_allclose(X_rd, X_rs, atol=1e-8)
+
+
+def test_condensed_cartpole_iterates_and_closed_loop_equal_sparse() -> None:
+    sysc = cartpole()
+    ocp = NonlinearOCP(
+        sysc.model,
+        sysc.horizon,
+        robmpc.QuadraticCost(sysc.Q, sysc.R),
+        state_set=sysc.state_set(),
+        input_set=sysc.input_set(),
+    )
+    x0 = np.array([0.0, 0.3, 0.0, 0.0])
+    c = _sqp_pair(ocp)
+    s, d = c["sparse"].step(x0), c["condensed"].step(x0)
+    rs, rd = s.info["sqp"], d.info["sqp"]
+    assert rs.converged and rd.converged
+    # the same iterates until the steps reach the QP tolerance (1e-10), where the count of
+    # confirming QPs may differ by one
+    k = min(rs.iterations, rd.iterations)
+    assert abs(rs.iterations - rd.iterations) <= 1
+    np.testing.assert_allclose(rd.step_norms[:k], rs.step_norms[:k], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(d.plan.inputs, s.plan.inputs, atol=1e-8)
+    assert abs(d.plan.cost - s.plan.cost) <= 1e-8 * s.plan.cost
+    model = sysc.model
+
+    def plant(x, u):
+        return model.step(x, u)
+
+    args = (x0, np.zeros(4), np.zeros(1), sysc.Q, sysc.R, 40)
+    J_s, X_s = _closed_loop(c["sparse"], plant, *args)
+    J_d, X_d = _closed_loop(c["condensed"], plant, *args)
+    assert abs(J_d - J_s) <= 1e-8 * J_s
+    np.testing.assert_allclose(X_d, X_s, atol=1e-7)
+
+
+def test_condensed_soft_terminal_and_margins(cstr_problem) -> None:
+    """Soft rows (with an l2 term), a terminal set and margins: condensed equals sparse; soft
+    rows without an l2 term make the condensed Hessian singular, a clear error."""
+    sysc, ocp = cstr_problem
+    from robmpc.ocp import SoftConstraints
+    from robmpc.sets import Polytope
+
+    mX = np.full((N + 1, ocp.F.shape[0]), 0.01)
+    mU = np.full((N, ocp.G.shape[0]), 0.05)
+    term = Polytope.box(sysc.x_ref - 0.3, sysc.x_ref + 0.3)
+    p = ocp.replace(
+        soft_state=SoftConstraints(weight=1e3, quadratic_weight=10.0, terminal=True),
+        terminal_set=term,
+        state_margins=mX,
+        input_margins=mU,
+    )
+    x0 = sysc.to_scaled_state((0.6, 335.0))
+    c = {
+        f: SuccessiveLinearizationMPC(
+            p,
+            "daqp",
+            eps_abs=1e-10,
+            settings=SQPSettings(step_tol=1e-9, form=f),
+        )
+        for f in ("sparse", "condensed")
+    }
+    s, d = c["sparse"].step(x0), c["condensed"].step(x0)
+    assert s.success and d.success
+    np.testing.assert_allclose(d.plan.inputs, s.plan.inputs, atol=1e-6)
+    assert abs(d.plan.cost - s.plan.cost) <= 1e-7 * s.plan.cost
+    np.testing.assert_allclose(d.plan.slacks["state"], s.plan.slacks["state"], atol=1e-6)
+    assert np.all(term.H @ d.plan.states[-1] <= term.h + 1e-6 + d.plan.slacks["terminal"].max())
+    with pytest.raises(ValidationError, match="condensed"):
+        SuccessiveLinearizationMPC(
+            ocp.replace(soft_state=True), "daqp", settings=SQPSettings(form="condensed")
+        )
+    with pytest.raises(OptionError, match="form"):
+        SQPSettings(form="dense")

@@ -99,7 +99,7 @@ from robmpc.ocp import (
     soft_constraints,
     stage_reference,
 )
-from robmpc.sl_transcribe import LinearizedQP, PatternBuilder
+from robmpc.sl_transcribe import CondensedLinearizedQP, LinearizedQP, PatternBuilder
 from robmpc.status import Status
 
 __all__ = [
@@ -306,6 +306,16 @@ class SQPSettings:
         \le` ``step_tol`` (after a full step whose violation is below ``feasibility_tol``).
         Saves the last, confirming QP of a linearly converging Gauss-Newton iteration; the
         bound is an estimate (it assumes the rate does not grow).
+    form : {"auto", "sparse", "condensed"}
+        QP given to the solver: ``"sparse"`` (states and inputs, dynamics as equality rows,
+        :class:`robmpc.sl_transcribe.LinearizedQP`) or ``"condensed"`` (states eliminated
+        through the linearized dynamics, inputs and slacks only, in Cholesky coordinates with
+        an identity Hessian, :class:`robmpc.sl_transcribe.CondensedLinearizedQP`). Both give
+        the same QP solution, so the same iterates (up to the QP tolerance). ``"auto"`` (the
+        default) is ``"sparse"`` for every backend: measured on the CSTR benchmark (N = 20,
+        DAQP) the condensing in numpy (triangular solve, ``M^T H M``, Cholesky, products, about
+        100 us per QP) costs more than it saves in the dense solver (the DAQP solve and its
+        ``A`` update drop from ~115 to ~60 us per QP), so the condensed form is opt-in.
     """
 
     mode: str = "sqp"
@@ -320,8 +330,13 @@ class SQPSettings:
     regularization: float = 0.0
     rti_initialization: str = "sqp"
     contraction_stop: bool = False
+    form: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.form not in ("auto", "sparse", "condensed"):
+            raise OptionError(
+                f"SQPSettings.form must be 'auto', 'sparse' or 'condensed', got {self.form!r}"
+            )
         if self.mode not in ("sqp", "rti"):
             raise OptionError(f"SQPSettings.mode must be 'sqp' or 'rti', got {self.mode!r}")
         if self.globalization not in ("line_search", "none"):
@@ -529,9 +544,17 @@ class SuccessiveLinearizationMPC(Controller):
             self.settings.regularization,
             ocp.soft_state,
         )
+        self.cqp: CondensedLinearizedQP | None = None
+        form = self.settings.form
+        if form == "auto":
+            form = "sparse"  # measured faster at the sizes tried (see SQPSettings.form)
+        elif form == "condensed":
+            self.cqp = CondensedLinearizedQP(self.lqp)
+        self.form = form
+        program = self.lqp.qp if self.cqp is None else self.cqp.qp
         # a backend without native matrix updates still works (robmpc.Solver sets it up
         # again), it is just not the fast path
-        self.solver = Solver(self.lqp.qp, self.options.solver, **self.options.solver_kwargs())
+        self.solver = Solver(program, self.options.solver, **self.options.solver_kwargs())
         self._refs = (ocp.state_reference, ocp.input_reference)
         self._q_refs = self.lqp.cost_vector(*self._refs)
 
@@ -645,20 +668,39 @@ class SuccessiveLinearizationMPC(Controller):
         q: FloatArray,
         tm: _Timer,
         lin: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None,
-    ) -> tuple[Any, FloatArray]:
-        """Linearize at (X, U) (or use ``lin``), load values and solve; -> (solution, F)."""
+    ) -> tuple[Any, FloatArray | None, FloatArray | None, FloatArray]:
+        """Linearize at (X, U) (or use ``lin``), load values and solve.
+
+        Returns ``(solution, y, lambda, F)``: the solver's solution, the primal and dual
+        solution in the variables and rows of the sparse QP (None when the QP failed) and
+        ``F(X_k, U_k)``.
+        """
         t0 = time.perf_counter()
         A, B, c, Fv = self._linearize_values(X, U) if lin is None else lin
         t1 = time.perf_counter()
-        Ax = self.lqp.constraint_values(A, B)
-        lo, up = self.lqp.bounds(x0, c)
-        t2 = time.perf_counter()
-        sol = self.solver.solve(q=q, l=lo, u=up, Ax=Ax, warm_start=self.options.warm_start)
-        t3 = time.perf_counter()
+        cqp = self.cqp
+        if cqp is None:
+            Ax = self.lqp.constraint_values(A, B)
+            lo, up = self.lqp.bounds(x0, c)
+            t2 = time.perf_counter()
+            sol = self.solver.solve(q=q, l=lo, u=up, Ax=Ax, warm_start=self.options.warm_start)
+            t3 = time.perf_counter()
+            ys, lam = sol.x, sol.y
+            t4 = t3
+        else:
+            Ax = cqp.condense(A, B, c, q)
+            qz, lo, up = cqp.vectors(x0)
+            t2 = time.perf_counter()
+            sol = self.solver.solve(q=qz, l=lo, u=up, Ax=Ax, warm_start=self.options.warm_start)
+            t3 = time.perf_counter()
+            ys = lam = None
+            if sol.x is not None:
+                ys, lam = cqp.expand(sol.x, sol.y, x0)
+            t4 = time.perf_counter()
         tm.lin += t1 - t0
-        tm.upd += t2 - t1
+        tm.upd += t2 - t1 + t4 - t3
         tm.solve += t3 - t2
-        return sol, Fv
+        return sol, ys, lam, Fv
 
     # -- converged SQP -------------------------------------------------------------------------
     def _sqp(
@@ -695,9 +737,13 @@ class SuccessiveLinearizationMPC(Controller):
         for _ in range(st.max_iterations):
             Xc, Uc = lqp.unpack(y)
             try:
-                sol, Fv = self._qp(Xc, Uc, x0, q, tm, cache)
+                sol, ys, lam_qp, Fv = self._qp(Xc, Uc, x0, q, tm, cache)
             except ModelError as exc:
                 status, message = Status.NUMERICAL_ERROR, f"model evaluation failed: {exc}"
+                break
+            except np.linalg.LinAlgError as exc:
+                status = Status.NUMERICAL_ERROR
+                message = f"condensed QP: Hessian not positive definite ({exc})"
                 break
             if fill_last:
                 # the QP does not depend on X[-1] (only on the linearization of stages
@@ -708,11 +754,11 @@ class SuccessiveLinearizationMPC(Controller):
                 y = lqp.pack(X, U)
             stats.append(sol.status)
             its.append(int(sol.iterations))
-            if not sol.status.is_success or sol.x is None:
+            if not sol.status.is_success or ys is None:
                 status = sol.status
                 message = f"QP {len(stats)} ended with status {sol.status.value}"
                 break
-            d = np.asarray(sol.x) - y
+            d = np.asarray(ys) - y
             dn = float(np.abs(d).max()) if d.size else 0.0
             norms.append(dn)
             t = 1.0
@@ -741,7 +787,7 @@ class SuccessiveLinearizationMPC(Controller):
                 cache = None  # y moved: the next QP linearizes at the new point
                 continue
             if st.globalization == "line_search":
-                lam = 0.0 if sol.y is None else float(np.max(np.abs(sol.y)))
+                lam = 0.0 if lam_qp is None else float(np.max(np.abs(lam_qp)))
                 nu = max(nu, st.penalty_factor * lam)
                 if at_y is not None:
                     h0, J0, grad = at_y
@@ -866,18 +912,32 @@ class SuccessiveLinearizationMPC(Controller):
             return
         X, U = guess
         tm = _Timer()
+        lo: FloatArray | None
+        up: FloatArray | None
         try:
             ta = time.perf_counter()
             A, B, c = self._linearize(X, U)
             tb = time.perf_counter()
-            Ax = self.lqp.constraint_values(A, B)
-            lo, up = self.lqp.bounds(X[0], c)
-            self.solver.update(q=q, Ax=Ax)
+            if self.cqp is None:
+                Ax = self.lqp.constraint_values(A, B)
+                lo, up = self.lqp.bounds(X[0], c)
+                self.solver.update(q=q, Ax=Ax)
+            else:
+                # condensed: the x0-dependent parts of q, l, u are affine maps applied at the
+                # feedback (CondensedLinearizedQP.vectors)
+                Ax = self.cqp.condense(A, B, c, q)
+                self.solver.update(Ax=Ax)
+                lo = up = None
             tc = time.perf_counter()
             tm.lin, tm.upd = tb - ta, tc - tb
             self._prepared = {"lo": lo, "up": up, "q": q, "refs": (xr, ur), "timer": tm}
         except ModelError as exc:
             self._prepared = {"error": f"model evaluation failed: {exc}", "refs": (xr, ur)}
+        except np.linalg.LinAlgError as exc:
+            self._prepared = {
+                "error": f"condensed QP: Hessian not positive definite ({exc})",
+                "refs": (xr, ur),
+            }
         self.preparation_time = time.perf_counter() - t0
 
     def _rti_feedback(self, x0: FloatArray) -> tuple[Status, FloatArray, FloatArray, SQPReport]:
@@ -885,19 +945,27 @@ class SuccessiveLinearizationMPC(Controller):
         assert prep is not None
         tm: _Timer = prep["timer"]
         tm.t0 = time.perf_counter()
-        lo, up = prep["lo"], prep["up"]
-        rows = self.lqp.rows.init
-        lo[rows] = x0
-        up[rows] = x0
-        ts = time.perf_counter()
-        sol = self.solver.solve(l=lo, u=up, warm_start=self.options.warm_start)
+        cqp = self.cqp
+        if cqp is None:
+            lo, up = prep["lo"], prep["up"]
+            rows = self.lqp.rows.init
+            lo[rows] = x0
+            up[rows] = x0
+            ts = time.perf_counter()
+            sol = self.solver.solve(l=lo, u=up, warm_start=self.options.warm_start)
+        else:
+            qz, lo, up = cqp.vectors(x0)
+            ts = time.perf_counter()
+            sol = self.solver.solve(q=qz, l=lo, u=up, warm_start=self.options.warm_start)
         tm.solve = time.perf_counter() - ts
         self._prepared = None
         ok = sol.status.is_success and sol.x is not None
         if ok:
-            X, U = self.lqp.unpack(np.asarray(sol.x))
+            xs = np.asarray(sol.x)
+            ys = xs if cqp is None else cqp.expand(xs, None, x0)[0]
+            X, U = self.lqp.unpack(ys)
             X, U = X.copy(), U.copy()
-            self._last_slacks = self.lqp.slacks(np.asarray(sol.x))
+            self._last_slacks = self.lqp.slacks(ys)
         else:
             X = np.zeros((self.horizon + 1, self.nx))
             U = np.zeros((self.horizon, self.nu))
