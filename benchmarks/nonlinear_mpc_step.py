@@ -20,6 +20,7 @@ Methods (medians and 90th percentiles of the wall time per step, in one run):
   ``contraction_stop`` (stop when the observed linear rate bounds the remaining distance);
   the same SQP with DAQP (dense active set, primal tolerance 1e-9; also with the rate stop) and
   PIQP (interior point, 1e-9), each cost-checked against IPOPT on its own closed-loop states;
+  and the DAQP SQP on the condensed QP (``SQPSettings(form="condensed")``, states eliminated);
 * cvxpy RTI: the same linearized QP written in cvxpy and rebuilt every step (Jacobians change
   every step, so a user rebuilds the Problem), solved by OSQP at the same tolerance;
 * CasADi + IPOPT (multiple shooting, same RK4 / N / bounds, exact Hessian, tol 1e-8,
@@ -293,6 +294,10 @@ def run_ipopt_on_states(
 # -- reporting ---------------------------------------------------------------------------------
 
 
+def _key(name: str) -> str:
+    return "sqp_" + name.lower().replace(", rate stop", "_rate").replace(", condensed", "_cond")
+
+
 def ms(a: np.ndarray) -> str:
     return f"{1e3 * float(np.median(a)):8.3f}"
 
@@ -340,6 +345,10 @@ def main() -> None:
         ),
         "DAQP, rate stop": SuccessiveLinearizationMPC(
             ocp, "daqp", eps_abs=1e-9, settings=SQPSettings(step_tol=1e-6, contraction_stop=True)
+        ),
+        # the same SQP on the condensed QP (states eliminated, SQPSettings(form="condensed"))
+        "DAQP, condensed": SuccessiveLinearizationMPC(
+            ocp, "daqp", eps_abs=1e-9, settings=SQPSettings(step_tol=1e-6, form="condensed")
         ),
         "PIQP": SuccessiveLinearizationMPC(
             ocp, "piqp", eps_abs=1e-9, eps_rel=1e-9, settings=SQPSettings(step_tol=1e-6)
@@ -473,6 +482,11 @@ def main() -> None:
                 rel_e = np.abs(ip_e["costs"] - e["costs"])[big] / e["costs"][big]
                 extra_gap[name].append(float(np.max(rel_e)))
 
+    jac = "analytic (chain rule through RK4)" if sysc.model.jacobian_function else "complex-step"
+    print(
+        f"robmpc model: the scaled CSTR, one RK4 step per sample (the same RK4 as the CasADi "
+        f"model); Jacobians: {jac} of the RK4 map, one batched call per linearization"
+    )
     print(
         f"CSTR, RK4 dt = 0.1 min, N = {N}, {steps} steps from {len(starts)} starts, best of "
         f"{args.repeats} repeats per method (methods interleaved within each repeat)"
@@ -495,13 +509,12 @@ def main() -> None:
     head = ("mode", "linearize", "update", "solve", "glue", "QPs")
     print(f"{head[0]:14s} {head[1]:>10s} {head[2]:>8s} {head[3]:>8s} {head[4]:>8s} {head[5]:>5s}")
     for name in extra_sqp:
-        key = "sqp_" + name.lower().replace(", rate stop", "_rate")
-        parts[key] = extra_parts[name]
+        parts[_key(name)] = extra_parts[name]
     for mode in parts:
         P = np.vstack(parts[mode])
         its_of = {"sqp": sqp_its, "sqp_rate": sqpr_its}
         for name in extra_sqp:
-            its_of["sqp_" + name.lower().replace(", rate stop", "_rate")] = extra_its[name]
+            its_of[_key(name)] = extra_its[name]
         nqp = float(np.mean(np.concatenate(its_of[mode]))) if mode in its_of else 1.0
         print(
             f"{mode:14s} {1e3 * np.median(P[:, 0]):10.3f} {1e3 * np.median(P[:, 1]):8.3f} "
