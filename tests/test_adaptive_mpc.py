@@ -140,6 +140,63 @@ def test_one_step_socp_matches_cvxpy(metric):
     assert ctrl.solver.program is ctrl.socp.program
 
 
+def test_default_settings_match_cvxpy_and_residuals_use_the_new_cones(metric):
+    """Default preset and clarabel defaults (iterative refinement off) against the oracle.
+
+    The step's own Solution carries the cone values of that step (written with Gx= / g=),
+    so its residuals are those of the problem that was solved; the invariants of the tube
+    row hold at the solution with the reported mismatch r_k = ||S(A(c) z_k + B(c) v_k -
+    z_{k+1})||.
+    """
+    from robmpc.controllers.adaptive import CLARABEL_DEFAULT_OPTIONS
+
+    ctrl = _controller(metric)
+    assert ctrl.solver.settings.options["iterative_refinement_enable"] is False
+    assert dict(CLARABEL_DEFAULT_OPTIONS) == {"iterative_refinement_enable": False}
+    N, nx, nu = ctrl.N, ctrl.nx, ctrl.nu
+    prog = ctrl.socp.program
+    # no auxiliary variables: z, v, s, t, zh_1..zh_N; cones: initial, 2 per stage, terminal
+    assert prog.n == (N + 1) * nx + N * nu + (N + 1) + N + N * nx
+    assert len(prog.cones) == 2 * N + 2
+    G0 = prog.cone_values()[0].copy()
+    rng = np.random.default_rng(3)
+    plant = ctrl.model.model(np.array([0.5, -0.4]))
+    x = np.array([1.0, 1.5])
+    d = ctrl.design
+    for t in range(8):
+        step = ctrl.step(x)
+        sol = step.plan.solution
+        assert sol.status.is_success
+        assert sol.primal_residual() <= 1e-6 and sol.dual_residual() <= 1e-6
+        assert len(sol.program.cones) == 2 * N + 2
+        s, tt, r = step.info["tube"], step.info["param_terms"], step.info["mismatch"]
+        np.testing.assert_array_less(d.rho * s[:-1] + r + tt + d.w_bar, s[1:] + 1e-6)
+        if t in (0, 4, 7):
+            obj_ref, u_ref, status = _cvxpy_step(ctrl, x)
+            assert status == "optimal"
+            assert abs(step.plan.cost - obj_ref) <= 1e-5 * max(1.0, abs(obj_ref))
+            np.testing.assert_allclose(step.u, u_ref, atol=1e-5)
+        x = plant.step(x, step.u, rng.uniform(-W_BAR, W_BAR, 2))
+    assert ctrl.n_set_updates >= 1
+    # the cone values were updated in place (same program object, new values loaded)
+    assert ctrl.solver.program is prog
+    Gx_now = ctrl.solver.current_program().cone_values()[0]
+    assert np.max(np.abs(Gx_now - G0)) > 1e-3
+
+
+def test_iterative_refinement_can_be_turned_back_on(metric):
+    """solver_options override the controller's clarabel defaults; the step is the same."""
+    a = _controller(metric)
+    b = _controller(metric, solver_options={"iterative_refinement_enable": True})
+    assert b.solver.settings.options["iterative_refinement_enable"] is True
+    c = _controller(metric, solver="cvxpy:CLARABEL")
+    assert "iterative_refinement_enable" not in c.solver.settings.options  # native only
+    x = np.array([-2.0, 3.0])
+    sa, sb = a.step(x), b.step(x)
+    assert abs(sa.plan.cost - sb.plan.cost) <= 1e-7 * max(1.0, abs(sb.plan.cost))
+    np.testing.assert_allclose(sa.u, sb.u, atol=1e-7)
+
+
 def test_cvxpy_backend_through_solver_agrees(metric):
     """The same robmpc.SOCP through the "cvxpy:CLARABEL" backend gives the same step."""
     a = _controller(metric, preset="high")

@@ -106,15 +106,21 @@ Frobenius term is monotone exactly.
 
 Fixed structure, changing values
 --------------------------------
-:class:`robmpc.Solver` updates the *values* of ``P`` and ``A`` in place (clarabel natively)
-but keeps the cone blocks of the setup. So every coefficient that depends on :math:`c`,
-:math:`\Sigma^{1/2}` or :math:`\hat\theta` sits in linear equality rows defining auxiliary
-variables, :math:`y^r_k = S(A(c)z_k + B(c)v_k - z_{k+1})`, :math:`y^t_k =
-\mathrm{vec}(S D(z_k, v_k)\Sigma^{1/2})`, :math:`y^0 = S(x - z_0)`, :math:`y^f = S(z_N -
-x_r)`, and the cones are constant selections :math:`\|y^r_k\| \le r_k`,
-:math:`\|y^t_k\| \le t_k`, :math:`\|y^0\| \le s_0`, :math:`\|y^f\| \le \alpha`. Each step
-writes new ``Ax`` values (fixed sparsity pattern, explicit zeros kept) and the bounds that
-hold :math:`x`; the problem is never rebuilt. :math:`P, K, \rho` are fixed offline.
+:class:`robmpc.Solver` updates the *values* of ``P``, ``A`` and of the cone blocks in place
+(clarabel natively: ``Solver.solve(Ax=..., Gx=..., g=...)``), so every coefficient that
+depends on :math:`c`, :math:`\Sigma^{1/2}`, :math:`\hat\theta` or :math:`x` is written
+straight into the rows where it acts: :math:`S A(c)`, :math:`S B(c)`, :math:`S a(c)` into the
+mismatch cones, the columns of :math:`S D(z, v) \Sigma^{1/2}` into the parametric cones,
+:math:`S x` into the offset of the initial cone, the point-estimate model into the linear
+prediction rows. The SOCP solved is the one above with two exact eliminations: the mismatch
+bound :math:`r_k` is substituted into the tube row, :math:`\|S(A(c) z_k + B(c) v_k -
+z_{k+1})\| \le s_{k+1} - \rho s_k - t_k - \bar w` (``info["mismatch"]`` reports the norm
+at the solution), and :math:`\hat z_0 = x` is substituted into the cost and the first
+prediction row (the cost's linear term and constant then depend on :math:`x`). Every block
+is stored dense with explicit zeros, so the sparsity pattern never changes and the problem
+is never rebuilt; :math:`P, K, \rho` are fixed offline. With ``solver="clarabel"`` the
+controllers turn Clarabel's iterative refinement off by default
+(:data:`CLARABEL_DEFAULT_OPTIONS`, overridable through ``solver_options``).
 
 Estimation
 ----------
@@ -133,8 +139,9 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, Literal
 
 import numpy as np
@@ -162,6 +169,27 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 _NO_TERMINAL = 1.0e2
+
+#: Clarabel options of the adaptive controllers with ``solver="clarabel"``; keys given in
+#: ``solver_options`` override them. Iterative refinement is off: on the example of
+#: ``benchmarks/adaptive_mpc_step.py`` (N = 10, 20; 40 closed-loop steps each) it changed
+#: neither the iteration count (6-7) nor the answer (first input 5e-15, objective 2e-14
+#: relative, primal residual 1e-14, dual 9e-9 with and without) and cost ~40% of the solve.
+CLARABEL_DEFAULT_OPTIONS: Mapping[str, Any] = MappingProxyType(
+    {"iterative_refinement_enable": False}
+)
+
+
+def _solver_options(solver: str, solver_options: dict[str, Any] | None) -> dict[str, Any] | None:
+    """``solver_options`` on top of :data:`CLARABEL_DEFAULT_OPTIONS` (native clarabel only)."""
+    if solver != "clarabel":
+        return solver_options
+    out = dict(CLARABEL_DEFAULT_OPTIONS)
+    if solver_options is not None:
+        out.update(solver_options)
+    return out
+
+
 PointEstimate = Literal["lms", "rls", "center"]
 
 
@@ -1250,7 +1278,10 @@ class AdaptiveTubeMPC(_AdaptiveBase):
         SOCP backend (default ``"clarabel"``; ``"cvxpy:CLARABEL"`` etc. also work).
     on_failure : {"fallback", "raise"}
     eps_abs, eps_rel, max_iter, time_limit, preset, solver_options
-        Solver options (:class:`robmpc.ControllerOptions`).
+        Solver options (:class:`robmpc.ControllerOptions`). With ``solver="clarabel"`` the
+        native options start from :data:`CLARABEL_DEFAULT_OPTIONS` (iterative refinement
+        off); ``solver_options={"iterative_refinement_enable": True}`` restores Clarabel's
+        default. ``preset`` and the tolerances are applied as usual.
 
     Attributes
     ----------
@@ -1308,7 +1339,7 @@ class AdaptiveTubeMPC(_AdaptiveBase):
             max_iter=max_iter,
             time_limit=time_limit,
             preset=preset,
-            solver_options=solver_options,
+            solver_options=_solver_options(solver, solver_options),
         )
         self._init_common(
             model, horizon, prior, w_bound, state_set, input_set, Q, R, settings, opts
@@ -1532,7 +1563,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
             max_iter=max_iter,
             time_limit=time_limit,
             preset=preset,
-            solver_options=solver_options,
+            solver_options=_solver_options(solver, solver_options),
         )
         self._init_common(
             model, horizon, prior, w_bound, state_set, input_set, Q, R, settings, opts
