@@ -1,19 +1,26 @@
-"""Per-step SOCP time of AdaptiveTubeMPC: native clarabel vs cvxpy (DPP) + CLARABEL.
+"""Per-step SOCP time of AdaptiveTubeMPC: native clarabel vs the same SOCP in cvxpy + CLARABEL.
 
-Both paths solve the *same* SOCP at the same data, step by step along one closed-loop run of
+All paths solve the *same* SOCP at the same data, step by step along one closed-loop run of
 the 2-state example of ``tests/test_adaptive_mpc.py`` (THEORY 5.1's system, provenance
 unconfirmed), while the parameter set shrinks:
 
 * **native**: the controller's persistent :class:`robmpc.Solver` ("clarabel"); per step the
-  values of the set/estimate-dependent coefficients are written into ``A`` (fixed sparsity
-  pattern) and the bounds holding ``x``; no rebuild. Timed: data assembly + ``Solver.solve``.
-* **cvxpy**: the same problem written with cvxpy norms and ``cp.Parameter`` for ``x``, the
-  set centre ``c``, ``Sigma^{1/2}`` and the point estimate (DPP: every parameter multiplies
-  an affine expression of the variables, so the problem is compiled once); ``prob.solve`` with
-  CLARABEL at the same tolerances. Timed: ``prob.solve`` wall time.
+  set/estimate-dependent coefficients are written as values into the cone blocks
+  (``Gx``, ``g``) and the linear rows (``Ax``, ``l``, ``u``, ``q``) of a fixed sparsity
+  pattern; no rebuild. Timed: data assembly + ``Solver.solve`` (``ctrl._solve_once``).
+* **cvxpy (DPP)** -- the target baseline: the problem written with cvxpy norms and
+  ``cp.Parameter`` for ``x``, the set centre ``c``, ``Sigma^{1/2}`` and the point estimate
+  (DPP: compiled once, later solves only re-apply the parameters). Timed: ``prob.solve``.
+* **cvxpy rebuilt each step** -- a second baseline: the same model with the data as
+  constants, re-created every step (how it is written without Parameters). Timed: building
+  the problem + ``prob.solve``.
 
-For both the solver's own time is also reported, so the overhead of each modeling layer is
-visible (DESIGN.md "Speed"). Run::
+Clarabel runs with IDENTICAL settings on every path: the native backend's settings that
+differ from ``clarabel.DefaultSettings()`` (tolerances 1e-6, presolve off, iterative
+refinement off as the controller's default, ...) are passed to cvxpy's CLARABEL call, so the
+ratio measures formulation + modeling overhead only. The solver's own time (Clarabel's
+``solve_time``) is reported for each path, and the sizes of both conic forms (variables,
+zero-cone / nonnegative rows, second-order cones and their rows). Run::
 
     .venv/bin/python benchmarks/adaptive_mpc_step.py [--steps 200] [--horizon 10 20]
 """
@@ -23,6 +30,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import time
+from typing import Any
 
 import numpy as np
 
@@ -51,7 +59,26 @@ def build(horizon: int) -> robmpc.AdaptiveTubeMPC:
     )
 
 
-def cvxpy_problem(ctrl: robmpc.AdaptiveTubeMPC):  # type: ignore[no-untyped-def]
+def clarabel_options(ctrl: robmpc.AdaptiveTubeMPC) -> dict[str, Any]:
+    """The native solver's clarabel settings that differ from Clarabel's defaults."""
+    import clarabel
+
+    st = ctrl.solver._backend._st  # type: ignore[attr-defined]
+    default = clarabel.DefaultSettings()
+    out = {}
+    for key in dir(default):
+        if key.startswith("_"):
+            continue
+        val = getattr(st, key)
+        if callable(val):
+            continue
+        if val != getattr(default, key):
+            out[key] = val
+    return out
+
+
+def formulate(ctrl: robmpc.AdaptiveTubeMPC, x: Any, c: Any, th: Any, Sh: Any):  # type: ignore[no-untyped-def]
+    """The step's SOCP in cvxpy; ``x, c, th, Sh`` are Parameters (DPP) or arrays."""
     import cvxpy as cp
 
     m, d = ctrl.model, ctrl.design
@@ -62,10 +89,6 @@ def cvxpy_problem(ctrl: robmpc.AdaptiveTubeMPC):  # type: ignore[no-untyped-def]
     Fx, fx, Gu, gu = ctrl.Fx, ctrl.fx, ctrl.Gu, ctrl.gu
     cx = np.linalg.norm(Fx @ Si, axis=1)
     cu = np.linalg.norm(Gu @ K @ Si, axis=1)
-    x = cp.Parameter(nx)
-    c = cp.Parameter(2)
-    th = cp.Parameter(2)
-    Sh = cp.Parameter((2, 2))
     z = cp.Variable((N + 1, nx))
     v = cp.Variable((N, nu))
     s = cp.Variable(N + 1)
@@ -92,84 +115,182 @@ def cvxpy_problem(ctrl: robmpc.AdaptiveTubeMPC):  # type: ignore[no-untyped-def]
         cons.append(Fx @ z[k] + cx * s[k] <= fx)
     cons += [cp.norm(S @ z[N]) <= d.alpha, s[N] <= d.s_bar]
     cost += cp.quad_form(zh[N], ctrl.P_terminal)
-    prob = cp.Problem(cp.Minimize(cost), cons)
+    return cp.Problem(cp.Minimize(cost), cons), v, z
+
+
+def cvxpy_problem(ctrl: robmpc.AdaptiveTubeMPC):  # type: ignore[no-untyped-def]
+    import cvxpy as cp
+
+    pars = (cp.Parameter(ctrl.nx), cp.Parameter(2), cp.Parameter(2), cp.Parameter((2, 2)))
+    prob, v, z = formulate(ctrl, *pars)
     assert prob.is_dcp(dpp=True)  # type: ignore[call-arg]
-    return prob, (x, c, th, Sh), v, z
+    return prob, pars, v, z
 
 
-def run(horizon: int, steps: int, seed: int = 0) -> dict[str, float]:
+def native_sizes(ctrl: robmpc.AdaptiveTubeMPC) -> dict[str, int]:
+    prog = ctrl.socp.program
+    eq = prog.l == prog.u
+    ineq = int(np.sum(np.isfinite(prog.u[~eq])) + np.sum(np.isfinite(prog.l[~eq])))
+    return {
+        "n": prog.n,
+        "zero": int(np.sum(eq)),
+        "nonneg": ineq,
+        "cones": len(prog.cones),
+        "cone_rows": prog.cone_rows,
+        "nnz": int(prog.A.nnz + prog.cone_nnz),
+        "P_nnz": int(prog.P.nnz),
+    }
+
+
+def cvxpy_sizes(prob: Any) -> dict[str, int]:
+    import cvxpy as cp
+    import scipy.sparse as sp
+
+    data, _, _ = prob.get_problem_data(cp.CLARABEL)
+    dims = data["dims"]
+    P = data.get("P")
+    return {
+        "n": int(data["A"].shape[1]),
+        "zero": int(dims.zero),
+        "nonneg": int(dims.nonneg),
+        "cones": len(dims.soc),
+        "cone_rows": int(sum(dims.soc)),
+        "nnz": int(data["A"].nnz),
+        # cvxpy stores the upper triangle; count it as full symmetric like robmpc does
+        "P_nnz": 0 if P is None else int((sp.triu(P) + sp.triu(P, 1).T).nnz),
+    }
+
+
+def run(horizon: int, steps: int, seed: int = 0, rebuilt: bool = True) -> dict[str, Any]:
     import cvxpy as cp
 
     ctrl = build(horizon)
     prob, (xp, cp_, thp, Shp), v, z = cvxpy_problem(ctrl)
+    opts = clarabel_options(ctrl)
     rng = np.random.default_rng(seed)
     plant = ctrl.model.model(np.array([0.5, -0.4]))
     x = np.array([1.0, 1.5])
-    nat_wall, nat_solver, cv_wall, cv_solver, du = [], [], [], [], []
-    opts = dict(tol_gap_abs=1e-6, tol_gap_rel=1e-6, tol_feas=1e-6)
+    nat_w, nat_s, dpp_w, dpp_s, reb_w, reb_s, du, du_reb = [], [], [], [], [], [], [], []
+    nat_it, dpp_it = [], []
     for t in range(steps):
         if ctrl._prev is not None:
             ctrl.observe(ctrl._prev[0], ctrl._prev[1], x)
         tube = ctrl._stage_model(x)
         t0 = time.perf_counter()
         sol, parts = ctrl._solve_once(x, tube)
-        nat_wall.append(time.perf_counter() - t0)
-        nat_solver.append(sol.solve_time)
+        nat_w.append(time.perf_counter() - t0)
+        nat_s.append(sol.solve_time)
+        nat_it.append(sol.iterations)
         u = parts["v"][0] - ctrl.design.K @ (x - parts["z"][0])
-        # cvxpy at the same data
-        xp.value, cp_.value, thp.value = x, ctrl.parameter_set.center, ctrl.theta_hat
-        Shp.value = ctrl.parameter_set.sqrt_shape
+        # cvxpy (DPP) at the same data
+        c, th, Sh = ctrl.parameter_set.center, ctrl.theta_hat, ctrl.parameter_set.sqrt_shape
+        xp.value, cp_.value, thp.value, Shp.value = x, c, th, Sh
         t0 = time.perf_counter()
         prob.solve(solver=cp.CLARABEL, **opts)
         w = time.perf_counter() - t0
         if t > 0:  # the first call compiles the problem
-            cv_wall.append(w)
-            cv_solver.append(prob.solver_stats.solve_time or np.nan)
-        u_cv = v.value[0] - ctrl.design.K @ (x - z.value[0])
-        du.append(float(np.max(np.abs(u - u_cv))))
+            dpp_w.append(w)
+            dpp_s.append(prob.solver_stats.solve_time or np.nan)
+            dpp_it.append(prob.solver_stats.num_iters)
+        du.append(float(np.max(np.abs(u - (v.value[0] - ctrl.design.K @ (x - z.value[0]))))))
+        # cvxpy rebuilt with constants
+        if rebuilt:
+            t0 = time.perf_counter()
+            pr, vr, zr = formulate(ctrl, x, c, th, Sh)
+            pr.solve(solver=cp.CLARABEL, **opts)
+            w = time.perf_counter() - t0
+            if t > 0:
+                reb_w.append(w)
+                reb_s.append(pr.solver_stats.solve_time or np.nan)
+            du_reb.append(
+                float(np.max(np.abs(u - (vr.value[0] - ctrl.design.K @ (x - zr.value[0])))))
+            )
         ctrl._prev = (x, u)
         x = plant.step(x, u, rng.uniform(-W_BAR, W_BAR, 2))
-    q = np.percentile
-    res = {
-        "native_median_ms": 1e3 * float(np.median(nat_wall)),
-        "native_p90_ms": 1e3 * float(q(nat_wall, 90)),
-        "native_solver_median_ms": 1e3 * float(np.median(nat_solver)),
-        "cvxpy_median_ms": 1e3 * float(np.median(cv_wall)),
-        "cvxpy_p90_ms": 1e3 * float(q(cv_wall, 90)),
-        "cvxpy_solver_median_ms": 1e3 * float(np.nanmedian(cv_solver)),
+    ms = lambda a: 1e3 * float(np.nanmedian(a))  # noqa: E731
+    p90 = lambda a: 1e3 * float(np.nanpercentile(a, 90))  # noqa: E731
+    res: dict[str, Any] = {
+        "native_median_ms": ms(nat_w),
+        "native_p90_ms": p90(nat_w),
+        "native_solver_median_ms": ms(nat_s),
+        "native_iterations": float(np.median(nat_it)),
+        "cvxpy_median_ms": ms(dpp_w),
+        "cvxpy_p90_ms": p90(dpp_w),
+        "cvxpy_solver_median_ms": ms(dpp_s),
+        "cvxpy_iterations": float(np.median(dpp_it)),
         "max_abs_du": float(np.max(du)),
-        "n": int(ctrl.socp.program.n),
-        "m": int(ctrl.socp.program.m),
-        "cones": len(ctrl.socp.program.cones),
+        "native_sizes": native_sizes(ctrl),
+        "cvxpy_sizes": cvxpy_sizes(prob),
         "set_updates": ctrl.n_set_updates,
+        "clarabel_options": opts,
     }
     res["ratio_median"] = res["cvxpy_median_ms"] / res["native_median_ms"]
     res["ratio_p90"] = res["cvxpy_p90_ms"] / res["native_p90_ms"]
+    if rebuilt:
+        res["rebuilt_median_ms"] = ms(reb_w)
+        res["rebuilt_solver_median_ms"] = ms(reb_s)
+        res["rebuilt_ratio_median"] = res["rebuilt_median_ms"] / res["native_median_ms"]
+        res["max_abs_du_rebuilt"] = float(np.max(du_reb))
     return res
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--horizon", type=int, nargs="+", default=[10, 20])
-    args = ap.parse_args()
+    ap.add_argument("--no-rebuilt", action="store_true", help="skip the rebuilt-cvxpy baseline")
+    args = ap.parse_args(argv)
+    results = [run(N, args.steps, rebuilt=not args.no_rebuilt) for N in args.horizon]
+    print(f"clarabel settings on all paths (non-defaults): {results[0]['clarabel_options']}")
+    print()
+    print("problem sizes (conic form handed to clarabel)")
     hdr = (
-        f"{'N':>3} {'n':>5} {'m':>5} {'cones':>5} | {'native med':>10} {'p90':>7} "
-        f"{'(solver)':>8} | {'cvxpy med':>9} {'p90':>7} {'(solver)':>8} | "
-        f"{'ratio med':>9} {'p90':>6} | {'max|du|':>8}"
+        f"{'N':>3} {'form':<12} {'n':>5} {'zero':>5} {'nonneg':>6} {'SOCs':>5} "
+        f"{'SOC rows':>8} {'nnz(A)':>7} {'nnz(P)':>7}"
     )
-    print("per-step SOCP time [ms], AdaptiveTubeMPC, clarabel native vs cvxpy(DPP)+CLARABEL")
     print(hdr)
     print("-" * len(hdr))
-    for N in args.horizon:
-        r = run(N, args.steps)
-        print(
-            f"{N:>3} {r['n']:>5} {r['m']:>5} {r['cones']:>5} | {r['native_median_ms']:>10.3f} "
-            f"{r['native_p90_ms']:>7.3f} {r['native_solver_median_ms']:>8.3f} | "
-            f"{r['cvxpy_median_ms']:>9.3f} {r['cvxpy_p90_ms']:>7.3f} "
-            f"{r['cvxpy_solver_median_ms']:>8.3f} | {r['ratio_median']:>9.1f} "
-            f"{r['ratio_p90']:>6.1f} | {r['max_abs_du']:>8.1e}"
+    for N, r in zip(args.horizon, results):
+        for name, key in (("native", "native_sizes"), ("cvxpy (DPP)", "cvxpy_sizes")):
+            z = r[key]
+            print(
+                f"{N:>3} {name:<12} {z['n']:>5} {z['zero']:>5} {z['nonneg']:>6} "
+                f"{z['cones']:>5} {z['cone_rows']:>8} {z['nnz']:>7} {z['P_nnz']:>7}"
+            )
+    print()
+    print(
+        "per-step time [ms], AdaptiveTubeMPC: median, p90, (clarabel's own solve time); "
+        "ratio = baseline / native"
+    )
+    hdr = (
+        f"{'N':>3} | {'native med':>10} {'p90':>6} {'(solver)':>8} {'it':>3} | "
+        f"{'cvxpy DPP med':>13} {'p90':>6} {'(solver)':>8} {'it':>3} | "
+        f"{'ratio med':>9} {'p90':>5} | {'rebuilt med':>11} {'(solver)':>8} "
+        f"{'ratio':>6} | {'max|du|':>8}"
+    )
+    print(hdr)
+    print("-" * len(hdr))
+    for N, r in zip(args.horizon, results):
+        reb = (
+            f"{r['rebuilt_median_ms']:>11.3f} {r['rebuilt_solver_median_ms']:>8.3f} "
+            f"{r['rebuilt_ratio_median']:>6.1f}"
+            if "rebuilt_median_ms" in r
+            else f"{'-':>11} {'-':>8} {'-':>6}"
         )
+        du = max(r["max_abs_du"], r.get("max_abs_du_rebuilt", 0.0))
+        print(
+            f"{N:>3} | {r['native_median_ms']:>10.3f} {r['native_p90_ms']:>6.3f} "
+            f"{r['native_solver_median_ms']:>8.3f} {r['native_iterations']:>3.0f} | "
+            f"{r['cvxpy_median_ms']:>13.3f} {r['cvxpy_p90_ms']:>6.3f} "
+            f"{r['cvxpy_solver_median_ms']:>8.3f} {r['cvxpy_iterations']:>3.0f} | "
+            f"{r['ratio_median']:>9.1f} {r['ratio_p90']:>5.1f} | {reb} | {du:>8.1e}"
+        )
+    print(
+        "\nbaseline = cvxpy with Parameters (DPP, compiled once) is the target; 'rebuilt' = "
+        "the cvxpy problem re-created with constants every step. Clarabel's reported "
+        "solve_time can exceed the wall time around its solve() (docs/backends.md)."
+    )
+    return results
 
 
 if __name__ == "__main__":

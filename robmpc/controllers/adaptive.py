@@ -752,10 +752,19 @@ class _TubeSOCP:
             raise RuntimeError("the SOCP changed the constraint pattern")
         self._prep_key: StageModel | None = None
         self._prep: tuple[FloatArray, ...] = ()
+        # (stage model, centre bytes, sqrt-shape bytes) of the cone values the solver holds;
+        # load() sets pending_key when it wrote new ones (the caller uploads Gx, then commits)
+        self.cone_key: tuple[Any, bytes, bytes] | None = None
+        self.pending_key: tuple[Any, bytes, bytes] | None = None
 
-    @property
-    def n_cone_rows(self) -> int:
-        return int(self.gvec.size)
+    def Gx_pending(self) -> FloatArray | None:
+        """The cone matrix values if :meth:`load` changed them since the last commit."""
+        return None if self.pending_key is None else self.Gx()
+
+    def commit(self) -> None:
+        """The solver now holds the values of the last :meth:`load`."""
+        if self.pending_key is not None:
+            self.cone_key, self.pending_key = self.pending_key, None
 
     def matrix(self) -> sp.csc_matrix:
         return sp.csc_matrix((self.vals[self.perm], self._indices, self._indptr), shape=self.shape)
@@ -817,15 +826,23 @@ class _TubeSOCP:
         """
         N, nx, nu = self.N, self.nx, self.nu
         SA, SB, Sa, SAi, SBi, Sdi, Ai, Bi = self._prepare(tube)
-        cv = self.cvals
-        cv[self.c_rz] = (SA + center @ SAi).ravel()
-        cv[self.c_rv] = (SB + center @ SBi).ravel()
         g = self.gvec
-        g[self.g_r] = (Sa + center @ Sdi).ravel()
-        ShT = sqrt_shape.T
-        cv[self.c_tz] = np.matmul(ShT, SAi).ravel()
-        cv[self.c_tv] = np.matmul(ShT, SBi).ravel()
-        g[self.g_t] = np.matmul(ShT, Sdi).ravel()
+        key = (tube, center.tobytes(), sqrt_shape.tobytes())
+        if self.cone_key is None or not (
+            self.cone_key[0] is tube and self.cone_key[1:] == key[1:]
+        ):  # the set (or the stage model) changed: new cone matrix values
+            self.cone_key = None  # until commit(): an interrupted upload is redone next time
+            cv = self.cvals
+            cv[self.c_rz] = (SA + center @ SAi).ravel()
+            cv[self.c_rv] = (SB + center @ SBi).ravel()
+            g[self.g_r] = (Sa + center @ Sdi).ravel()
+            ShT = sqrt_shape.T
+            cv[self.c_tz] = np.matmul(ShT, SAi).ravel()
+            cv[self.c_tv] = np.matmul(ShT, SBi).ravel()
+            g[self.g_t] = np.matmul(ShT, Sdi).ravel()
+            self.pending_key = key
+        else:
+            self.pending_key = None
         g[self.g_0] = self.S @ x
         # cost model with the point estimate
         A_h = tube.A + (theta_hat @ Ai).reshape(N, nx, nx)
@@ -1130,9 +1147,11 @@ class _AdaptiveBase(Controller):
         soc.load(tube, self._set_center, self._sqrt_shape, self._theta_hat, x)
         target = self._cost_target if self._cost_target is not None else (self.x_r, self.u_r)
         q, soc.objective_constant = soc.cost_terms(x, *target)
+        # the cone matrices change only with the set / stage model; g (S x) every step
         sol = self.solver.solve(
-            q=q, l=soc.l, u=soc.u, Ax=soc.Ax(), Gx=soc.Gx(), g=soc.gvec, warm_start=False
+            q=q, l=soc.l, u=soc.u, Ax=soc.Ax(), Gx=soc.Gx_pending(), g=soc.gvec, warm_start=False
         )
+        soc.commit()
         parts = soc.layout.unpack(sol.x) if sol.x is not None else {}
         return sol, parts
 
