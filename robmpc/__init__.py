@@ -12,6 +12,7 @@ from robmpc.exceptions import (
     DimensionError,
     EstimationError,
     InfeasibleError,
+    IntervalError,
     ModelError,
     OptionError,
     RobMPCError,
@@ -21,6 +22,10 @@ from robmpc.exceptions import (
     ValidationError,
 )
 from robmpc.status import Status
+
+# isort: split
+# Interval arithmetic (certified enclosures for tube constants)
+from robmpc.interval import Interval, Jet
 
 # isort: split
 # Models and LQR
@@ -204,7 +209,10 @@ __all__ = [
     "FeasibleRegion",
     "FixedDisturbance",
     "InfeasibleError",
+    "Interval",
+    "IntervalError",
     "JacobianPolytope",
+    "Jet",
     "Layout",
     "LiftedSet",
     "LinearModel",

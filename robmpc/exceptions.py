@@ -15,6 +15,7 @@ __all__ = [
     "DimensionError",
     "EstimationError",
     "InfeasibleError",
+    "IntervalError",
     "ModelError",
     "OptionError",
     "RobMPCError",
@@ -39,6 +40,10 @@ class ValidationError(RobMPCError, ValueError):
 
 class ModelError(RobMPCError, ValueError):
     """A model is ill-posed: a model function returns the wrong shape, NaN or inf, ..."""
+
+
+class IntervalError(ModelError):
+    """An expression cannot be evaluated (or enclosed) in interval arithmetic (robmpc.interval)."""
 
 
 class SetError(RobMPCError, ValueError):

@@ -65,7 +65,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from robmpc.exceptions import DimensionError, ModelError, ValidationError
+from robmpc.exceptions import DimensionError, IntervalError, ValidationError
 
 __all__ = [
     "Interval",
@@ -82,10 +82,6 @@ FloatArray = NDArray[np.float64]
 
 _ULP_FN = 4  # outward widening of not-correctly-rounded functions, in ulps
 _INF = np.inf
-
-
-class IntervalError(ModelError):
-    """An expression cannot be evaluated (or enclosed) in interval arithmetic."""
 
 
 # ----------------------------------------------------------------------------------------------

@@ -249,10 +249,32 @@ def _dense(sysc, m, seed):
     return X, U
 
 
-def test_cstr_scaled_model_code_cannot_run_on_intervals(cstr_case) -> None:
-    sysc, _ = cstr_case
+def test_cstr_model_runs_on_intervals_and_buffer_code_is_refused(cstr_case) -> None:
+    sysc, f = cstr_case
+    # the CSTR's own f switches to its buffer-free form on intervals: same certified bound
+    direct = lipschitz_constant(
+        sysc.model, *REGION, sysc.u_lb, sysc.u_ub, method="interval", subdivisions=4
+    )
+    given = lipschitz_constant(
+        sysc.model,
+        *REGION,
+        sysc.u_lb,
+        sysc.u_ub,
+        method="interval",
+        subdivisions=4,
+        interval_f=f,
+    )
+    assert direct.certified and direct.value == pytest.approx(given.value, rel=1e-12)
+
+    def buffered(x, u):  # model code that writes into a float buffer cannot be enclosed
+        x = np.asarray(x)
+        out = np.empty(x.shape, dtype=float)
+        np.multiply(x, -1.0, out=out)
+        return out
+
+    m = robmpc.NonlinearModel(buffered, 2, 1, 0.1, continuous=True)
     with pytest.raises(IntervalError, match=r"float array.*method='sampled'"):
-        lipschitz_constant(sysc.model, *REGION, sysc.u_lb, sysc.u_ub, method="interval")
+        lipschitz_constant(m, *REGION, sysc.u_lb, sysc.u_ub, method="interval")
 
 
 def test_cstr_certified_lipschitz_bounds_sampled_and_dense_jacobians(cstr_case) -> None:

@@ -60,8 +60,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc.exceptions import ValidationError
+from robmpc.interval import Interval, Jet
 from robmpc.models import NonlinearModel, ParameterAffineModel
 from robmpc.systems import ExampleSystem, _make
+
+_INTERVAL_TYPES = (Interval, Jet)
 
 __all__ = [
     "CSTRParameters",
@@ -271,7 +274,18 @@ def cstr(
     mE1, o1s, o0s = -E / s1, o1 / s1, o0 / s0
     q0, q1 = r0 * s0, r1 * s0
 
+    def cstr_scaled_generic(xs: Any, us: Any) -> Any:
+        """The same field without float buffers: runs on robmpc.Interval / robmpc.Jet too."""
+        x0, x1 = xs[..., 0], xs[..., 1]
+        g = np.exp(mE1 / (x1 + o1s)) * (x0 + o0s)
+        y0 = c0 - a * x0 - q0 * g
+        y1 = c1 - ab * x1 + bu * us[..., 0] + q1 * g
+        return np.stack([y0, y1], axis=-1)
+
     def cstr_scaled(xs: Any, us: Any) -> Any:
+        if isinstance(xs, _INTERVAL_TYPES) or isinstance(us, _INTERVAL_TYPES):
+            # certified bounds (robmpc.tubes.estimates, method="interval")
+            return cstr_scaled_generic(xs, us)
         xs = np.asarray(xs)
         us = np.asarray(us)
         x0, x1 = xs[..., 0], xs[..., 1]
