@@ -228,3 +228,25 @@ def test_load_npz_never_drops_a_pickled_sparse_matrix(tmp_path) -> None:
     assert qp.m == 1
     # min 1/2|x|^2 - x1 - x2 s.t. x1 + x2 <= 1  ->  x = (1/2, 1/2)
     assert np.allclose(robmpc.solve(qp, "clarabel", preset="high").x, [0.5, 0.5], atol=1e-7)
+
+
+def test_cone_values_order_and_round_trip():
+    """cone_values() = concatenated CSC data / offsets per cone; with_cone_values inverts it."""
+    import scipy.sparse as sp
+
+    from robmpc import SOCP, SecondOrderCone
+
+    G1 = sp.csc_matrix(np.array([[0.0, 1.0, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, 3.0]]))
+    G2 = sp.csc_matrix(np.array([[1.0, 0.0, 0.0], [0.0, 4.0, 5.0]]))
+    prog = SOCP(np.eye(3), np.ones(3), cones=[SecondOrderCone(G1, [1, 0, 0]), SecondOrderCone(G2)])
+    Gx, g = prog.cone_values()
+    # CSC data is column-major: G1 -> 2, 1, 3; G2 -> 1, 4, 5
+    np.testing.assert_array_equal(Gx, [2.0, 1.0, 3.0, 1.0, 4.0, 5.0])
+    np.testing.assert_array_equal(g, [1.0, 0.0, 0.0, 0.0, 0.0])
+    assert (prog.cone_nnz, prog.cone_rows) == (6, 5)
+    new = prog.with_cone_values(Gx=10 * Gx, g=g + 1)
+    np.testing.assert_array_equal(new.cones[1].G.toarray(), 10 * G2.toarray())
+    np.testing.assert_array_equal(new.cones[0].g, [2.0, 1.0, 1.0])
+    np.testing.assert_array_equal(prog.cones[1].G.toarray(), G2.toarray())  # original kept
+    x = np.array([0.1, -0.2, 0.3])
+    assert new.cones[0].residual(x) == SecondOrderCone(10 * G1.toarray(), g[:3] + 1).residual(x)
