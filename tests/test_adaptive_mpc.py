@@ -209,7 +209,8 @@ def test_cvxpy_backend_through_solver_agrees(metric):
 
 
 def test_frobenius_bound_monotone_under_nesting():
-    """||L a|| + ||L M||_F <= ||L||_F for E(a, M M^T) inside the unit ball ([V-num] lemma).
+    """||L a|| + ||L M||_F <= ||L||_F for E(a, M M^T) inside the unit ball (lemma proved in the
+    module docstring of robmpc.controllers.adaptive; checked here on random nested pairs).
 
     This is what makes the shifted plan feasible after a nested set update (module docstring).
     Containment is decided by the exact test of robmpc.Ellipsoid.contains_ellipsoid.

@@ -98,11 +98,26 @@ set never exceeds that of the old one,
     \|m + L(c' - c)\| + \|L \Sigma'^{1/2}\|_F \le \|m\| + \|L \Sigma^{1/2}\|_F,\qquad
     L = S D(z, v),
 
-which follows from :math:`\|L a\| + \|L M\|_F \le \|L\|_F` for every ellipsoid
-:math:`E(a, M M^T)` inside the unit ball (substitute :math:`L \leftarrow L\Sigma^{1/2}`).
-This inequality is [V-num] here (random search, and a property test in
-``tests/test_adaptive_mpc.py``), not a proof. With :math:`\Sigma' \preceq \Sigma` alone the
-Frobenius term is monotone exactly.
+which follows (triangle inequality on the first norm) from :math:`\|L a\| + \|L M\|_F \le
+\|L\|_F` for every ellipsoid :math:`E(a, M M^T)` inside the unit ball (substitute
+:math:`L \leftarrow L\Sigma^{1/2}`, :math:`a = \Sigma^{-1/2}(c' - c)`,
+:math:`M = \Sigma^{-1/2}\Sigma'^{1/2}`). *Proof.* :math:`E(a, MM^T) \subseteq B` means
+:math:`\|a + M\zeta\| \le 1` whenever :math:`\|\zeta\| \le 1`; by the S-lemma (lossless for one
+constraint) this holds iff some :math:`\lambda \ge 0` makes
+:math:`\begin{bmatrix}1-\lambda & 0 & a^T\\ 0 & \lambda I & M^T\\ a & M & I\end{bmatrix}
+\succeq 0`, and for :math:`0 < \lambda < 1` (the endpoints are the limits :math:`M = 0`,
+:math:`a = 0`) the Schur complement of the upper-left block gives
+:math:`aa^T/\mu + MM^T/(1-\mu) \preceq I` with :math:`\mu = 1 - \lambda`. Then
+
+.. math::
+
+    (\|La\| + \|LM\|_F)^2 \le \frac{\|La\|^2}{\mu} + \frac{\|LM\|_F^2}{1-\mu}
+    = \operatorname{tr}\Big(L\big(\tfrac{aa^T}{\mu} + \tfrac{MM^T}{1-\mu}\big)L^T\Big)
+    \le \operatorname{tr}(LL^T) = \|L\|_F^2,
+
+the first step by Cauchy-Schwarz, :math:`(x + y)^2 \le (x^2/\mu + y^2/(1-\mu))(\mu + 1 -
+\mu)`. :math:`\square` (A property test in ``tests/test_adaptive_mpc.py`` also checks the
+inequality on random nested pairs.)
 
 Fixed structure, changing values
 --------------------------------
