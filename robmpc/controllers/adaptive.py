@@ -151,6 +151,7 @@ the prior.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
@@ -215,7 +216,7 @@ PointEstimate = Literal["lms", "rls", "center"]
 
 @dataclass(frozen=True)
 class AdaptiveSettings:
-    """Settings of the adaptive controllers (estimation and offline design).
+    r"""Settings of the adaptive controllers (estimation and offline design).
 
     Attributes
     ----------
@@ -243,6 +244,19 @@ class AdaptiveSettings:
     linearization_allowance : float
         Extra disturbance in the metric added to ``w_bar`` for the linearization error
         (:class:`AdaptiveSLMPC`; 0 = none; not a certified bound).
+    certified : bool
+        :class:`AdaptiveSLMPC` only: the certified tube of THEORY 6.2-6.3 (see the class
+        docstring, "Certified mode"): certified (interval) Jacobian box for the metric LMI,
+        certified Hessian bound for the linearization remainder paid as a constant allowance
+        in ``w_bar``, a trust region around the linearization point and the region ``C``
+        as extra tightened state rows. Default False (the sampled design).
+    trust_region : float
+        Certified mode: :math:`\bar\tau`, the radius in the 2-norm of ``(z_k, v_k)`` around
+        the linearization point (imposed as the box :math:`\|\cdot\|_\infty \le \bar\tau /
+        \sqrt{n_x + n_u}`), in the model's (scaled) coordinates. Positive.
+    interval_subdivisions : int
+        Certified mode: sub-boxes per state and input dimension of the interval enclosures
+        (the parameter dimensions are not split: the map is affine in them). Positive.
     terminal : {"tube", "none"}
         ``"tube"``: the terminal set and level of the module docstring (a
         :class:`~robmpc.exceptions.TighteningError` if none exists). ``"none"``: no terminal
@@ -263,8 +277,23 @@ class AdaptiveSettings:
     first_iterations: int = 3
     linearization_allowance: float = 0.0
     terminal: str = "tube"
+    certified: bool = False
+    trust_region: float = 0.05
+    interval_subdivisions: int = 4
 
     def __post_init__(self) -> None:
+        if not isinstance(self.certified, bool):
+            raise OptionError(f"certified must be True or False, got {self.certified!r}")
+        tr = self.trust_region
+        if (
+            isinstance(tr, bool)
+            or not isinstance(tr, (int, float))
+            or not (math.isfinite(tr) and tr > 0.0)
+        ):
+            raise OptionError(f"trust_region must be a positive finite number, got {tr!r}")
+        sub = self.interval_subdivisions
+        if isinstance(sub, bool) or not isinstance(sub, int) or sub < 1:
+            raise OptionError(f"interval_subdivisions must be a positive integer, got {sub!r}")
         if self.terminal not in ("tube", "none"):
             raise OptionError(f"terminal must be 'tube' or 'none', got {self.terminal!r}")
         if self.point_estimate not in ("lms", "rls", "center"):
@@ -313,6 +342,14 @@ class TubeDesign:
         :math:`\|P^{-1/2}F_j^T\|` and :math:`\|P^{-1/2}K^T G_j^T\|`.
     theta_box : (ndarray, ndarray)
         The parameter box of the LMI (contains the prior ellipsoid).
+    certified : bool
+        True for the certified mode of :class:`AdaptiveSLMPC` (``settings.certified``).
+    certificate : mapping
+        Certified mode: what was certified and how (``"jacobian_method"``,
+        ``"hessian_method"``: the method strings of the interval results; ``"rho"``,
+        ``"allowance"``, ``"L_J"``, ``"trust_region"``, ``"region"``, ``"u_region"``,
+        ``"w_bar_disturbance"``, ``"gamma"``, ``"r0"``, ``"t0"``, ``"n_vertices"``). Empty
+        otherwise.
     """
 
     P: FloatArray
@@ -327,6 +364,8 @@ class TubeDesign:
     state_row_norms: FloatArray
     input_row_norms: FloatArray
     theta_box: tuple[FloatArray, FloatArray]
+    certified: bool = False
+    certificate: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -561,6 +600,7 @@ class _TubeSOCP:
         Pf: FloatArray,
         x_r: FloatArray,
         u_r: FloatArray,
+        trust: bool = False,
     ) -> None:
         from robmpc.programs import SOCP, Layout, SecondOrderCone
 
@@ -643,6 +683,24 @@ class _TubeSOCP:
         lo.append(np.array([-np.inf]))
         up.append(np.array([design.s_bar]))
         m += 1
+        # trust region (certified mode): xi_bar_k - delta <= (z_k, v_k) <= xi_bar_k + delta,
+        # rows (k, [z_k; v_k]); the bounds are written every step (set_trust_region)
+        self.rows_trust: slice | None = None
+        if trust:
+            nzv = nx + nu
+            self.rows_trust = slice(m, m + N * nzv)
+            rb = m + ks * nzv
+            A.add(
+                rb[:, None] + np.arange(nx)[None], iz.start + ks[:, None] * nx + np.arange(nx), 1.0
+            )
+            A.add(
+                rb[:, None] + nx + np.arange(nu)[None],
+                iv.start + ks[:, None] * nu + np.arange(nu),
+                1.0,
+            )
+            lo.append(np.full(N * nzv, -1.0))
+            up.append(np.full(N * nzv, 1.0))
+            m += N * nzv
         labA, self.vals = A.labelled((m, n))
         self.perm = (labA.data - 1.0).astype(np.int64)
         self._indices, self._indptr = labA.indices.copy(), labA.indptr.copy()
@@ -771,6 +829,14 @@ class _TubeSOCP:
         # load() sets pending_key when it wrote new ones (the caller uploads Gx, then commits)
         self.cone_key: tuple[Any, bytes, bytes] | None = None
         self.pending_key: tuple[Any, bytes, bytes] | None = None
+
+    def set_trust_region(self, Z: FloatArray, V: FloatArray, delta: float) -> None:
+        r"""Bounds :math:`|(z_k, v_k) - (\bar z_k, \bar v_k)|_\infty \le \delta` (``k < N``)."""
+        if self.rows_trust is None:  # pragma: no cover - only built in certified mode
+            raise RuntimeError("this SOCP has no trust-region rows")
+        centre = np.hstack([Z[: self.N], V[: self.N]]).ravel()
+        self.l[self.rows_trust] = centre - delta
+        self.u[self.rows_trust] = centre + delta
 
     def Gx_pending(self) -> FloatArray | None:
         """The cone matrix values if :meth:`load` changed them since the last commit."""
@@ -989,6 +1055,7 @@ class _AdaptiveBase(Controller):
             Pf,
             self.x_r,
             self.u_r,
+            trust=self.settings.certified,
         )
         self.solver = Solver(self.socp.program, self.options.solver, **self.options.solver_kwargs())
         self.reset()
@@ -1378,6 +1445,11 @@ class AdaptiveTubeMPC(_AdaptiveBase):
         self._init_common(
             model, horizon, prior, w_bound, state_set, input_set, Q, R, settings, opts
         )
+        if self.settings.certified:
+            raise OptionError(
+                "settings.certified is for AdaptiveSLMPC (nonlinear plants); the tube of "
+                "AdaptiveTubeMPC is already exact for linear parameter-affine plants"
+            )
         nx, nu, p = self.nx, self.nu, self.p
         self.x_r = np.zeros(nx)
         self.u_r = np.zeros(nu)
@@ -1450,6 +1522,7 @@ def _design(
     r0: float,
     t0: float,
     allowance: float,
+    gamma: float | None = None,
 ) -> TubeDesign:
     from robmpc.tubes.estimates import disturbance_bound_P
 
@@ -1470,7 +1543,8 @@ def _design(
         )
     Wv = _box_vertices(-ctrl.w_box, ctrl.w_box) @ ctrl.E.T
     w_bar = disturbance_bound_P(P, Wv) + allowance
-    gamma = float(np.linalg.norm(param_map(Si), 2))
+    if gamma is None:
+        gamma = float(np.linalg.norm(param_map(Si), 2))
     if ctrl.settings.terminal == "tube":
         alpha, s_bar, cx, cu = _terminal_design(
             S, K, rho, w_bar, ctrl.Fx, ctrl.fx, ctrl.Gu, ctrl.gu, ctrl.x_r, ctrl.u_r, gamma, t0, r0
@@ -1630,6 +1704,10 @@ class AdaptiveSLMPC(_AdaptiveBase):
         lo, hi = self.theta_box
         from robmpc.tubes.estimates import jacobian_polytope
 
+        self._certified_region: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
+        if self.settings.certified:
+            self._certified_setup(metric, xl, xu, ul, uu, P_terminal)
+            return
         if True:
             jp = jacobian_polytope(
                 self.augmented,
@@ -1674,6 +1752,150 @@ class AdaptiveSLMPC(_AdaptiveBase):
             r0=r0,
             t0=t0,
             allowance=self.settings.linearization_allowance,
+        )
+        self._finish_setup(P_terminal)
+
+    def _interval_map(self, x: Any, ua: Any) -> Any:
+        """The augmented discrete map written with operations that keep interval jets."""
+        nu, p, m = self.nu, self.p, self.model
+        u = ua[..., :nu]
+        th = ua[..., nu:]
+        rhs = m.f0(x, u)
+        Gm = m.G(x, u)
+        for j in range(p):
+            rhs = rhs + Gm[..., :, j] * th[..., j : j + 1]
+        return x + m.dt * rhs if m.continuous else rhs
+
+    def _certified_setup(
+        self,
+        metric: Any,
+        xl: FloatArray,
+        xu: FloatArray,
+        ul: FloatArray,
+        uu: FloatArray,
+        P_terminal: ArrayLike | None,
+    ) -> None:
+        """Offline design of the certified mode (class docstring, "Certified mode")."""
+        from robmpc.tubes.estimates import jacobian_polytope, linearization_error_bound
+
+        nx, nu, p = self.nx, self.nu, self.p
+        st = self.settings
+        if not (np.all(np.isfinite(xl)) and np.all(np.isfinite(xu)) and np.all(xl < xu)):
+            raise ValidationError("certified mode: region must be a bounded box with lb < ub")
+        if self.Gu.shape[0]:
+            bl, bu = _box_of(self.Gu, self.gu, nu, "input_set")
+            if np.any(bl < ul - 1e-12) or np.any(bu > uu + 1e-12):
+                raise ValidationError(
+                    "certified mode: the box of input_set must lie inside u_region (every "
+                    f"applied input must be in the certified input box); got input box "
+                    f"[{bl}, {bu}] and u_region [{ul}, {uu}]"
+                )
+        if np.any(self.x_r <= xl) or np.any(self.x_r >= xu):
+            raise ValidationError("certified mode: x_ref must lie in the interior of region")
+        lo, hi = self.theta_box
+        za_l, za_u = np.concatenate([ul, lo]), np.concatenate([uu, hi])
+        subs = np.array([st.interval_subdivisions] * (nx + nu) + [1] * p)
+        jp = jacobian_polytope(
+            self.augmented,
+            xl,
+            xu,
+            za_l,
+            za_u,
+            method="interval",
+            subdivisions=subs,
+            max_vertices=1 << 16,
+            interval_f=self._interval_map,
+        )
+        if not jp.certified:  # pragma: no cover - method="interval" always certifies
+            raise TighteningError("certified mode: the Jacobian box is not certified")
+        AB = np.concatenate([jp.A_vertices, jp.B_vertices[:, :, :nu]], axis=2)
+        ABu = np.unique(AB.reshape(AB.shape[0], -1), axis=0).reshape(-1, nx, nx + nu)
+        Av, Bv = ABu[:, :, :nx], ABu[:, :, nx:]
+        self.jacobian_box = jp
+        if metric is None:
+            try:
+                metric = _lmi(Av, Bv, st)
+            except TighteningError as exc:
+                raise TighteningError(
+                    "certified mode: the contraction LMI at the vertices of the certified "
+                    f"Jacobian box over region [{xl}, {xu}] x inputs [{ul}, {uu}] x the "
+                    f"parameter box has no solution ({exc}); shrink the region or the prior"
+                ) from exc
+        self.metric = metric
+        hb = linearization_error_bound(
+            self.augmented,
+            xl,
+            xu,
+            za_l,
+            za_u,
+            method="interval",
+            subdivisions=subs,
+            interval_f=self._interval_map,
+        )
+        P = np.asarray(metric.P, dtype=float)
+        S = _sqrtm_psd(P)
+        Si = np.linalg.inv(S)
+        nS = float(np.linalg.norm(S, 2))
+        tau = float(st.trust_region)
+        # ||r||_P <= ||S||_2 ||r||_2 <= ||S||_2 (1/2) ||H||_2 tau^2, ||H||_2 = L_J
+        allowance = 0.5 * nS * float(hb.L_J) * tau**2
+        Sh0 = _sqrtm_psd(self.prior_shape)
+        # terminal quantities of the nonlinear map (class docstring)
+        Gr = np.asarray(self.model.regressor(self.x_r, self.u_r), dtype=float)
+        t0 = float(np.linalg.norm(S @ Gr @ Sh0))
+        verts = _box_vertices(lo, hi)
+        drifts = np.array([self.model.step(self.x_r, self.u_r, th) - self.x_r for th in verts])
+        r0 = float(np.max(np.linalg.norm(drifts @ S.T, axis=1)))
+        IK = np.vstack([np.eye(nx), -np.asarray(metric.K, dtype=float)])
+        gamma = (
+            nS * float(hb.L_J) * float(np.linalg.norm(IK @ Si, 2)) * float(np.linalg.norm(Sh0, 2))
+        )
+        # region rows: F_C z_k + ||S^-1 F_C^T|| s_k <= f_C, appended to the state rows
+        FC = np.vstack([np.eye(nx), -np.eye(nx)])
+        fC = np.concatenate([xu, -xl])
+        self.Fx = np.vstack([self.Fx, FC])
+        self.fx = np.concatenate([self.fx, fC])
+        self._certified_region = (xl, xu, ul, uu)
+        self._lin_ref = self._linearize(
+            np.tile(self.x_r, (self.N, 1)), np.tile(self.u_r, (self.N, 1))
+        )
+        design = _design(
+            metric,
+            Av,
+            Bv,
+            self,
+            None,
+            r0=r0,
+            t0=t0,
+            allowance=allowance + st.linearization_allowance,
+            gamma=gamma,
+        )
+        from robmpc.tubes.estimates import disturbance_bound_P
+
+        Wv = _box_vertices(-self.w_box, self.w_box) @ self.E.T
+        cert = {
+            "jacobian_method": (
+                "certified: interval hull of first-order interval-jet enclosures "
+                "(robmpc.tubes.estimates.jacobian_polytope, method='interval', subdivisions "
+                f"{jp.subdivisions}) of the augmented map over region x u_region x theta box"
+            ),
+            "hessian_method": str(hb.method),
+            "rho": design.rho,
+            "allowance": allowance,
+            "L_J": float(hb.L_J),
+            "H": np.asarray(hb.H, dtype=float).copy(),
+            "trust_region": tau,
+            "region": (xl.copy(), xu.copy()),
+            "u_region": (ul.copy(), uu.copy()),
+            "w_bar_disturbance": float(disturbance_bound_P(P, Wv)),
+            "gamma": gamma,
+            "r0": r0,
+            "t0": t0,
+            "n_vertices": int(Av.shape[0]),
+            "subdivisions": tuple(int(v) for v in subs),
+        }
+        self.design = dataclasses.replace(
+            design, certified=True, certificate=MappingProxyType(cert)
         )
         self._finish_setup(P_terminal)
 
@@ -1732,6 +1954,12 @@ class AdaptiveSLMPC(_AdaptiveBase):
             Z, V = self._guess(x)
         else:
             Z, V = guess[0][: self.N], guess[1]
+        if self._certified_region is not None:
+            # linearize inside C x U (the remainder bound holds for any point there)
+            xl, xu, ul, uu = self._certified_region
+            Z, V = np.clip(Z, xl, xu), np.clip(V, ul, uu)
+            delta = self.settings.trust_region / math.sqrt(self.nx + self.nu)
+            self.socp.set_trust_region(Z, V, delta)
         return self._linearize(Z, V)
 
     def _regression(
