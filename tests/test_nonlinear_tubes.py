@@ -257,3 +257,129 @@ def test_robust_sl_socp_theory_error_model() -> None:
     _check_tube(ctrl)
     _, v = _monte_carlo(sysc, ctrl, runs=20)
     assert v.count == 0
+
+
+# -- (K1) cost decrease of the terminal ingredients --------------------------------------------
+
+
+def _rk4(f, x, u, dt):
+    k1 = f(x, u)
+    k2 = f(x + 0.5 * dt * k1, u)
+    k3 = f(x + 0.5 * dt * k2, u)
+    k4 = f(x + dt * k3, u)
+    return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _own_dare(sysc, x_ref, u_ref):
+    """LQR gain and DARE weight at the target, from scipy and central differences of RK4."""
+    from scipy.linalg import solve_discrete_are
+
+    f, h = sysc.model.f, 1e-6
+    A = np.column_stack(
+        [
+            (_rk4(f, x_ref + h * e, u_ref, 0.1) - _rk4(f, x_ref - h * e, u_ref, 0.1)) / (2 * h)
+            for e in np.eye(2)
+        ]
+    )
+    B = ((_rk4(f, x_ref, u_ref + h, 0.1) - _rk4(f, x_ref, u_ref - h, 0.1)) / (2 * h))[:, None]
+    P = solve_discrete_are(A, B, sysc.Q, sysc.R)
+    K = np.linalg.solve(sysc.R + B.T @ P @ B, B.T @ P @ A)
+    return K, P
+
+
+def _fresh_samples(H, h, m, seed, shrink=1.0, centre=None):
+    """Uniform points of {x : H (c + (x - c)/shrink) <= h} by rejection from its bounding box."""
+    from scipy.optimize import linprog
+
+    lo, hi = [], []
+    for e in np.eye(H.shape[1]):
+        lo.append(linprog(e, A_ub=H, b_ub=h, bounds=[(None, None)] * 2).fun)
+        hi.append(-linprog(-e, A_ub=H, b_ub=h, bounds=[(None, None)] * 2).fun)
+    lo, hi = np.array(lo), np.array(hi)
+    c = np.zeros(H.shape[1]) if centre is None else centre
+    lo, hi = c + shrink * (lo - c), c + shrink * (hi - c)
+    Z = np.random.default_rng(seed).uniform(lo, hi, (m, H.shape[1]))
+    inside = np.all((c + (Z - c) / shrink) @ H.T <= h, axis=1)
+    return Z[inside]
+
+
+def _decrease(sysc, Z, x_ref, u_ref, K, Pf):
+    """V_f(z+) - V_f(z) + l(z, k_f(z)) and z+, with own RK4, own terminal law and own cost."""
+    U = u_ref - (Z - x_ref) @ K.T
+    Zn = _rk4(sysc.model.f, Z, U, 0.1)
+    E, En, Du = Z - x_ref, Zn - x_ref, U - u_ref
+    Vf = np.einsum("ki,ij,kj->k", E, Pf, E)
+    Vn = np.einsum("ki,ij,kj->k", En, Pf, En)
+    ell = np.einsum("ki,ij,kj->k", E, sysc.Q, E) + np.einsum("ki,ij,kj->k", Du, sysc.R, Du)
+    return Vn - Vf + ell, ell, Zn
+
+
+@pytest.mark.parametrize("tube", ["contraction", "lipschitz_lqr"])
+def test_terminal_cost_decrease_holds_on_fresh_samples(tube) -> None:
+    sysc, ocp = _setup(2e-3, 10)
+    W = sysc.disturbance_set()
+    if tube == "contraction":
+        ctrl = ContractionTubeMPC(ocp, W, region=REGION)
+    else:
+        ctrl = LipschitzTubeMPC(ocp, W, region=REGION, K="lqr", norm="lqr")
+    t = ctrl.terminal
+    assert t is not None and t.terminal_cost_mode == "scale"  # default weight: may be scaled
+    assert t.cost_decrease_checked_on.startswith("sampled")
+    xr, ur = ocp.state_reference[-1], ocp.input_reference[-1]
+    K, P_dare = _own_dare(sysc, xr, ur)
+    np.testing.assert_allclose(t.K, K, rtol=1e-5)
+    np.testing.assert_allclose(ocp.cost.P, P_dare, rtol=1e-5)  # the default is the DARE
+    # the DARE weight is exact for the linearization only: the nonlinearity needs c* > 1
+    assert 1.0 < t.cost_scale_required < 1.2
+    assert t.cost_scale == pytest.approx(1.1 * t.cost_scale_required)
+    Pf = ctrl.ocp.cost.P  # what the controller's QP uses
+    np.testing.assert_allclose(Pf, t.cost_scale * P_dare, rtol=1e-5)
+    np.testing.assert_allclose(ctrl.nominal_ocp.cost.P, ocp.cost.P)  # user's OCP untouched
+    assert t.cost_decrease_margin <= t.cost_decrease_tolerance
+    assert t.cost_decrease_ratio <= -0.09  # 10 % room from c = 1.1 c*
+    # fresh samples of the set the decrease is claimed on: X_f (contraction) or
+    # Phi_alpha = (alpha / alpha_v) (Omega - r) + r (Lipschitz)
+    shrink = t.alpha / t.alpha_terminal
+    Z = _fresh_samples(ctrl.ocp.Hf, ctrl.ocp.hf, 20000, seed=123, shrink=shrink, centre=xr)
+    assert Z.shape[0] > 1000
+    dec, ell, Zn = _decrease(sysc, Z, xr, ur, K, Pf)
+    assert np.all(dec <= 1e-12)
+    assert np.max(dec / ell) < -0.05
+    assert np.all(Zn @ ctrl.ocp.Hf.T <= ctrl.ocp.hf + 1e-12)  # invariance (K1 first half)
+    # the scaling was needed: the unscaled DARE weight fails somewhere on the same points
+    dec0, _, _ = _decrease(sysc, Z, xr, ur, K, P_dare)
+    assert np.max(dec0) > 0
+
+
+def test_terminal_cost_decrease_user_weight_is_checked_not_changed() -> None:
+    sysc, ocp = _setup(2e-3, 10)
+    W = sysc.disturbance_set()
+    first = ContractionTubeMPC(ocp, W, region=REGION)
+    xr, ur = ocp.state_reference[-1], ocp.input_reference[-1]
+    P = np.asarray(ocp.cost.P)
+    small = ocp.replace(cost=robmpc.QuadraticCost(sysc.Q, sysc.R, 0.05 * P))
+    with pytest.raises(
+        TighteningError,
+        match=r"\(K1\) cannot hold.*worst sample z = .*"
+        r"terminal_cost='scale'",
+    ):
+        ContractionTubeMPC(small, W, metric=first.metric, region=REGION)
+    # asked to scale, it does, and reports by how much
+    scaled = ContractionTubeMPC(small, W, metric=first.metric, region=REGION, terminal_cost="scale")
+    t = scaled.terminal
+    assert t is not None and t.cost_scale > 15.0
+    np.testing.assert_allclose(scaled.ocp.cost.P, t.cost_scale * 0.05 * P, rtol=1e-12)
+    Z = _fresh_samples(scaled.ocp.Hf, scaled.ocp.hf, 5000, seed=7)
+    K, _ = _own_dare(sysc, xr, ur)
+    assert np.all(_decrease(sysc, Z, xr, ur, K, scaled.ocp.cost.P)[0] <= 1e-12)
+    # a user weight that satisfies (K1) is kept exactly
+    big = ocp.replace(cost=robmpc.QuadraticCost(sysc.Q, sysc.R, 3.0 * P))
+    kept = ContractionTubeMPC(big, W, metric=first.metric, region=REGION)
+    assert kept.terminal is not None and kept.terminal.cost_scale == 1.0
+    assert kept.terminal.terminal_cost_mode == "check"
+    assert kept.terminal.cost_scale_required < 1.0
+    np.testing.assert_array_equal(kept.ocp.cost.P, 3.0 * P)
+    Z = _fresh_samples(kept.ocp.Hf, kept.ocp.hf, 5000, seed=8)
+    assert np.all(_decrease(sysc, Z, xr, ur, K, 3.0 * P)[0] <= 1e-12)
+    with pytest.raises(robmpc.exceptions.OptionError, match="terminal_cost"):
+        ContractionTubeMPC(ocp, W, metric=first.metric, region=REGION, terminal_cost="yes")

@@ -59,10 +59,12 @@ Notes
   ``z_{k+1} = F(z_k, v_k)``: their guarantee holds for converged SQP (``mode="sqp"``, up to the
   step tolerance). With ``mode="rti"`` the plan satisfies only the linearized dynamics; the
   unaccounted linearization error is what :class:`RobustSLMPC` adds to its tube.
-* Lipschitz constants, contraction metrics (LMI at *sampled* Jacobians), Hessian bounds and the
-  terminal invariance checks are sampled estimates, reported as such (``lipschitz_method``,
-  ``metric_method``, ``L_tilde_method``, :class:`TerminalDesign`); only the linear conditions
-  (constraint containment) are exact.
+* By default Lipschitz constants, contraction metrics (LMI at *sampled* Jacobians) and Hessian
+  bounds are sampled estimates, reported as such (``lipschitz_method``, ``metric_method``,
+  ``L_tilde_method``). Certified bounds of :mod:`robmpc.tubes.estimates` (``method="interval"``)
+  are accepted and keep their ``"certified: ..."`` label (``L=``, ``jacobians=``,
+  ``L_tilde=``). The terminal invariance and (K1) cost-decrease checks are always sampled
+  (:class:`TerminalDesign`); only the linear conditions (constraint containment) are exact.
 * Soft state constraints (``NonlinearOCP(soft_state=True)``) keep the QPs feasible under model
   mismatch and at poor linearization points (elastic mode). OSQP may hit its iteration limit on
   the softened QPs at tight tolerances; Clarabel handles them well.
@@ -1141,6 +1143,27 @@ class TerminalDesign:
     :math:`P_{LQR}^{1/2}` and the (real) eigenvector coordinates of :math:`A - B K_f`, the one
     with the smallest :math:`\|T (A - BK_f) T^{-1}\|_\infty`.
 
+    The terminal *cost* is the OCP's :math:`\|x - r\|_{P_f}^2`. Its half of (K1) (THEORY.md
+    §1.5), the cost decrease
+
+    .. math::
+
+        \Delta(z) = \|f(z, \kappa_f(z)) - r\|_{P_f}^2 - \|z - r\|_{P_f}^2
+        + \ell(z, \kappa_f(z)) \le 0 ,\qquad
+        \ell(z, u) = \|z - r\|_Q^2 + \|u - s\|_R^2 + 2 (z - r)^T S (u - s),
+
+    is checked on the same points as the sampled invariance (the grid and the uniform points
+    of the chosen level set: :math:`X_f` for the contraction tube, :math:`\Phi_\alpha
+    \supseteq X_f` for the Lipschitz tube), up to the rounding tolerance
+    :math:`\epsilon = c\,(10^{-12} \max_i \|z_i - r\|_{P}^2 + 2 \|f(r, s) - r\|_{P}^2)`.
+    With :math:`P_f = c P` and :math:`\delta_i = \|z_i^+ - r\|_P^2 - \|z_i - r\|_P^2`, it
+    holds at every sample iff :math:`c \ge c^\ast = \max_i \ell_i / (\epsilon_1 - \delta_i)`
+    (with :math:`\epsilon_1 = \epsilon / c`; no :math:`c` works if some sample with
+    :math:`\ell_i > 0` has :math:`\delta_i \ge \epsilon_1`). ``terminal_cost="scale"`` keeps
+    :math:`P` if :math:`c^\ast \le 1` and otherwise uses :math:`c = 1.1\,c^\ast` (10 % room for
+    points between the samples); ``"check"`` requires :math:`c^\ast \le 1`. The level is the
+    largest one of the search grid at which (K1) (both halves) and (K3) (or (T2)/(T3)) hold.
+
     Attributes
     ----------
     kind : {"lipschitz", "contraction"}
@@ -1164,10 +1187,28 @@ class TerminalDesign:
     K : ndarray (nu, nx)
         Terminal gain :math:`K_f`.
     n_samples : int
-        Points used for the sampled invariance check (T2)/(K1, K3).
+        Points used for the sampled invariance check (T2)/(K1, K3) and the cost decrease.
     method : str
     is_estimate : bool
-        True: the invariance check is sampled, not certified.
+        True: the invariance and cost-decrease checks are sampled, not certified.
+    terminal_weight : ndarray (nx, nx)
+        :math:`P_f = c P` actually used as terminal cost (the controller's ``ocp.cost.P``).
+    cost_scale : float
+        :math:`c` (1.0: the OCP's terminal weight unchanged).
+    cost_scale_required : float
+        Sampled :math:`c^\ast` (:math:`\le 1`: the OCP's weight already decreases).
+    cost_decrease_margin : float
+        :math:`\max_i \Delta(z_i)` with :math:`P_f` (must be :math:`\le` the tolerance).
+    cost_decrease_ratio : float
+        :math:`\max_i \Delta(z_i) / \ell_i` over the samples with :math:`\ell_i > 0`
+        (``-0.1`` or less after scaling: the decrease beats the stage cost by 10 %).
+    cost_decrease_tolerance : float
+        :math:`\epsilon`.
+    cost_decrease_point : ndarray (nx,)
+        The sample attaining :math:`\max_i \Delta(z_i) / \ell_i`.
+    cost_decrease_checked_on : str
+        Which points (``"sampled: ..."``).
+    terminal_cost_mode : {"scale", "check"}
     """
 
     kind: str
@@ -1182,6 +1223,19 @@ class TerminalDesign:
     n_samples: int
     method: str
     is_estimate: bool = True
+    terminal_weight: FloatArray | None = None
+    cost_scale: float = 1.0
+    cost_scale_required: float = math.nan
+    cost_decrease_margin: float = math.nan
+    cost_decrease_ratio: float = math.nan
+    cost_decrease_tolerance: float = math.nan
+    cost_decrease_point: FloatArray | None = None
+    cost_decrease_checked_on: str = ""
+    terminal_cost_mode: str = "check"
+
+
+_K1_SCALE_ROOM = 1.1  # c = 1.1 c* when the terminal weight has to be scaled
+_K1_SCALE_MAX = 1e6  # larger factors count as "cannot hold" (the level is reduced instead)
 
 
 def _terminal_coordinates(A_K: FloatArray, P: FloatArray) -> FloatArray:
@@ -1231,7 +1285,20 @@ def _alpha_limit(
     return lim
 
 
-def _sampled_beta(
+@dataclass
+class _LevelSamples:
+    """Per-level results of the sampled terminal checks (see :func:`_sampled_levels`)."""
+
+    beta: FloatArray  # max V_f(z+) (invariance)
+    c_req: FloatArray  # smallest P_f scale with the sampled cost decrease (inf: none)
+    points: list[FloatArray | None]  # the samples z of each level
+    delta: list[FloatArray | None]  # ||z+ - r||_P^2 - ||z - r||_P^2
+    stage: list[FloatArray | None]  # l(z, k_f(z))
+    tol1: FloatArray  # rounding tolerance per unit of c
+    n_points: int
+
+
+def _sampled_levels(
     model: Any,
     T: FloatArray,
     xr: FloatArray,
@@ -1240,25 +1307,66 @@ def _sampled_beta(
     alphas: FloatArray,
     rng: np.random.Generator,
     n_random: int,
-) -> tuple[FloatArray, int]:
-    """``beta(alpha) = max V_f(f(x, kappa_f(x)))`` over samples of each ``Phi_alpha``."""
+    cost: QuadraticCost,
+) -> _LevelSamples:
+    r"""Invariance ``beta(alpha) = max V_f(f(x, kappa_f(x)))`` and the (K1) cost decrease.
+
+    The samples of each ``Phi_alpha`` are ``r + alpha T^{-1} y`` for a grid of the unit box
+    (``41, 21, 9, 5`` points per dimension for ``nx = 1, 2, 3, >3``, centre included) and
+    ``n_random`` uniform points; ``c_req`` is :math:`c^\ast` of :class:`TerminalDesign`.
+    """
     nx = T.shape[0]
     per = {1: 41, 2: 21, 3: 9}.get(nx, 5)
     axes = [np.linspace(-1.0, 1.0, per)] * nx
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, nx)
     Y = np.vstack([grid, rng.uniform(-1.0, 1.0, (n_random, nx))])
     Tinv = np.linalg.inv(T)
-    out = np.empty(alphas.size)
+    assert cost.P is not None
+    P = np.asarray(cost.P, dtype=float)
+    Q, R = np.asarray(cost.Q, dtype=float), np.asarray(cost.R, dtype=float)
+    S = None if cost.S is None else np.asarray(cost.S, dtype=float)
+    try:
+        e_eq = np.asarray(model.step(xr, ur), dtype=float) - xr
+        floor = float(e_eq @ P @ e_eq) if np.all(np.isfinite(e_eq)) else math.inf
+    except ModelError:
+        floor = math.inf
+    out = _LevelSamples(
+        beta=np.empty(alphas.size),
+        c_req=np.full(alphas.size, math.inf),
+        points=[],
+        delta=[],
+        stage=[],
+        tol1=np.full(alphas.size, math.inf),
+        n_points=int(Y.shape[0]),
+    )
     for i, a in enumerate(alphas):
         X = xr + (a * Y) @ Tinv.T
         U = ur - (X - xr) @ K.T
         try:
             Xn = np.asarray(model.step(X, U), dtype=float)
         except ModelError:
-            out[i] = math.inf
+            out.beta[i] = math.inf
+            out.points.append(None)
+            out.delta.append(None)
+            out.stage.append(None)
             continue
-        out[i] = float(np.max(np.abs((Xn - xr) @ T.T)))
-    return out, Y.shape[0]
+        out.beta[i] = float(np.max(np.abs((Xn - xr) @ T.T)))
+        E, En, Du = X - xr, Xn - xr, U - ur
+        v0 = np.einsum("ki,ij,kj->k", E, P, E)
+        dV = np.einsum("ki,ij,kj->k", En, P, En) - v0
+        ell = np.einsum("ki,ij,kj->k", E, Q, E) + np.einsum("ki,ij,kj->k", Du, R, Du)
+        if S is not None:
+            ell = ell + 2.0 * np.einsum("ki,ij,kj->k", E, S, Du)
+        tol1 = 1e-12 * float(np.max(v0)) + 2.0 * floor
+        a_i = dV - tol1  # need c a_i + l_i <= 0
+        neg = a_i < 0
+        if np.all(np.isfinite(dV)) and not np.any(~neg & ((ell > 0) | (a_i > 0))):
+            out.c_req[i] = float(np.max(np.where(neg, ell / np.where(neg, -a_i, 1.0), 0.0)))
+        out.tol1[i] = tol1
+        out.points.append(X)
+        out.delta.append(dV)
+        out.stage.append(ell)
+    return out
 
 
 def _terminal_polytope(T: FloatArray, xr: FloatArray, level: float) -> Any:
@@ -1267,6 +1375,31 @@ def _terminal_polytope(T: FloatArray, xr: FloatArray, level: float) -> Any:
     H = np.vstack([T, -T])
     h = np.concatenate([level + T @ xr, level - T @ xr])
     return Polytope(H, h)
+
+
+def _terminal_cost_mode(mode: Any, ocp: NonlinearOCP) -> str:
+    """Resolve ``terminal_cost``: ``"auto"`` -> ``"scale"`` for the default weight, else check.
+
+    The default weight is the one :class:`NonlinearOCP` fills in for ``cost.P=None``: the DARE
+    solution of the linearization at the terminal reference (recomputed and compared exactly;
+    a user-given ``P`` equal to it bit for bit is treated as the default).
+    """
+    if mode not in ("auto", "scale", "check"):
+        raise OptionError(f"terminal_cost must be 'auto', 'scale' or 'check', got {mode!r}")
+    if mode != "auto":
+        return str(mode)
+    from robmpc.cost import riccati_terminal_weight
+
+    lin = ocp.model.linearize(ocp.state_reference[-1], ocp.input_reference[-1])
+    try:
+        _, P_dare = riccati_terminal_weight(lin.A, lin.B, ocp.cost.Q, ocp.cost.R, ocp.cost.S)
+    except ValidationError:
+        return "check"
+    return "scale" if np.array_equal(np.asarray(ocp.cost.P), P_dare) else "check"
+
+
+def _k1_ok(c_req: float, mode: str) -> bool:
+    return c_req <= 1.0 or (mode == "scale" and c_req * _K1_SCALE_ROOM <= _K1_SCALE_MAX)
 
 
 def _design_terminal(
@@ -1280,8 +1413,14 @@ def _design_terminal(
     L_V_or_c: float,
     rng: np.random.Generator | None,
     n_random: int = 2000,
+    terminal_cost: str = "check",
 ) -> TerminalDesign:
-    r"""Search the largest terminal level satisfying (T1)-(T3) or (K1)-(K3) (see TerminalDesign)."""
+    r"""Search the largest terminal level satisfying (T1)-(T3) or (K1)-(K3) (see TerminalDesign).
+
+    Both kinds also need the cost decrease of (K1) on the sampled level set;
+    ``terminal_cost`` (``"scale"`` or ``"check"``, resolved by :func:`_terminal_cost_mode`)
+    says whether the OCP's terminal weight may be scaled up to get it.
+    """
     model = ocp.model
     xr = ocp.state_reference[-1]
     ur = ocp.input_reference[-1]
@@ -1302,18 +1441,47 @@ def _design_terminal(
         a_max = 1.0
     gen = rng if rng is not None else np.random.default_rng(0)
     alphas = a_max * np.linspace(1.0, 0.01, 100)
-    betas, n_pts = _sampled_beta(model, T, xr, ur, K, alphas, gen, n_random)
-    best: tuple[float, float, float] | None = None
-    for a, b in zip(alphas, betas):
+    lev = _sampled_levels(model, T, xr, ur, K, alphas, gen, n_random, ocp.cost)
+    betas, n_pts = lev.beta, lev.n_points
+    best: tuple[int, float, float, float] | None = None
+    invariant: list[int] = []  # levels where invariance and (K3)/(T3) hold
+    for i, (a, b) in enumerate(zip(alphas, betas)):
         if kind == "lipschitz":
             a_v = a - required * (1.0 + 1e-9) - 1e-15  # (T3), largest Omega (rounding-safe)
             if a_v > 0 and b <= a_v:  # (T2)
-                if best is None or a_v > best[1]:
-                    best = (float(a), float(a_v), float(b))
+                invariant.append(i)
+                if _k1_ok(lev.c_req[i], terminal_cost) and (best is None or a_v > best[2]):
+                    best = (i, float(a), float(a_v), float(b))
         else:
             if b + required <= a:  # (K1) invariance and (K3) robustness margin
-                best = (float(a), float(a), float(b))
-                break
+                invariant.append(i)
+                if _k1_ok(lev.c_req[i], terminal_cost):
+                    best = (i, float(a), float(a), float(b))
+                    break
+    if best is None and invariant:
+        j = invariant[-1]  # the smallest invariant level: the easiest for the decrease
+        X, dV, ell = lev.points[j], lev.delta[j], lev.stage[j]
+        assert X is not None and dV is not None and ell is not None
+        w = int(np.argmax(dV + ell - lev.tol1[j]))
+        cr = lev.c_req[j]
+        how = (
+            "no scaling of P_f helps: the P_f-norm itself does not decrease there; shrink "
+            "the region/terminal set or choose P_f with A_K^T P_f A_K < P_f"
+            if not math.isfinite(cr)
+            else (
+                f"it holds with P_f scaled by c >= {cr:.4g}: pass terminal_cost='scale' (uses "
+                f"{_K1_SCALE_ROOM:g} c*) or a terminal weight at least {cr:.4g} x the given one"
+                if terminal_cost == "check"
+                else f"the factor needed, {cr:.4g}, exceeds {_K1_SCALE_MAX:g}"
+            )
+        )
+        raise TighteningError(
+            f"terminal condition (K1) cannot hold: the cost decrease ||f(z, k_f(z)) - r||^2_Pf "
+            f"- ||z - r||^2_Pf + l(z, k_f(z)) <= 0 fails on the sampled terminal set at every "
+            f"level where invariance holds (alpha down to {alphas[j]:.4g}); worst sample z = "
+            f"{np.array2string(X[w], precision=6)}: value {dV[w] + ell[w]:.4g} (stage cost "
+            f"{ell[w]:.4g}); {how}"
+        )
     if best is None:
         i = int(np.argmin(betas / alphas))
         what = "alpha - L_V L^(N-1) mu" if kind == "lipschitz" else "alpha - c rho^N w_bar"
@@ -1326,10 +1494,25 @@ def _design_terminal(
             "to close recursive feasibility: shorten the horizon, reduce the disturbance bound "
             "or use a tube with feedback/contraction."
         )
-    a, a_t, b = best
+    i, a, a_t, b = best
+    cr = float(lev.c_req[i])
+    c = 1.0 if cr <= 1.0 else _K1_SCALE_ROOM * cr
+    X, dV, ell = lev.points[i], lev.delta[i], lev.stage[i]
+    assert X is not None and dV is not None and ell is not None
+    dec = c * dV + ell
+    pos = ell > 0
+    ratio = np.where(pos, dec / np.where(pos, ell, 1.0), -np.inf)
+    w = int(np.argmax(ratio))
+    Pf = c * np.asarray(ocp.cost.P, dtype=float)
+    where = "X_f" if kind == "contraction" else "Phi_alpha (contains X_f = Omega)"
+    checked_on = (
+        f"sampled: {n_pts} points of {where} at level {a:.4g} (grid of the unit box and "
+        f"{n_random} uniform points), no certificate between them"
+    )
     method = (
         f"V_f = ||T (x - r)||_inf; linear conditions exact (support functions), invariance "
-        f"sampled at {n_pts} points per level ({label}); margin constant {L_V_or_c:.4g}"
+        f"and (K1) cost decrease sampled at {n_pts} points per level ({label}); margin "
+        f"constant {L_V_or_c:.4g}; terminal weight scaled by {c:.4g} ({terminal_cost})"
     )
     return TerminalDesign(
         kind=kind,
@@ -1343,6 +1526,15 @@ def _design_terminal(
         K=np.asarray(K, dtype=float),
         n_samples=n_pts,
         method=method,
+        terminal_weight=Pf,
+        cost_scale=float(c),
+        cost_scale_required=cr,
+        cost_decrease_margin=float(np.max(dec)),
+        cost_decrease_ratio=float(ratio[w]),
+        cost_decrease_tolerance=float(c * lev.tol1[i]),
+        cost_decrease_point=np.array(X[w]),
+        cost_decrease_checked_on=checked_on,
+        terminal_cost_mode=terminal_cost,
     )
 
 
@@ -1424,13 +1616,21 @@ def _init_tightened(
     solver: str,
     settings: SQPSettings | None,
     kwargs: dict[str, Any],
+    terminal: TerminalDesign | None = None,
 ) -> None:
     """Set up a tube controller as the nominal SL-MPC of the tightened OCP.
 
     ``state_set`` replaces the OCP's state set when given (the region box added to it); the
     untightened OCP stays available as ``ctrl.nominal_ocp`` and the tube gain as ``ctrl.K``.
+    A terminal design with ``cost_scale != 1`` replaces the terminal weight (the tightened
+    ``ctrl.ocp`` has it; ``ctrl.nominal_ocp`` keeps the user's cost).
     """
+    cost = ocp.cost
+    if terminal is not None and terminal.cost_scale != 1.0:
+        assert terminal.terminal_weight is not None
+        cost = cost.with_terminal_weight(terminal.terminal_weight)
     tight = ocp.replace(
+        cost=cost,
         state_set=ocp.state_set if state_set is None else state_set,
         state_margins=state_margins,
         input_margins=input_margins,
@@ -1496,6 +1696,16 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
         Tube norm; ``"lqr"`` is the P-norm of the LQR cost-to-go (a good choice with ``K``).
     safety_factor : float
         Inflation of an estimated constant (>= 1).
+    terminal_cost : {"auto", "scale", "check"}
+        The cost-decrease half of (K1), :math:`\|z^+ - r\|_{P_f}^2 - \|z - r\|_{P_f}^2 +
+        \ell(z, \kappa_f(z)) \le 0`, sampled on the terminal level set
+        (:class:`TerminalDesign`). ``"check"``: the OCP's terminal weight as given, a
+        :class:`TighteningError` naming (K1) if no level works; ``"scale"``: ``P_f`` is
+        multiplied by ``c = 1.1 c*`` when the sampled smallest factor ``c* > 1`` (reported in
+        ``terminal.cost_scale``; the tightened ``ocp`` carries it); ``"auto"`` (default):
+        ``"scale"`` for the default weight (``cost.P=None``: the DARE weight of the
+        linearization at the target, which the nonlinearity breaks by a few per cent) and
+        ``"check"`` for a user-given one (never changed without being asked).
     rng : numpy.random.Generator, optional
         For the sampled estimates.
     solver, settings, on_failure, ... :
@@ -1529,6 +1739,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
         K: Any = None,
         norm: Any = "2",
         safety_factor: float = 1.0,
+        terminal_cost: str = "auto",
         rng: np.random.Generator | None = None,
         settings: SQPSettings | None = None,
         on_failure: str = "fallback",
@@ -1553,6 +1764,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
         if not isinstance(ocp, NonlinearOCP):
             raise ValidationError(f"ocp must be a robmpc.NonlinearOCP, got {type(ocp).__name__}")
         nx, nu, N = ocp.nx, ocp.nu, ocp.horizon
+        tc_mode = _terminal_cost_mode(terminal_cost, ocp)
         gen = rng if rng is not None else np.random.default_rng(0)
         if isinstance(K, str):
             if K != "lqr":
@@ -1640,7 +1852,18 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
             T_tmp = _terminal_coordinates(lin.A - lin.B @ ocp.K_terminal, np.asarray(ocp.cost.P))
             L_V = float(np.max(dual_norm(T_tmp, norm)))
             need = L_V * Lrate ** (N - 1) * mu
-            self.terminal = _design_terminal("lipschitz", ocp, F, fb, ocp.G, gb, need, L_V, gen)
+            self.terminal = _design_terminal(
+                "lipschitz",
+                ocp,
+                F,
+                fb,
+                ocp.G,
+                gb,
+                need,
+                L_V,
+                gen,
+                terminal_cost=tc_mode,
+            )
             # (T3) through the tightening module's check (raises TighteningError if it fails)
             lipschitz_terminal_condition(
                 self.terminal.alpha, self.terminal.alpha_terminal, L_V, Lrate, mu, N
@@ -1668,6 +1891,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
                 preset,
                 solver_options,
             ),
+            self.terminal,
         )
 
 
@@ -1741,6 +1965,16 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
     rho : float, optional
         Solve the LMI at this rate instead of the smallest feasible one.
     grid_points : int
+    terminal_cost : {"auto", "scale", "check"}
+        The cost-decrease half of (K1), :math:`\|z^+ - r\|_{P_f}^2 - \|z - r\|_{P_f}^2 +
+        \ell(z, \kappa_f(z)) \le 0`, sampled on the terminal level set
+        (:class:`TerminalDesign`). ``"check"``: the OCP's terminal weight as given, a
+        :class:`TighteningError` naming (K1) if no level works; ``"scale"``: ``P_f`` is
+        multiplied by ``c = 1.1 c*`` when the sampled smallest factor ``c* > 1`` (reported in
+        ``terminal.cost_scale``; the tightened ``ocp`` carries it); ``"auto"`` (default):
+        ``"scale"`` for the default weight (``cost.P=None``: the DARE weight of the
+        linearization at the target, which the nonlinearity breaks by a few per cent) and
+        ``"check"`` for a user-given one (never changed without being asked).
     rng : numpy.random.Generator, optional
     solver, settings, on_failure, ... :
         As for :class:`SuccessiveLinearizationMPC`.
@@ -1763,6 +1997,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         region: tuple[ArrayLike, ArrayLike] | None = None,
         rho: float | None = None,
         grid_points: int = 5,
+        terminal_cost: str = "auto",
         rng: np.random.Generator | None = None,
         settings: SQPSettings | None = None,
         on_failure: str = "fallback",
@@ -1785,6 +2020,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         if not isinstance(ocp, NonlinearOCP):
             raise ValidationError(f"ocp must be a robmpc.NonlinearOCP, got {type(ocp).__name__}")
         nx, N = ocp.nx, ocp.horizon
+        tc_mode = _terminal_cost_mode(terminal_cost, ocp)
         gen = rng if rng is not None else np.random.default_rng(0)
         box = _region_box(region, nx)
         if metric is None:
@@ -1829,7 +2065,18 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
             c = float(np.max(_inv_sqrt_apply(P, T)))
             need = c * self.rho**N * self.w_bar
             fN = None if F is None or f is None or mX is None else f - mX[N]
-            self.terminal = _design_terminal("contraction", ocp, F, fN, ocp.G, gN, need, c, gen)
+            self.terminal = _design_terminal(
+                "contraction",
+                ocp,
+                F,
+                fN,
+                ocp.G,
+                gN,
+                need,
+                c,
+                gen,
+                terminal_cost=tc_mode,
+            )
             terminal_set = self.terminal.terminal_set
         from robmpc.sets import Polytope
 
@@ -1853,6 +2100,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
                 preset,
                 solver_options,
             ),
+            self.terminal,
         )
 
 
@@ -2120,6 +2368,17 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         Trust region, SOCPs per step, terminal slack and the ``error_model``: ``"theory"``
         (default, the bound above) or ``"nominal"`` (``c_xi = 0``: remainder at the nominal
         point only, justified in :class:`RobustSLSettings`; far less conservative).
+    terminal_cost : {"auto", "scale", "check"}
+        The cost-decrease half of (K1), :math:`\|z^+ - r\|_{P_f}^2 - \|z - r\|_{P_f}^2 +
+        \ell(z, \kappa_f(z)) \le 0`, sampled on the terminal level set
+        (:class:`TerminalDesign`). ``"check"``: the OCP's terminal weight as given, a
+        :class:`TighteningError` naming (K1) if no level works; ``"scale"``: ``P_f`` is
+        multiplied by ``c = 1.1 c*`` when the sampled smallest factor ``c* > 1`` (reported in
+        ``terminal.cost_scale``; the SOCP, the initial SQP and ``nominal_ocp`` use it);
+        ``"auto"`` (default):
+        ``"scale"`` for the default weight (``cost.P=None``: the DARE weight of the
+        linearization at the target, which the nonlinearity breaks by a few per cent) and
+        ``"check"`` for a user-given one (never changed without being asked).
     solver : str
         Must support second-order cones (default ``"clarabel"``).
 
@@ -2141,6 +2400,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         rho: float | None = None,
         grid_points: int = 5,
         robust_settings: RobustSLSettings | None = None,
+        terminal_cost: str = "auto",
         rng: np.random.Generator | None = None,
         on_failure: str = "fallback",
         eps_abs: float | None = None,
@@ -2163,6 +2423,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
             raise OptionError("robust_settings must be a RobustSLSettings")
         self.robust_settings = rs
         nx, N = ocp.nx, ocp.horizon
+        tc_mode = _terminal_cost_mode(terminal_cost, ocp)
         gen = rng if rng is not None else np.random.default_rng(0)
         box = _region_box(region, nx)
         assert box is not None
@@ -2242,8 +2503,13 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         Xf = ocp.terminal_set
         self.terminal: TerminalDesign | None = None
         if Xf is None:
-            self.terminal = _design_terminal("contraction", ocp, F, fN, ocp.G, gN, need, cT, gen)
+            self.terminal = _design_terminal(
+                "contraction", ocp, F, fN, ocp.G, gN, need, cT, gen, terminal_cost=tc_mode
+            )
             Xf = self.terminal.terminal_set
+            if self.terminal.cost_scale != 1.0:  # (K1): the SOCP and the SQP use c P_f
+                assert self.terminal.terminal_weight is not None
+                ocp = ocp.replace(cost=ocp.cost.with_terminal_weight(self.terminal.terminal_weight))
         Hf, hf = constraint_rows("terminal_set", Xf, nx)
         cH = _inv_sqrt_apply(P, Hf)
         # nominal SQP for the initialization
