@@ -547,3 +547,228 @@ def test_cstr_adaptive_sl_closed_loop():
     assert tf.violations(X, U).count == 0
     assert cost(tr) < 0.9 * cost(tf)
     assert abs(sysc.to_physical_state(tf.states[-1])[1] - 350.0) > 1.0  # offset without adaptation
+
+
+# ----------------------------------------------------------------------------------------------
+# certified mode (settings.certified): THEORY 6.2-6.3, error model "nominal"
+# ----------------------------------------------------------------------------------------------
+
+CERT_HALF = 0.6  # region C = x_ref +- 0.6 (scaled): the certified LMI exists there
+CERT_TAU = 0.05
+
+
+@pytest.fixture(scope="module")
+def certified_cstr():
+    sysc, target, X, U = _cstr_setup()
+    region = (sysc.x_ref - CERT_HALF, sysc.x_ref + CERT_HALF)
+    ctrl = AdaptiveSLMPC(
+        sysc.parameter_model,
+        robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
+        0.005,
+        x_ref=sysc.x_ref,
+        u_ref=sysc.u_ref,
+        state_set=X,
+        input_set=U,
+        horizon=15,
+        region=region,
+        settings=AdaptiveSettings(terminal="none", certified=True, trust_region=CERT_TAU),
+        target=target,
+    )
+    return sysc, ctrl, region, X, U
+
+
+def _sqrt(P):
+    lam, V = np.linalg.eigh(P)
+    return (V * np.sqrt(lam)) @ V.T
+
+
+def _in_box(rng, lo, hi, n):
+    return rng.uniform(lo, hi, (n, np.size(lo)))
+
+
+def test_certified_design_reports_what_was_certified(certified_cstr):
+    sysc, ctrl, region, _, _ = certified_cstr
+    d = ctrl.design
+    cert = d.certificate
+    assert d.certified and cert["jacobian_method"].startswith("certified")
+    assert cert["hessian_method"].startswith("certified")
+    assert ctrl.jacobian_box.certified and not ctrl.jacobian_box.is_estimate
+    assert 0.0 < d.rho < 1.0 and cert["rho"] == d.rho
+    # the allowance is (1/2) ||P^(1/2)||_2 L_J tau^2 and is paid in w_bar
+    S = _sqrt(d.P)
+    expect = 0.5 * np.linalg.norm(S, 2) * cert["L_J"] * CERT_TAU**2
+    assert cert["allowance"] == pytest.approx(expect, rel=1e-12)
+    assert d.w_bar == pytest.approx(cert["w_bar_disturbance"] + cert["allowance"], rel=1e-12)
+    # the region rows are tightened state rows: 4 more than the state set's box
+    assert ctrl.Fx.shape[0] == 4 + 4 and ctrl.socp.rows_trust is not None
+    # every sampled Jacobian of the augmented map over C x U x Theta_box lies in the box
+    rng = np.random.default_rng(3)
+    lo, hi = ctrl.theta_box
+    Xs = _in_box(rng, *region, 3000)
+    Ua = _in_box(rng, np.concatenate([sysc.u_lb, lo]), np.concatenate([sysc.u_ub, hi]), 3000)
+    A, B = ctrl.augmented.jacobians(Xs, Ua)
+    jp = ctrl.jacobian_box
+    assert np.all(A >= jp.A_lb) and np.all(A <= jp.A_ub)
+    assert np.all(B >= jp.B_lb) and np.all(B <= jp.B_ub)
+
+
+def test_certified_allowance_bounds_the_linearization_remainder(certified_cstr):
+    """(a) ||F(xi, th) - F_lin(xi; xi_bar, th)||_P <= allowance for ||xi - xi_bar|| <= tau."""
+    sysc, ctrl, region, _, _ = certified_cstr
+    pm = sysc.parameter_model
+    d = ctrl.design
+    S = _sqrt(d.P)
+    rng = np.random.default_rng(11)
+    lo, hi = ctrl.theta_box
+    n = 400
+    xl = np.concatenate([region[0], sysc.u_lb])
+    xu = np.concatenate([region[1], sysc.u_ub])
+    worst = 0.0
+    for _ in range(5):
+        Xb = _in_box(rng, xl, xu, ctrl.N)  # linearization points (one "plan")
+        step = rng.standard_normal((ctrl.N, 3))
+        step *= CERT_TAU * rng.uniform(0, 1, (ctrl.N, 1)) / np.linalg.norm(step, axis=1)[:, None]
+        Xi = np.clip(Xb + step, xl, xu)  # stays in C x U; ||xi - xi_bar|| <= tau still
+        assert np.all(np.linalg.norm(Xi - Xb, axis=1) <= CERT_TAU + 1e-15)
+        st = ctrl._linearize(Xb[:, :2], Xb[:, 2:])
+        for th in _in_box(rng, lo, hi, n // 5):
+            A, B, a = st.at(th)
+            lin = np.einsum("kij,kj->ki", A, Xi[:, :2]) + np.einsum("kij,kj->ki", B, Xi[:, 2:]) + a
+            true = np.array([pm.step(Xi[k, :2], Xi[k, 2:], th) for k in range(ctrl.N)])
+            r = np.linalg.norm((true - lin) @ S.T, axis=1)
+            worst = max(worst, float(np.max(r)))
+    allowance = d.certificate["allowance"]
+    print(f"max remainder {worst:.3g}, certified allowance {allowance:.3g}")
+    assert 0.0 < worst <= allowance
+
+
+def test_certified_rate_holds_for_the_nonlinear_map(certified_cstr):
+    """(b) ||F(x, v - K(x - z), th) - F(z, v, th)||_P <= rho ||x - z||_P on C x U x box."""
+    sysc, ctrl, region, _, _ = certified_cstr
+    pm = sysc.parameter_model
+    d = ctrl.design
+    S = _sqrt(d.P)
+    rng = np.random.default_rng(12)
+    lo, hi = ctrl.theta_box
+    n = 20000
+    x = _in_box(rng, *region, n)
+    z = x + rng.standard_normal((n, 2)) * rng.choice([0.01, 0.1, 0.5], (n, 1))
+    v = _in_box(rng, sysc.u_lb, sysc.u_ub, n)
+    kappa = v - (x - z) @ d.K.T
+    th = _in_box(rng, lo, hi, n)
+    ok = np.all((z >= region[0]) & (z <= region[1]), axis=1) & np.all(
+        (kappa >= sysc.u_lb) & (kappa <= sysc.u_ub), axis=1
+    )
+    assert ok.sum() > 5000
+    x, z, v, kappa, th = x[ok], z[ok], v[ok], kappa[ok], th[ok]
+    Fx = np.array([pm.step(a, b, c) for a, b, c in zip(x, kappa, th)])
+    Fz = np.array([pm.step(a, b, c) for a, b, c in zip(z, v, th)])
+    ratio = np.linalg.norm((Fx - Fz) @ S.T, axis=1) / np.linalg.norm((x - z) @ S.T, axis=1)
+    print(f"max observed rate {ratio.max():.4f}, certified rho {d.rho:.4f}")
+    assert ratio.max() <= d.rho + 1e-12
+    assert ratio.max() > 0.5 * d.rho  # the bound is about the right size, not vacuous
+
+
+def test_certified_closed_loop_monte_carlo_tube_containment(certified_cstr):
+    """(c) vertex disturbances, true parameter in the prior: constraints, X_0, C, tubes."""
+    sysc, ctrl, region, X, U = certified_cstr
+    pm = sysc.parameter_model
+    S = _sqrt(ctrl.design.P)
+    rng = np.random.default_rng(13)
+    w = 0.005
+    runs, T = 12, 25
+    solved = contained = 0
+    for _ in range(runs):
+        theta = 1.0 + _theta_in_prior(rng, 1)[0] * 0.05
+        x = sysc.x_ref + rng.uniform(-0.35, 0.35, 2)
+        ctrl.reset()
+        last = None  # (z, s, age) of the latest solved plan
+        for _t in range(T):
+            assert X.contains(x) and np.all(x >= region[0] - 1e-9) and np.all(x <= region[1] + 1e-9)
+            if last is not None:  # the true state is in the tube of the latest solved plan
+                z, s, age = last
+                assert np.linalg.norm(S @ (x - z[age])) <= s[age] + 1e-7
+                contained += 1
+            res = ctrl.step(x)
+            if not res.fallback:
+                solved += 1
+                z0, s0 = res.plan.states[0], res.info["tube"][0]
+                assert np.linalg.norm(S @ (x - z0)) <= s0 + 1e-7  # x_t in X_0
+                last = (res.plan.states, res.info["tube"], 0)
+            assert last is not None
+            z, s, age = last
+            last = (z, s, age + 1)
+            u = np.asarray(res.u)
+            assert U.contains(u)
+            x = pm.step(x, u, theta, rng.choice([-w, w], 2))
+    print(f"solved {solved} of {runs * T} steps, {contained} containment checks")
+    assert solved >= 0.9 * runs * T and contained == runs * (T - 1)
+
+
+def test_certified_bad_inputs_and_uncertifiable_region():
+    """(d) option errors name the argument; a region without a certified metric raises."""
+    for kw in (
+        {"trust_region": 0.0},
+        {"trust_region": -1.0},
+        {"trust_region": float("nan")},
+        {"trust_region": True},
+        {"interval_subdivisions": 0},
+        {"interval_subdivisions": 2.5},
+        {"certified": "yes"},
+    ):
+        name = next(iter(kw))
+        with pytest.raises(robmpc.exceptions.OptionError, match=name):
+            AdaptiveSettings(**kw)
+    with pytest.raises(robmpc.exceptions.OptionError, match="certified"):
+        AdaptiveTubeMPC(
+            _model(),
+            PRIOR,
+            W_BAR,
+            state_set=X_SET,
+            input_set=U_SET,
+            settings=AdaptiveSettings(certified=True),
+        )
+    sysc, target, X, U = _cstr_setup()
+    args = dict(
+        x_ref=sysc.x_ref, u_ref=sysc.u_ref, state_set=X, input_set=U, horizon=5, target=target
+    )
+    prior = robmpc.Ellipsoid.ball([1.0, 1.0], 0.05)
+    cert = AdaptiveSettings(terminal="none", certified=True)
+    # the box containing the book's three initial states: no certified metric
+    with pytest.raises(robmpc.exceptions.TighteningError, match="certified Jacobian box"):
+        AdaptiveSLMPC(
+            sysc.parameter_model,
+            prior,
+            0.005,
+            region=([-2.1, -1.6], [1.1, 1.4]),
+            settings=cert,
+            **args,
+        )
+    with pytest.raises(robmpc.exceptions.ValidationError, match="u_region"):
+        AdaptiveSLMPC(
+            sysc.parameter_model,
+            prior,
+            0.005,
+            region=([-0.6, -0.6], [0.6, 0.6]),
+            u_region=([-1.0], [1.0]),
+            settings=cert,
+            **args,
+        )
+    # with the terminal tube the CSTR's parameter-dependent equilibrium leaves no terminal set
+    with pytest.raises(robmpc.exceptions.TighteningError, match="terminal"):
+        AdaptiveSLMPC(
+            sysc.parameter_model,
+            prior,
+            0.005,
+            region=([-0.6, -0.6], [0.6, 0.6]),
+            settings=AdaptiveSettings(certified=True),
+            **args,
+        )
+
+
+def test_default_mode_has_no_certified_parts(metric):
+    """(e) default: no trust-region rows, no region rows, empty certificate."""
+    ctrl = _controller(metric)
+    assert not ctrl.design.certified and len(ctrl.design.certificate) == 0
+    assert ctrl.socp.rows_trust is None and ctrl.Fx.shape[0] == 4
+    assert not AdaptiveSettings().certified
