@@ -21,6 +21,20 @@ explicit ``eps_prox >= 0``, keep the original form. The switch to this form happ
 ``Ax`` update (one new setup, the working set is lost once): a solver whose ``A`` never changes
 keeps the original form and saves the two products ``R^{-T} q`` and ``R^{-1} z`` per solve
 (about 2 us of a ~10 us DAQP re-solve of a condensed MPC QP).
+
+Rows with one structural entry ``a x_j`` (bounds, ``x0`` equalities) are passed as DAQP simple
+bounds on its variable ``j`` (the first ``ms`` entries of ``bupper`` / ``blower``), which DAQP
+handles without a row of ``A``: in the original form always (``a != 0``), in the ``z = R x`` form
+when row ``j`` of ``R^-1`` has no nonzero off its diagonal (``x_j = R^-1_jj z_j``; for a block
+diagonal ``H`` every variable but the non-last ones of each dense block); the other single-entry
+rows stay general rows. Several rows on one variable are intersected per update; the
+multiplier of the bound goes back to the rows attaining the active end (``y_r = mu / c_r``
+with ``c_r`` the row's coefficient in DAQP's variable, shared equally on ties), so the duals stay
+per row in robmpc's convention. Disjoint ranges on one variable are reported as INFEASIBLE
+without calling DAQP (whose setup rejects a bound with lower > upper). A bound coefficient
+updated to 0 re-partitions (new setup); one changing sign carries the working set over per row.
+In the ``z = R x`` form the general rows ``A[G] R^-1`` are a fixed linear map of ``Ax``,
+precomputed as one sparse matrix (rebuilt with ``Px``), instead of a dense product per update.
 """
 
 from __future__ import annotations
@@ -30,6 +44,7 @@ from typing import Any
 
 import daqp
 import numpy as np
+import scipy.sparse as sp
 
 from robmpc.backends.base import Backend, BackendCapabilities, Settings
 from robmpc.exceptions import OptionError
@@ -120,38 +135,46 @@ class DAQPBackend(Backend):
         self.program = program
         self.settings = settings
         P, A = program.P, program.A
+        self._n, self._m = program.n, program.m
         self._H = np.ascontiguousarray(P.toarray())
-        self._A = np.ascontiguousarray(A.toarray())
         self._Pij = (P.indices, np.repeat(np.arange(P.shape[1]), np.diff(P.indptr)))
-        self._Aij = (A.indices, np.repeat(np.arange(A.shape[1]), np.diff(A.indptr)))
+        self._Acols = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
+        self._Ax = np.array(A.data, dtype=np.float64)
         self._f = program.q
         self._bu = program.u
         self._bl = program.l
-        self._eqmask = program.l == program.u
-        self._eqbytes = self._eqmask.tobytes()
-        self._sense = np.where(self._eqmask, _EQ, 0).astype(np.int32)
+        # rows with one structural entry (bound candidates): entry index in A.data, variable
+        counts = np.bincount(A.indices, minlength=A.shape[0])
+        ent = np.flatnonzero(counts[A.indices] == 1)
+        self._s_ent = ent
+        self._s_row = A.indices[ent]
+        self._s_var = self._Acols[ent]
         # DAQP cannot take m = 0: give it one free row 0 x in (-inf, inf), never active.
         self._free_row = A.shape[0] == 0
-        if self._free_row:
-            self._A = np.zeros((1, P.shape[0]))
-            self._bu, self._bl = np.array([np.inf]), np.array([-np.inf])
-            self._eqmask = np.zeros(1, dtype=bool)
-            self._eqbytes = self._eqmask.tobytes()
-            self._sense = np.zeros(1, dtype=np.int32)
         # the z = R x form only once A values change (see _factor): until then DAQP gets the
         # problem as is, which saves two matrix-vector products per solve (R^-T q, R^-1 z)
         self._transform = False
+        self._last_y: np.ndarray | None = None
         self._factor()
+        self._d = self._new_model(daqp_settings(settings), check=True)
+
+    def _new_model(self, kw: dict[str, Any], *, check: bool = False) -> Any:
+        """Partition the rows, build the maps and set a new DAQP model up with settings ``kw``."""
+        self._partition()
         d = daqp.Model()
-        self._setup_model(d)
-        kw = daqp_settings(settings)
+        if self._Ri is None:
+            H, f = self._H, self._f
+        else:
+            H, f = self._eye, self._Ri.T @ self._f
+        d.setup(H, f, self._general_matrix(), *self._daqp_bounds())
         if kw:
             try:
                 d.settings = kw
             except (TypeError, ValueError) as exc:
-                raise OptionError(f"daqp settings {kw}: {exc}") from exc
-        self._d = d
-        self._n, self._m = program.n, program.m
+                if check:
+                    raise OptionError(f"daqp settings {kw}: {exc}") from exc
+                raise
+        return d
 
     def _factor(self) -> None:
         """``H = R'R``: DAQP then sees ``z = R x`` with ``H = I`` (see the class notes).
@@ -176,12 +199,125 @@ class DAQPBackend(Backend):
         if self._transform:
             self._Ri = self._Rc
 
-    def _setup_model(self, d: Any) -> None:
-        if self._Ri is None:
-            d.setup(self._H, self._f, self._A, self._bu, self._bl, self._sense)
+    def _partition(self) -> None:
+        """Split the rows into DAQP simple bounds and general rows; build the value maps.
+
+        A row with one structural entry ``a x_j`` (``a != 0`` now) is a simple bound of DAQP's
+        variable ``j`` when ``x_j`` is a multiple of DAQP's ``j``-th variable: always in the
+        original form, and in the ``z = R x`` form when row ``j`` of ``R^-1`` has no nonzero
+        but its diagonal (then ``a x_j = a R^-1_jj z_j``). The bound rows of one variable are
+        intersected (``max`` of the lower, ``min`` of the upper ends, per update); the
+        multiplier of the bound goes back to the rows attaining the active end (split equally
+        on ties), divided by their coefficient. All other rows stay general rows of DAQP, in
+        their order, after the ``ms = max bound variable + 1`` bounds.
+        """
+        n, m, Ri = self._n, self._m, self._Ri
+        ent, var = self._s_ent, self._s_var
+        ok = self._Ax[ent] != 0
+        if Ri is not None:
+            ok &= np.count_nonzero(Ri, axis=1)[var] == 1
+        ent, var, row = ent[ok], var[ok], self._s_row[ok]
+        order = np.lexsort((row, var))
+        ent, var, row = ent[order], var[order], row[order]
+        self._b_ent, self._b_row = ent, row
+        self._b_scale = np.ones(ent.size) if Ri is None else np.diag(Ri)[var]
+        gvar, gstart, ginv = np.unique(var, return_index=True, return_inverse=True)
+        self._g_var, self._g_start, self._b_grp = gvar, gstart, ginv
+        self._dups = gvar.size < var.size
+        ms = int(gvar[-1]) + 1 if gvar.size else 0
+        self._ms = ms
+        isb = np.zeros(m, dtype=bool)
+        isb[row] = True
+        G = np.flatnonzero(~isb)
+        self._G = G
+        self._allgen = G.size == m
+        mg = G.size
+        self._mg = mg
+        self._conflict = False
+        self._set_coefficients()
+        # general rows: the values of A[G] (or of A[G] R^-1) as a linear map of Ax
+        gpos = np.full(m, -1)
+        gpos[G] = np.arange(mg)
+        A = self.program.A
+        gi = gpos[A.indices]
+        e = np.flatnonzero(gi >= 0)
+        gi, cols = gi[e], self._Acols[e]
+        if Ri is None:
+            self._g_ent = e
+            self._g_flat = gi * n + cols
+            self._T = None
         else:
-            Ri = self._Ri
-            d.setup(self._eye, Ri.T @ self._f, self._A @ Ri, self._bu, self._bl, self._sense)
+            Rs = sp.csr_matrix(Ri)  # R^-1 without its zeros
+            lens = np.diff(Rs.indptr)[cols]
+            start = np.repeat(Rs.indptr[cols] - np.cumsum(lens) + lens, lens)
+            take = start + np.arange(int(lens.sum()))
+            k = Rs.indices[take]
+            self._T = sp.csc_matrix(
+                (Rs.data[take], (np.repeat(gi * n, lens) + k, np.repeat(e, lens))),
+                shape=(mg * n, A.nnz),
+            )
+        self._Mbuf = np.zeros((mg, n))
+
+    def _set_coefficients(self) -> bool:
+        """Bound coefficients in DAQP's variables from ``_Ax``; False if one is now zero."""
+        c = self._Ax[self._b_ent] * self._b_scale
+        if not c.all():
+            return False
+        self._b_inv = 1.0 / c
+        self._b_pos = c > 0
+        return True
+
+    def _general_matrix(self) -> np.ndarray:
+        """DAQP's general-row matrix ``A[G]`` (or ``A[G] R^-1``) from ``_Ax``."""
+        if self._free_row:
+            return np.zeros((1, self._n))
+        if self._T is None:
+            M = self._Mbuf
+            M.reshape(-1)[self._g_flat] = self._Ax[self._g_ent]
+            return M
+        return np.reshape(self._T @ self._Ax, (self._mg, self._n))
+
+    def _daqp_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """DAQP's ``bupper``, ``blower`` (bounds then general rows) and sense flags."""
+        if self._free_row:
+            bu, bl = np.array([np.inf]), np.array([-np.inf])
+        elif self._allgen:
+            bu, bl = self._bu, self._bl
+        else:
+            row = self._b_row
+            a = self._bl[row] * self._b_inv
+            b = self._bu[row] * self._b_inv
+            pos = self._b_pos
+            hi = np.where(pos, b, a)
+            lo = np.where(pos, a, b)
+            if self._dups:
+                self._b_hi, self._b_lo = hi, lo
+                hi = np.minimum.reduceat(hi, self._g_start)
+                lo = np.maximum.reduceat(lo, self._g_start)
+                self._g_hi, self._g_lo = hi, lo
+                # rows of one variable with disjoint ranges: infeasible, reported by solve
+                # (DAQP's setup fails on a bound with lower > upper: it gets a sorted pair)
+                self._conflict = bool((lo > hi).any())
+                if self._conflict:
+                    hi, lo = np.maximum(hi, lo), np.minimum(hi, lo)
+            ms = self._ms
+            bu = np.empty(ms + self._mg)
+            bl = np.empty(ms + self._mg)
+            if self._g_var.size < ms:
+                bu[:ms] = np.inf
+                bl[:ms] = -np.inf
+            bu[self._g_var] = hi
+            bl[self._g_var] = lo
+            G = self._G
+            bu[ms:] = self._bu[G]
+            bl[ms:] = self._bl[G]
+        eqmask = bl == bu
+        self._eqbytes = eqmask.tobytes()
+        self._sense = np.where(eqmask, _EQ, 0).astype(np.int32)
+        return bu, bl, self._sense
+
+    def _resetup(self) -> None:
+        self._d = self._new_model(self._d.settings)
 
     def update(self, q=None, l=None, u=None, Px=None, Ax=None) -> None:  # type: ignore[no-untyped-def]
         kw: dict[str, Any] = {}
@@ -203,51 +339,105 @@ class DAQPBackend(Backend):
                 resetup = True
             else:
                 kw["H"] = self._H
-        if resetup:
-            if q is not None:
-                self._f = q
-            if Ax is not None:
-                self._A[self._Aij] = Ax
-            d = daqp.Model()
-            old = self._d.settings
-            self._setup_model(d)
-            d.settings = old
-            self._d = d
-            q = Ax = None
         if q is not None:
             self._f = q
-            kw["f"] = q if self._Ri is None else self._Ri.T @ q
-        if self._free_row:
-            l = u = None  # m = 0: nothing to update (DAQP keeps its one free dummy row)
         if l is not None:
             self._bl = l
-            kw["blower"] = l
         if u is not None:
             self._bu = u
-            kw["bupper"] = u
-        if l is not None or u is not None:
-            eqmask = self._bl == self._bu
-            # bytes against the current mask: about half of count_nonzero(eqmask != old)
-            if eqmask.tobytes() != self._eqbytes:
-                self._eqmask = eqmask
-                self._eqbytes = eqmask.tobytes()
-                self._sense = np.where(self._eqmask, _EQ, 0).astype(np.int32)
-                kw["sense"] = self._sense
+        flip = False
         if Ax is not None:
-            self._A[self._Aij] = Ax
-            kw["A"] = self._A if self._Ri is None else self._A @ self._Ri
+            self._Ax[:] = Ax
+            if self._ms:
+                old_pos = self._b_pos.tobytes()
+                if not self._set_coefficients():
+                    resetup = True  # a bound row's coefficient became 0: partition again
+                else:
+                    flip = self._b_pos.tobytes() != old_pos
+        if resetup:
+            self._resetup()
+            return
+        if q is not None:
+            kw["f"] = q if self._Ri is None else self._Ri.T @ q
+        if not self._free_row and (l is not None or u is not None or (Ax is not None and self._ms)):
+            old = self._eqbytes
+            bu, bl, sense = self._daqp_bounds()
+            kw["bupper"] = bu
+            kw["blower"] = bl
+            # bytes against the current mask: about half of count_nonzero(eqmask != old)
+            if flip and self._last_y is not None:
+                # a bound row changed sign: the ends of its DAQP bound swap, so the working
+                # set is carried over per row (from the last duals), not per DAQP bound side
+                flags = self._warm_flags(self._last_y)
+                kw["sense"] = np.where(sense == _EQ, _EQ, flags).astype(np.int32)
+            elif self._eqbytes != old or flip:
+                kw["sense"] = sense
+        if Ax is not None and self._mg:
+            kw["A"] = self._general_matrix()
         if kw:
             self._d.update(**kw)
+
+    def _duals(self, lam: np.ndarray) -> np.ndarray:
+        """robmpc's ``y`` per row of the program from DAQP's multipliers (bounds, then rows)."""
+        if self._free_row:
+            return lam[: self._m]
+        if self._allgen:
+            return lam
+        ms = self._ms
+        y = np.zeros(self._m)
+        y[self._G] = lam[ms:]
+        mu = lam[self._g_var]
+        if not self._dups:
+            y[self._b_row] = mu * self._b_inv
+            return y
+        # the rows attaining the active end of their variable's bound share its multiplier
+        grp = self._b_grp
+        mr = mu[grp]
+        act = np.flatnonzero(
+            ((mr > 0) & (self._b_hi == self._g_hi[grp]))
+            | ((mr < 0) & (self._b_lo == self._g_lo[grp]))
+        )
+        ga = grp[act]
+        share = np.bincount(ga, minlength=mu.size)[ga]
+        y[self._b_row[act]] = mr[act] * self._b_inv[act] / share
+        return y
+
+    def _warm_flags(self, y0: np.ndarray) -> np.ndarray:
+        """DAQP's active flags (bounds, then general rows) from robmpc duals ``y0`` per row."""
+        if self._allgen:
+            lam = y0
+        else:
+            ms = self._ms
+            lam = np.zeros(ms + self._mg)
+            lam[ms:] = y0[self._G]
+            # the multiplier of a bound: sum of its rows' y * coefficient (robmpc convention)
+            t = y0[self._b_row] / self._b_inv
+            lam[self._g_var] = np.add.reduceat(t, self._g_start) if self._dups else t
+        return np.where(lam > 0, _ACTIVE, np.where(lam < 0, _ACTIVE | _LOWER, 0))
 
     def solve(self, warm_start=True) -> Solution:  # type: ignore[no-untyped-def]
         d = self._d
         if warm_start is not True:
             sense = self._sense
             if warm_start is not False and warm_start[1] is not None and not self._free_row:
-                y0 = np.asarray(warm_start[1])
-                flags = np.where(y0 > 0, _ACTIVE, np.where(y0 < 0, _ACTIVE | _LOWER, 0))
+                flags = self._warm_flags(np.asarray(warm_start[1], dtype=np.float64))
                 sense = np.where(sense == _EQ, _EQ, sense | flags).astype(np.int32)
             d.update(sense=sense)
+        if self._conflict:
+            return Solution(
+                Status.INFEASIBLE,
+                None,
+                None,
+                float("nan"),
+                0,
+                0.0,
+                0.0,
+                0.0,
+                "daqp",
+                self.program,
+                raw_status=-1,
+                info={"conflicting_bounds": True},
+            )
         x, fval, flag, info = d.solve()
         if self._Ri is not None and x is not None:
             x = self._Ri @ x
@@ -255,10 +445,11 @@ class DAQPBackend(Backend):
         if status in _SUCCESS and not math.isfinite(fval):
             status = Status.NUMERICAL_ERROR
         ok = status in _USABLE
+        y = self._last_y = self._duals(info["lam"]) if ok else None
         return Solution(
             status,
             x if ok else None,
-            (info["lam"][: self._m] if self._free_row else info["lam"]) if ok else None,
+            y,
             float(fval) if ok else float("nan"),
             int(info["iterations"]),
             float(info["solve_time"]),
