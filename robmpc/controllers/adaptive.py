@@ -1592,11 +1592,85 @@ class AdaptiveSLMPC(_AdaptiveBase):
     LMI at the vertices of a box of Jacobians sampled over ``region`` x inputs x the parameter
     box (:func:`robmpc.jacobian_polytope`: an *estimate*).
 
-    **What is not certified.** The linearization error is not bounded (only the optional
-    ``settings.linearization_allowance`` is added to :math:`\bar w`), the Jacobian box is
-    sampled, and the terminal quantities at the target are computed from the linearization
-    there. Constraint satisfaction and recursive feasibility are therefore checked by
-    simulation, not guaranteed. THEORY.md 6.2-6.3 describes the rigorous second-order tube.
+    **What is not certified (default mode).** The linearization error is not bounded (only
+    the optional ``settings.linearization_allowance`` is added to :math:`\bar w`), the
+    Jacobian box is sampled, and the terminal quantities at the target are computed from the
+    linearization there. Constraint satisfaction and recursive feasibility are therefore
+    checked by simulation, not guaranteed.
+
+    **Certified mode** (``AdaptiveSettings(certified=True, trust_region=tau_bar,
+    interval_subdivisions=...)``; THEORY.md 6.2-6.3, error model "nominal"). Let
+    :math:`C` = ``region`` (a box), :math:`U` = ``u_region`` (must contain the box of
+    ``input_set``), :math:`\Theta_b` the parameter box, :math:`\bar\xi_k = (\bar z_k,
+    \bar v_k)` the linearization point (the shifted previous plan, clipped into
+    :math:`C \times U`) and :math:`F_{\mathrm{lin},k}` the linearization there. For
+    :math:`x \in X_k = \{\|x - z_k\|_P \le s_k\}`, :math:`\kappa = v_k - K(x - z_k)`,
+
+    .. math::
+
+        F(x, \kappa, \theta) + Ew - z_{k+1} = [F(x,\kappa,\theta) - F(z_k,v_k,\theta)]
+        + [F - F_{\mathrm{lin},k}](z_k,v_k,\theta)
+        + [F_{\mathrm{lin},k}(z_k,v_k,\theta) - F_{\mathrm{lin},k}(z_k,v_k,c)]
+        + [F_{\mathrm{lin},k}(z_k,v_k,c) - z_{k+1}] + Ew,
+
+    whose P-norm is at most :math:`\rho s_k + \tfrac12\tilde L\bar\tau^2 + t_k + r_k +
+    \bar w_0`:
+
+    (i) :math:`\rho`: the LMI is imposed at the vertices of a **certified** box of the
+    Jacobians :math:`(\partial_x F, \partial_u F)` of the augmented map over
+    :math:`C \times U \times \Theta_b` (:func:`robmpc.tubes.estimates.jacobian_polytope`,
+    ``method="interval"``), so :math:`\|S(A - BK)S^{-1}\| \le \rho` for every Jacobian
+    there (convexity of the norm); by the mean-value theorem along the segment from
+    :math:`(z_k, v_k)` to :math:`(x, \kappa)` (in :math:`C \times U` since both ends are and
+    both sets are convex) the first bracket is at most :math:`\rho\|x - z_k\|_P`, for the
+    nonlinear map and every :math:`\theta \in \Theta_b`;
+    (ii) the remainder: ``linearization_error_bound(method="interval")`` gives certified
+    :math:`H_i \ge \sup \|\nabla^2 F_i\|_2` over :math:`C \times U \times \Theta_b` (the
+    :math:`(x,u)` block of the Hessian has norm at most that of the full one), hence
+    :math:`\|r\|_2 \le \tfrac12\|H\|_2\tau^2` (:math:`\|H\|_2` = ``L_J``) for
+    :math:`\|(z_k,v_k) - \bar\xi_k\|_2 \le \tau`, and :math:`\|r\|_P = \|S r\|_2 \le
+    \|S\|_2\|r\|_2`: the constant **allowance** :math:`\tfrac12\|S\|_2 L_J \bar\tau^2` is
+    added to :math:`\bar w`. The SOCP gets the trust region :math:`\|(z_k, v_k) -
+    \bar\xi_k\|_\infty \le \bar\tau/\sqrt{n_x+n_u}` (:math:`k < N`; linear rows whose
+    bounds are rewritten every step, which implies the 2-norm bound);
+    (iii) :math:`t_k, r_k` as in the module docstring (exact for the linearized model).
+    The tube must stay in :math:`C`: the box rows of :math:`C` are appended to the state rows
+    and tightened like them (:math:`F_C z_k + \|P^{-1/2}F_C^T\| s_k \le f_C`, so
+    :math:`X_k \subseteq C`); the inputs :math:`\kappa` stay in ``input_set`` :math:`\subseteq
+    U` by the input rows.
+
+    *Terminal ingredients for the nonlinear map* (``terminal="tube"``). With
+    :math:`v = u_r - K(z - x_r)` on :math:`X_f`, the appended stage is linearized at its own
+    point, so its remainder is 0 and :math:`D_N = G(z_N, v_N)`; choosing
+    :math:`z_{N+1} = x_r + F(z_N, v, c) - F(x_r, u_r, c)` gives
+    :math:`\|z_{N+1} - x_r\|_P \le \rho\alpha` by (i) and the mismatch
+    :math:`r_N = \|F(x_r,u_r,c) - x_r\|_P \le r_0 = \max_{\theta \in \Theta_b}\|S(F(x_r,
+    u_r,\theta) - x_r)\|` (the maximum of a convex function of an affine map of
+    :math:`\theta`: attained at a box vertex, computed exactly); :math:`t_N \le t_0 +
+    \gamma\|z_N - x_r\|_P` with :math:`t_0 = \|S G(x_r,u_r)\Sigma_0^{1/2}\|_F` and
+    :math:`\gamma = \|S\|_2 L_J \|[I; -K]S^{-1}\|_2 \|\Sigma_0^{1/2}\|_2` (row :math:`i` of
+    :math:`G` is :math:`\partial_\theta F_i`, whose :math:`(x,u)`-derivative is a block of
+    :math:`\nabla^2 F_i`, so :math:`\|\Delta G\|_F \le L_J \|\Delta\xi\|_2`); the closed
+    form of :func:`_terminal_design` then applies with the region rows included (so
+    :math:`X_f \oplus \bar s` stays in :math:`C`). On the CSTR this fails
+    (:math:`r_0, t_0 > 0`: the equilibrium depends on :math:`\theta`) and
+    ``terminal="none"`` must be used.
+
+    *What the certified mode proves and what it does not.* At every step whose SOCP is
+    solved, every successor for every :math:`\theta` of the current set and :math:`w \in W`
+    lies in the planned tube, the tube lies in :math:`C` and the state constraints, and the
+    applied inputs satisfy the input constraints; after a failed solve the fallback applies
+    the shifted plan with its feedback, whose tube stays valid (the set only shrinks) for
+    the remaining stages of the last solved plan (not beyond its horizon).
+    **Recursive feasibility is not proved**: re-linearizing changes :math:`F_{\mathrm{lin}}`
+    and :math:`D` of the shifted candidate by up to the remainder bound, which the constant
+    allowance does not pay a second time. A state outside :math:`C` makes the SOCP infeasible
+    (fallback, or :class:`robmpc.InfeasibleError` with ``on_failure="raise"``);
+    linearization points outside :math:`C \times U` are clipped into it. ``design.certified``
+    and ``design.certificate`` report the method strings, :math:`\rho`, the allowance, and
+    the terminal quantities. :class:`~robmpc.exceptions.TighteningError` if the LMI at the
+    certified vertices has no solution (shrink ``region`` or the prior) or no terminal set
+    exists.
 
     Parameters
     ----------
@@ -1608,7 +1682,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
         Target (an equilibrium of the prior-centre model).
     region : (lb, ub)
         State box over which the Jacobians are sampled for the metric (default: the box of
-        ``state_set``).
+        ``state_set``); in certified mode the region :math:`C` of the certificate.
     u_region : (lb, ub), optional
         Input box for the sampling (default: the box of ``input_set``).
     rng : numpy.random.Generator, optional
