@@ -383,3 +383,124 @@ def test_terminal_cost_decrease_user_weight_is_checked_not_changed() -> None:
     assert np.all(_decrease(sysc, Z, xr, ur, K, 3.0 * P)[0] <= 1e-12)
     with pytest.raises(robmpc.exceptions.OptionError, match="terminal_cost"):
         ContractionTubeMPC(ocp, W, metric=first.metric, region=REGION, terminal_cost="yes")
+
+
+# -- certified bounds (interval arithmetic) carried into the controllers ------------------------
+
+# On REGION the certified Jacobian box (interval hull, 64 vertices) is too loose for the LMI
+# (no rho <= 0.9999); on this smaller box with 16 sub-boxes per dimension it is feasible.
+SMALL = ([-0.1, -0.1], [0.1, 0.1])
+
+
+def _lmi_min_eig(A, B, P, K, rho):
+    """Smallest eigenvalue of [[rho^2 E, (A E + B Y)^T], [A E + B Y, E]], E = P^-1, Y = -K E."""
+    E = np.linalg.inv(P)
+    Y = -K @ E
+    M = A @ E + B @ Y
+    S = np.block([[rho**2 * E, M.T], [M, E]])
+    return np.linalg.eigvalsh(0.5 * (S + S.T))[0] / np.linalg.eigvalsh(E)[-1]
+
+
+def test_contraction_tube_with_certified_jacobians() -> None:
+    from robmpc.tubes.estimates import jacobian_polytope
+
+    sysc, ocp = _setup(1e-4, 10)
+    W = sysc.disturbance_set()
+    jp = jacobian_polytope(
+        sysc.model, *SMALL, sysc.u_lb, sysc.u_ub, method="interval", subdivisions=16
+    )
+    assert jp.certified
+    ctrl = ContractionTubeMPC(ocp, W, region=SMALL, jacobians=jp)
+    assert ctrl.metric_certified and ctrl.jacobians is jp
+    assert ctrl.metric_method.startswith("certified")
+    P, K, rho = ctrl.metric.P, ctrl.metric.K, ctrl.rho
+    assert 0.9 < rho < 0.9999
+    # the LMI at every vertex of the certified box, checked here with numpy
+    for A, B in zip(jp.A_vertices, jp.B_vertices):
+        assert _lmi_min_eig(A, B, P, K, rho) >= -1e-7
+    # hence contraction at the exact Jacobians of random points of SMALL x U
+    rng = np.random.default_rng(5)
+    X = rng.uniform(SMALL[0], SMALL[1], (2000, 2))
+    U = rng.uniform(sysc.u_lb, sysc.u_ub, (2000, 1))
+    Aj, Bj = sysc.model.jacobians(X, U)
+    lam, V = np.linalg.eigh(P)
+    Ph, Pmh = (V * np.sqrt(lam)) @ V.T, (V / np.sqrt(lam)) @ V.T
+    rates = np.linalg.norm(Ph @ (Aj - Bj @ K) @ Pmh, 2, axis=(1, 2))
+    assert np.all(rates <= rho + 1e-6)
+    # the sampled grid design on the same box: much smaller (uncertified) rate
+    sampled = ContractionTubeMPC(ocp, W, region=SMALL)
+    assert sampled.metric_method.startswith("estimate") and not sampled.metric_certified
+    assert sampled.rho < 0.6 < rho
+    # jacobians="interval" builds the same box inside
+    inner = ContractionTubeMPC(ocp, W, region=SMALL, jacobians="interval", subdivisions=16)
+    assert inner.metric_method.startswith("certified")
+    np.testing.assert_array_equal(inner.jacobians.A_ub, jp.A_ub)
+    assert inner.rho == pytest.approx(rho)
+    assert ctrl.step(sysc.to_scaled_state((0.49, 350.5))).success
+    # on REGION the certified box admits no metric: the LMI's error, not a silent estimate
+    with pytest.raises(TighteningError, match="no contraction metric"):
+        ContractionTubeMPC(ocp, W, region=REGION, jacobians="interval", subdivisions=16)
+    # a polytope computed over a smaller box than the region is refused
+    with pytest.raises(ValidationError, match="does not contain the exact Jacobians"):
+        ContractionTubeMPC(ocp, W, region=([-0.2, -0.2], [0.2, 0.1]), jacobians=jp)
+    with pytest.raises(ValidationError, match="not both"):
+        ContractionTubeMPC(ocp, W, region=SMALL, jacobians=jp, metric=ctrl.metric)
+
+
+def test_robust_sl_takes_certified_linearization_bounds() -> None:
+    from robmpc.tubes.estimates import linearization_error_bound
+
+    sysc, ocp = _setup(1e-4, 10)
+    W = sysc.disturbance_set()
+    est = linearization_error_bound(
+        sysc.model, *SMALL, sysc.u_lb, sysc.u_ub, method="interval", subdivisions=8
+    )
+    assert est.certified
+    nominal = RobustSLSettings(error_model="nominal")
+    ctrl = RobustSLMPC(
+        ocp,
+        W,
+        region=SMALL,
+        jacobians="interval",
+        subdivisions=16,
+        L_tilde=est,
+        robust_settings=nominal,
+    )
+    assert ctrl.metric_method.startswith("certified") and ctrl.metric_certified
+    assert ctrl.L_tilde_method.startswith("certified") and ctrl.linearization_error is est
+    # Euclidean bound converted to the metric: ||r||_P <= ||P^(1/2)||_2 ||r||_2
+    factor = np.sqrt(np.max(np.linalg.eigvalsh(ctrl.metric.P)))
+    assert ctrl.L_tilde >= est.L_J * factor
+    assert ctrl.L_tilde == pytest.approx(est.L_J * factor, rel=1e-9)
+    # the converted bound dominates the remainder of the exact map at random pairs in C
+    rng = np.random.default_rng(3)
+    lo = np.concatenate([SMALL[0], sysc.u_lb])
+    hi = np.concatenate([SMALL[1], sysc.u_ub])
+    Z1, Z2 = rng.uniform(lo, hi, (500, 3)), rng.uniform(lo, hi, (500, 3))
+    A, B = sysc.model.jacobians(Z1[:, :2], Z1[:, 2:])
+    J = np.concatenate([A, B], axis=2)
+    r = sysc.model.step(Z2[:, :2], Z2[:, 2:]) - sysc.model.step(Z1[:, :2], Z1[:, 2:])
+    r = r - np.einsum("kij,kj->ki", J, Z2 - Z1)
+    rP = np.sqrt(np.einsum("ki,ij,kj->k", r, ctrl.metric.P, r))
+    assert np.all(rP <= 0.5 * ctrl.L_tilde * np.sum((Z2 - Z1) ** 2, axis=1))
+    st = ctrl.step(sysc.to_scaled_state((0.49, 350.5)))
+    assert st.success
+    _check_tube(ctrl)
+    # computed inside in the controller's metric: certified too
+    inner = RobustSLMPC(
+        ocp,
+        W,
+        region=SMALL,
+        metric=ctrl.metric,
+        L_tilde="interval",
+        subdivisions=8,
+        robust_settings=nominal,
+    )
+    assert inner.L_tilde_method.startswith("certified") and "P^(1/2)" in inner.L_tilde_method
+    assert inner.linearization_error.certified
+    # an estimate in some P-metric cannot be checked against this metric: refused
+    inP = linearization_error_bound(
+        sysc.model, *SMALL, sysc.u_lb, sysc.u_ub, P=np.eye(2), method="interval", subdivisions=4
+    )
+    with pytest.raises(ValidationError, match="P-metric"):
+        RobustSLMPC(ocp, W, region=SMALL, metric=ctrl.metric, L_tilde=inP)

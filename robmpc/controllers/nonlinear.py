@@ -1925,6 +1925,175 @@ def _input_box(ocp: NonlinearOCP) -> tuple[FloatArray, FloatArray]:
     return np.array([-U.support(-e) for e in E]), np.array([U.support(e) for e in E])
 
 
+def _design_metric(
+    ocp: NonlinearOCP,
+    box: tuple[FloatArray, FloatArray] | None,
+    metric: Any,
+    jacobians: Any,
+    rho: float | None,
+    grid_points: int,
+    subdivisions: Any,
+    interval_f: Any,
+) -> tuple[Any, str, Any]:
+    r"""Contraction metric, its provenance label and the Jacobian polytope used (or None).
+
+    ``jacobians``: ``None``/``"grid"`` (exact Jacobians at a grid of region x input box, an
+    estimate), ``"interval"`` (certified box of :func:`robmpc.tubes.estimates.jacobian_polytope`
+    with ``method="interval"``) or a :class:`~robmpc.tubes.estimates.JacobianPolytope`
+    (checked to contain the exact Jacobians at the grid of region x input box).
+    """
+    from robmpc.tightening import contraction_metric
+    from robmpc.tubes.estimates import JacobianPolytope, jacobian_polytope
+
+    if metric is not None:
+        if jacobians is not None:
+            raise ValidationError("pass either metric= or jacobians=, not both")
+        return metric, "given by the user", None
+    if box is None:
+        raise ValidationError(
+            "pass a ContractionMetric (metric=), or a region=(lb, ub) to design it over"
+        )
+    ubox = _input_box(ocp)
+    if jacobians is None or (isinstance(jacobians, str) and jacobians == "grid"):
+        A, B = _sampled_jacobians(ocp.model, box, ubox, grid_points)
+        m = contraction_metric(A, B, rho=rho)
+        return (
+            m,
+            f"estimate: LMI at the exact Jacobians of {A.shape[0]} grid points of region x "
+            f"input box ({grid_points} per dimension; their hull need not contain every "
+            f"Jacobian); rate {m.rate:.4g}",
+            None,
+        )
+    if isinstance(jacobians, str):
+        if jacobians != "interval":
+            raise OptionError(
+                f"jacobians must be 'grid', 'interval' or a JacobianPolytope, got {jacobians!r}"
+            )
+        jp = jacobian_polytope(
+            ocp.model,
+            box[0],
+            box[1],
+            ubox[0],
+            ubox[1],
+            method="interval",
+            subdivisions=subdivisions,
+            interval_f=interval_f,
+        )
+    elif isinstance(jacobians, JacobianPolytope):
+        jp = jacobians
+        nx, nu = ocp.nx, ocp.nu
+        if jp.A_lb.shape != (nx, nx) or jp.B_lb.shape != (nx, nu):
+            raise DimensionError(
+                f"jacobians has A {jp.A_lb.shape} and B {jp.B_lb.shape}, the model needs "
+                f"({nx}, {nx}) and ({nx}, {nu})"
+            )
+        A, B = _sampled_jacobians(ocp.model, box, ubox, grid_points)
+        scale = max(1.0, float(np.max(np.abs(A))), float(np.max(np.abs(B))))
+        tol = 1e-9 * scale
+        out = (
+            np.any(A < jp.A_lb - tol, axis=(1, 2))
+            | np.any(A > jp.A_ub + tol, axis=(1, 2))
+            | np.any(B < jp.B_lb - tol, axis=(1, 2))
+            | np.any(B > jp.B_ub + tol, axis=(1, 2))
+        )
+        if np.any(out):
+            raise ValidationError(
+                f"jacobians does not contain the exact Jacobians at {int(out.sum())} of "
+                f"{out.size} grid points of region x input box: compute it over (at least) "
+                "the controller's region and the input set"
+            )
+    else:
+        raise ValidationError(
+            "jacobians must be 'grid', 'interval' or a robmpc JacobianPolytope "
+            f"(jacobian_polytope(...)), got {type(jacobians).__name__}"
+        )
+    m = contraction_metric(jp.A_vertices, jp.B_vertices, rho=rho)
+    sub = "x".join(map(str, jp.subdivisions)) if jp.subdivisions else "?"
+    if jp.certified:
+        label = (
+            f"certified: the Jacobian box (interval arithmetic, {sub} sub-boxes per dimension "
+            "of (x, u)) contains every Jacobian over the region it was computed for; LMI at "
+            f"its {jp.n_vertices} vertices solved by SDP and re-verified in floating point "
+            f"(max vertex rate {m.rho_certified:.6g} <= rho = {m.rate:.4g})"
+        )
+    else:
+        label = (
+            f"estimate: LMI at the {jp.n_vertices} vertices of a sampled Jacobian "
+            f"{jp.kind} ({jp.n_samples} samples, inflation {jp.inflation:g}); rate "
+            f"{m.rate:.4g}"
+        )
+    return m, label, jp
+
+
+def _linearization_constant(
+    ocp: NonlinearOCP,
+    box: tuple[FloatArray, FloatArray],
+    ubox: tuple[FloatArray, FloatArray],
+    P: FloatArray,
+    L_tilde: Any,
+    rng: np.random.Generator,
+    subdivisions: Any,
+    interval_f: Any,
+) -> tuple[float, str, Any]:
+    r"""``L_tilde`` of :class:`RobustSLMPC` in the metric ``P``: value, label, estimate or None.
+
+    A :class:`~robmpc.tubes.estimates.LinearizationErrorEstimate` computed in the Euclidean
+    norm bounds :math:`\|r\|_2 \le \tfrac12 L_J d^2`, so :math:`\|r\|_P \le
+    \|P^{1/2}\|_2 \tfrac12 L_J d^2`: it is converted with :math:`\lambda_{max}(P)^{1/2}`
+    (rounded up). One computed in some ``P``-metric is refused (which ``P`` is not recorded).
+    """
+    from robmpc.tubes.estimates import LinearizationErrorEstimate, linearization_error_bound
+
+    if L_tilde is None or (isinstance(L_tilde, str) and L_tilde == "interval"):
+        meth = "sampled" if L_tilde is None else "interval"
+        est = linearization_error_bound(
+            ocp.model,
+            box[0],
+            box[1],
+            ubox[0],
+            ubox[1],
+            P=P,
+            rng=rng,
+            method=meth,
+            subdivisions=subdivisions,
+            interval_f=interval_f,
+        )
+        return float(est.L_J), est.method, est
+    if isinstance(L_tilde, str):
+        raise OptionError(
+            f"L_tilde must be a number, 'interval' or a LinearizationErrorEstimate, got {L_tilde!r}"
+        )
+    if isinstance(L_tilde, LinearizationErrorEstimate):
+        if L_tilde.H.shape != (ocp.nx,):
+            raise DimensionError(
+                f"L_tilde has {L_tilde.H.shape[0]} components, the model has nx = {ocp.nx}"
+            )
+        if "P^(1/2)" in L_tilde.method:
+            raise ValidationError(
+                "L_tilde was computed in a P-metric (linearization_error_bound(..., P=...)), "
+                "and which P is not recorded: pass one computed without P (it is converted "
+                "to the controller's metric), L_tilde='interval' (computed here in the "
+                "metric) or a number"
+            )
+        factor = float(np.sqrt(np.max(np.linalg.eigvalsh(0.5 * (P + P.T)))))
+        Lt = float(np.nextafter(L_tilde.L_J * factor * (1.0 + 1e-12), np.inf))
+        if not (math.isfinite(Lt) and Lt > 0):
+            raise ValidationError(f"L_tilde must be positive, got L_J = {L_tilde.L_J!r}")
+        return (
+            Lt,
+            f"{L_tilde.method}; converted to the metric P by ||P^(1/2)||_2 = {factor:.6g} "
+            "(||r||_P <= ||P^(1/2)||_2 ||r||_2)",
+            L_tilde,
+        )
+    try:
+        Lt = float(L_tilde)
+    except (TypeError, ValueError) as exc:
+        raise ValidationError(f"L_tilde must be positive, got {L_tilde!r}") from exc
+    if not (math.isfinite(Lt) and Lt > 0):
+        raise ValidationError(f"L_tilde must be positive, got {L_tilde!r}")
+    return Lt, "given by the user", None
+
+
 class ContractionTubeMPC(SuccessiveLinearizationMPC):
     r"""Robust SL-MPC with a contraction tube (Köhler, Soloperto, Müller, Allgöwer 2021).
 
@@ -1965,6 +2134,23 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
     rho : float, optional
         Solve the LMI at this rate instead of the smallest feasible one.
     grid_points : int
+    jacobians : {"grid", "interval"} or JacobianPolytope, optional
+        Vertices of the LMI. ``None``/``"grid"``: the exact Jacobians at the
+        ``grid_points`` grid (an estimate). ``"interval"``: the **certified** box of
+        :func:`robmpc.tubes.estimates.jacobian_polytope` with ``method="interval"`` over
+        ``region`` x input box (``subdivisions``, ``interval_f``), label ``"certified: ..."``.
+        A :class:`~robmpc.tubes.estimates.JacobianPolytope` is used as given (its
+        ``certified`` flag decides the label) after checking that it contains the exact
+        Jacobians at the grid of ``region`` x input box. The certified box forgets how the
+        entries vary together, so it is larger than the sampled hull: on the CSTR box
+        ``([-0.5, -0.5], [0.5, 0.1])`` no rate <= 0.9999 exists, on ``([-0.1, -0.1], [0.1,
+        0.1])`` with 16 sub-boxes per dimension rho = 0.967 (grid: 0.438). Not with
+        ``metric=``.
+    subdivisions : int or array_like (nx + nu,)
+        Sub-boxes per dimension for the interval bounds.
+    interval_f : callable, optional
+        Replacement of ``model.f`` on intervals (see
+        :func:`robmpc.tubes.estimates.lipschitz_constant`).
     terminal_cost : {"auto", "scale", "check"}
         The cost-decrease half of (K1), :math:`\|z^+ - r\|_{P_f}^2 - \|z - r\|_{P_f}^2 +
         \ell(z, \kappa_f(z)) \le 0`, sampled on the terminal level set
@@ -1982,6 +2168,12 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
     Attributes
     ----------
     metric : ContractionMetric
+    metric_method : str
+        Provenance: ``"estimate: ..."``, ``"certified: ..."`` or ``"given by the user"``.
+    jacobians : JacobianPolytope or None
+        The polytope of the LMI (None for the grid or a given metric).
+    metric_certified : bool
+        True if the LMI vertices come from a certified Jacobian enclosure.
     tube : ContractionTube
     w_bar, rho : float
     terminal : TerminalDesign or None
@@ -1997,6 +2189,9 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         region: tuple[ArrayLike, ArrayLike] | None = None,
         rho: float | None = None,
         grid_points: int = 5,
+        jacobians: Any = None,
+        subdivisions: int | ArrayLike = 8,
+        interval_f: Any = None,
         terminal_cost: str = "auto",
         rng: np.random.Generator | None = None,
         settings: SQPSettings | None = None,
@@ -2012,7 +2207,6 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         from robmpc.tightening import (
             ContractionTube,
             check_nonempty,
-            contraction_metric,
             disturbance_bound,
         )
         from robmpc.tubes._common import _inv_sqrt_apply
@@ -2023,19 +2217,10 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         tc_mode = _terminal_cost_mode(terminal_cost, ocp)
         gen = rng if rng is not None else np.random.default_rng(0)
         box = _region_box(region, nx)
-        if metric is None:
-            if box is None:
-                raise ValidationError("pass a ContractionMetric (metric=) or a region=(lb, ub)")
-            ubox = _input_box(ocp)
-            A, B = _sampled_jacobians(ocp.model, box, ubox, grid_points)
-            metric = contraction_metric(A, B, rho=rho)
-            self.metric_method = (
-                f"LMI at the exact Jacobians of {A.shape[0]} grid points of region x input box "
-                f"({grid_points} per dimension): estimate (their hull need not contain every "
-                f"Jacobian); rate {metric.rate:.4g}"
-            )
-        else:
-            self.metric_method = "given by the user"
+        metric, self.metric_method, self.jacobians = _design_metric(
+            ocp, box, metric, jacobians, rho, grid_points, subdivisions, interval_f
+        )
+        self.metric_certified = bool(self.jacobians is not None and self.jacobians.certified)
         self.metric = metric
         P = np.asarray(metric.P, dtype=float)
         Kc = np.asarray(metric.K, dtype=float)
@@ -2361,9 +2546,17 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         State box for the metric LMI and the Hessian bound (added to the state constraints).
     metric : ContractionMetric, optional
         Default: designed over ``region`` as in :class:`ContractionTubeMPC`.
-    L_tilde : float, optional
+    L_tilde : float, "interval" or LinearizationErrorEstimate, optional
         Remainder constant in the P-metric; default: ``linearization_error_bound(..., P=P).L_J``
         over ``region`` x input box (a sampled estimate; see :attr:`L_tilde_method`).
+        ``"interval"``: the same with ``method="interval"`` (certified). An estimate from
+        :func:`robmpc.tubes.estimates.linearization_error_bound` computed *without* ``P``
+        (e.g. certified) is converted, ``L_tilde = ||P^{1/2}||_2 L_J``, and keeps its label;
+        one computed with some ``P`` is refused (:class:`ValidationError`: its ``P`` is not
+        recorded).
+    jacobians, subdivisions, interval_f :
+        As for :class:`ContractionTubeMPC` (``subdivisions``/``interval_f`` also serve
+        ``L_tilde="interval"``).
     robust_settings : RobustSLSettings, optional
         Trust region, SOCPs per step, terminal slack and the ``error_model``: ``"theory"``
         (default, the bound above) or ``"nominal"`` (``c_xi = 0``: remainder at the nominal
@@ -2386,6 +2579,10 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
     ----------
     socp : robmpc.SOCP
     metric, rho, w_bar, L_tilde, c_xi, s_bar, s_nominal, terminal, last_tube : ...
+    metric_method, L_tilde_method : str
+        Provenance of the metric and of ``L_tilde`` (``"estimate: ..."``/``"certified: ..."``).
+    jacobians, metric_certified, linearization_error :
+        The Jacobian polytope and the LinearizationErrorEstimate used (or None).
     """
 
     def __init__(
@@ -2396,9 +2593,12 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         *,
         region: tuple[ArrayLike, ArrayLike],
         metric: Any = None,
-        L_tilde: float | None = None,
+        L_tilde: Any = None,
         rho: float | None = None,
         grid_points: int = 5,
+        jacobians: Any = None,
+        subdivisions: int | ArrayLike = 8,
+        interval_f: Any = None,
         robust_settings: RobustSLSettings | None = None,
         terminal_cost: str = "auto",
         rng: np.random.Generator | None = None,
@@ -2412,9 +2612,8 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
     ) -> None:
         from robmpc.backends import Solver
         from robmpc.sets import Polytope
-        from robmpc.tightening import contraction_metric, disturbance_bound
+        from robmpc.tightening import disturbance_bound
         from robmpc.tubes._common import _inv_sqrt_apply
-        from robmpc.tubes.estimates import linearization_error_bound
 
         if not isinstance(ocp, NonlinearOCP):
             raise ValidationError(f"ocp must be a robmpc.NonlinearOCP, got {type(ocp).__name__}")
@@ -2428,27 +2627,19 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         box = _region_box(region, nx)
         assert box is not None
         ubox = _input_box(ocp)
-        if metric is None:
-            A, B = _sampled_jacobians(ocp.model, box, ubox, grid_points)
-            metric = contraction_metric(A, B, rho=rho)
+        metric, self.metric_method, self.jacobians = _design_metric(
+            ocp, box, metric, jacobians, rho, grid_points, subdivisions, interval_f
+        )
+        self.metric_certified = bool(self.jacobians is not None and self.jacobians.certified)
         self.metric = metric
         P = np.asarray(metric.P, dtype=float)
         K = np.asarray(metric.K, dtype=float)
         self.rho = float(metric.rate)
         Wv = _disturbance_vertices(ocp.model, disturbance_set)
         self.w_bar = float(disturbance_bound(Wv, P))
-        if L_tilde is None:
-            est = linearization_error_bound(
-                ocp.model, box[0], box[1], ubox[0], ubox[1], P=P, rng=gen
-            )
-            self.L_tilde = float(est.L_J)
-            self.L_tilde_method = est.method
-        else:
-            Lt = float(L_tilde)
-            if not (math.isfinite(Lt) and Lt > 0):
-                raise ValidationError(f"L_tilde must be positive, got {L_tilde!r}")
-            self.L_tilde = Lt
-            self.L_tilde_method = "given by the user"
+        self.L_tilde, self.L_tilde_method, self.linearization_error = _linearization_constant(
+            ocp, box, ubox, P, L_tilde, gen, subdivisions, interval_f
+        )
         lamP = np.linalg.eigvalsh(P)
         self.c_xi = float(np.sqrt(1.0 + np.linalg.norm(K, 2) ** 2) / np.sqrt(lamP[0]))
         if rs.error_model == "nominal":
