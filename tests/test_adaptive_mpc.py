@@ -772,3 +772,80 @@ def test_default_mode_has_no_certified_parts(metric):
     assert not ctrl.design.certified and len(ctrl.design.certificate) == 0
     assert ctrl.socp.rows_trust is None and ctrl.Fx.shape[0] == 4
     assert not AdaptiveSettings().certified
+
+
+def _quadratic_plant() -> robmpc.ParameterAffineModel:
+    """The example plant plus 0.1 x_1^2 in the second state: nonlinear, G(0, 0) = 0."""
+
+    def f0(x, u):
+        x1, x2, u1 = x[..., 0], x[..., 1], u[..., 0]
+        return np.stack(
+            [
+                A0[0, 0] * x1 + A0[0, 1] * x2 + B0[0, 0] * u1,
+                A0[1, 0] * x1 + A0[1, 1] * x2 + B0[1, 0] * u1 + 0.1 * x1 * x1,
+            ],
+            axis=-1,
+        )
+
+    def G(x, u):
+        c1 = np.stack([A1[0, 0] * x[..., 0], A1[1, 1] * x[..., 1]], axis=-1)
+        c2 = np.stack([A2[0, 1] * x[..., 1], 0.0 * x[..., 1]], axis=-1)
+        return np.stack([c1, c2], axis=-1)
+
+    return robmpc.ParameterAffineModel(f0, G, 2, 1, 2, name="quadratic")
+
+
+def test_certified_terminal_tube_on_a_quadratic_plant():
+    """Terminal set of the nonlinear map: gamma bounds the regressor growth; Monte Carlo."""
+    pam = _quadratic_plant()
+    prior = robmpc.Ellipsoid.ball([0.0, 0.0], 0.3)
+    w, C = 0.01, ([-2.0, -2.0], [2.0, 2.0])
+    ctrl = AdaptiveSLMPC(
+        pam,
+        prior,
+        w,
+        x_ref=np.zeros(2),
+        u_ref=np.zeros(1),
+        state_set=X_SET,
+        input_set=U_SET,
+        horizon=10,
+        region=C,
+        settings=AdaptiveSettings(certified=True, trust_region=CERT_TAU),
+    )
+    d = ctrl.design
+    assert d.certified and d.alpha > 0 and d.s_bar > 0 and d.r0 == 0.0 and d.t0 == 0.0
+    S = _sqrt(d.P)
+    Si = np.linalg.inv(S)
+    Sh0 = _sqrt(prior.shape)
+    rng = np.random.default_rng(14)
+    # gamma: ||S (G(z, -K z) - G(0, 0)) Sigma0^(1/2)||_F <= gamma ||z||_P on X_f
+    e = rng.standard_normal((2000, 2))
+    e *= (d.alpha * rng.uniform(0, 1, (2000, 1))) / np.linalg.norm(e, axis=1)[:, None]
+    zs = e @ Si.T
+    Gz = np.array([pam.regressor(z, -d.K @ z) for z in zs])
+    lhs = np.linalg.norm(S @ Gz @ Sh0, axis=(1, 2))
+    assert np.all(lhs <= d.gamma * np.linalg.norm(e, axis=1) + 1e-12)
+    # closed loop: vertex disturbances, true parameters in the prior
+    solved = total = 0
+    for _ in range(8):
+        theta = _theta_in_prior(rng, 1)[0] * 0.3
+        x = rng.uniform(-1.0, 1.0, 2)
+        ctrl.reset()
+        last = None
+        for _t in range(20):
+            assert X_SET.contains(x) and np.all(np.abs(x) <= 2.0 + 1e-9)
+            if last is not None:
+                z, s, age = last
+                assert np.linalg.norm(S @ (x - z[age])) <= s[age] + 1e-7
+            res = ctrl.step(x)
+            total += 1
+            if not res.fallback:
+                solved += 1
+                last = (res.plan.states, res.info["tube"], 0)
+            assert last is not None  # the first step is solved
+            z, s, age = last
+            last = (z, s, age + 1)
+            assert U_SET.contains(np.asarray(res.u))
+            x = pam.step(x, res.u, theta, rng.choice([-w, w], 2))
+    print(f"quadratic plant: solved {solved} of {total}")
+    assert solved >= 0.9 * total
