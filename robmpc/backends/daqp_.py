@@ -234,6 +234,18 @@ class DAQPBackend(Backend):
         mg = G.size
         self._mg = mg
         self._conflict = False
+        ng, nb = gvar.size, row.size
+        self._g_start2 = np.concatenate((gstart, gstart + nb))
+        self._b_grp2 = np.concatenate((ginv, ginv + ng))
+        self._b_row2 = np.concatenate((row, row))
+        self._g_var2 = np.concatenate((gvar, gvar))
+        self._sgn2 = np.concatenate((np.ones(ng), -np.ones(ng)))
+        k = ms + mg
+        self._b_template = np.concatenate((np.full(k, np.inf), np.full(k, -np.inf)))
+        self._g_pos2 = np.concatenate((gvar, gvar + k))
+        self._G_pos2 = np.concatenate((ms + np.arange(mg), k + ms + np.arange(mg)))
+        self._G_idx2 = np.concatenate((G + m, G))  # u[G] into bupper, l[G] into blower
+        self._eqbytes = b""
         self._set_coefficients()
         # general rows: the values of A[G] (or of A[G] R^-1) as a linear map of Ax
         gpos = np.full(m, -1)
@@ -260,11 +272,20 @@ class DAQPBackend(Backend):
 
     def _set_coefficients(self) -> bool:
         """Bound coefficients in DAQP's variables from ``_Ax``; False if one is now zero."""
-        c = self._Ax[self._b_ent] * self._b_scale
+        a = self._Ax[self._b_ent]
+        self._b_raw = a.tobytes()
+        c = a * self._b_scale
         if not c.all():
             return False
         self._b_inv = 1.0 / c
-        self._b_pos = c > 0
+        pos = c > 0
+        self._b_pos = pos
+        # stacked [upper ends; -lower ends] of the rows' ranges in DAQP's variable: indices
+        # into [l; u] and factors (1/c, -1/c), so one gather, one product and one min-reduceat
+        # per update give the bounds of all variables
+        m, row = self._m, self._b_row
+        self._b_idx2 = np.concatenate((np.where(pos, row + m, row), np.where(pos, row, row + m)))
+        self._b_inv2 = np.concatenate((self._b_inv, -self._b_inv))
         return True
 
     def _general_matrix(self) -> np.ndarray:
@@ -284,36 +305,29 @@ class DAQPBackend(Backend):
         elif self._allgen:
             bu, bl = self._bu, self._bl
         else:
-            row = self._b_row
-            a = self._bl[row] * self._b_inv
-            b = self._bu[row] * self._b_inv
-            pos = self._b_pos
-            hi = np.where(pos, b, a)
-            lo = np.where(pos, a, b)
+            lu = np.concatenate((self._bl, self._bu))
+            v = lu[self._b_idx2]
+            v *= self._b_inv2  # [upper ends; -lower ends] per row
+            ng = self._g_var.size
             if self._dups:
-                self._b_hi, self._b_lo = hi, lo
-                hi = np.minimum.reduceat(hi, self._g_start)
-                lo = np.maximum.reduceat(lo, self._g_start)
-                self._g_hi, self._g_lo = hi, lo
+                self._b_v2 = v
+                v = np.minimum.reduceat(v, self._g_start2)  # [upper; -lower] per variable
+                self._g_v2 = v
                 # rows of one variable with disjoint ranges: infeasible, reported by solve
                 # (DAQP's setup fails on a bound with lower > upper: it gets a sorted pair)
-                self._conflict = bool((lo > hi).any())
+                gap = v[:ng] + v[ng:]
+                self._conflict = bool(gap.min() < 0)
                 if self._conflict:
-                    hi, lo = np.maximum(hi, lo), np.minimum(hi, lo)
-            ms = self._ms
-            bu = np.empty(ms + self._mg)
-            bl = np.empty(ms + self._mg)
-            if self._g_var.size < ms:
-                bu[:ms] = np.inf
-                bl[:ms] = -np.inf
-            bu[self._g_var] = hi
-            bl[self._g_var] = lo
-            G = self._G
-            bu[ms:] = self._bu[G]
-            bl[ms:] = self._bl[G]
-        eqmask = bl == bu
-        self._eqbytes = eqmask.tobytes()
-        self._sense = np.where(eqmask, _EQ, 0).astype(np.int32)
+                    v = np.concatenate((np.maximum(v[:ng], -v[ng:]), np.maximum(v[ng:], -v[:ng])))
+            out = self._b_template.copy()  # [bupper; blower], +-inf on unbounded variables
+            out[self._g_pos2] = v * self._sgn2
+            out[self._G_pos2] = lu[self._G_idx2]
+            k = self._ms + self._mg
+            bu, bl = out[:k], out[k:]
+        eqbytes = (bl == bu).tobytes()
+        if eqbytes != self._eqbytes:
+            self._eqbytes = eqbytes
+            self._sense = np.where(bl == bu, _EQ, 0).astype(np.int32)
         return bu, bl, self._sense
 
     def _resetup(self) -> None:
@@ -345,21 +359,22 @@ class DAQPBackend(Backend):
             self._bl = l
         if u is not None:
             self._bu = u
-        flip = False
+        flip = bounds_moved = False
         if Ax is not None:
             self._Ax[:] = Ax
-            if self._ms:
+            if self._ms and Ax[self._b_ent].tobytes() != self._b_raw:
                 old_pos = self._b_pos.tobytes()
                 if not self._set_coefficients():
                     resetup = True  # a bound row's coefficient became 0: partition again
                 else:
                     flip = self._b_pos.tobytes() != old_pos
+                    bounds_moved = True
         if resetup:
             self._resetup()
             return
         if q is not None:
             kw["f"] = q if self._Ri is None else self._Ri.T @ q
-        if not self._free_row and (l is not None or u is not None or (Ax is not None and self._ms)):
+        if not self._free_row and (l is not None or u is not None or bounds_moved):
             old = self._eqbytes
             bu, bl, sense = self._daqp_bounds()
             kw["bupper"] = bu
@@ -386,20 +401,17 @@ class DAQPBackend(Backend):
         ms = self._ms
         y = np.zeros(self._m)
         y[self._G] = lam[ms:]
-        mu = lam[self._g_var]
         if not self._dups:
-            y[self._b_row] = mu * self._b_inv
+            y[self._b_row] = lam[self._g_var] * self._b_inv
             return y
-        # the rows attaining the active end of their variable's bound share its multiplier
-        grp = self._b_grp
-        mr = mu[grp]
-        act = np.flatnonzero(
-            ((mr > 0) & (self._b_hi == self._g_hi[grp]))
-            | ((mr < 0) & (self._b_lo == self._g_lo[grp]))
-        )
-        ga = grp[act]
-        share = np.bincount(ga, minlength=mu.size)[ga]
-        y[self._b_row[act]] = mr[act] * self._b_inv[act] / share
+        # the rows attaining the active end of their variable's bound share its multiplier:
+        # in the stacked [upper; -lower] layout, mu > 0 selects the upper half, mu < 0 the lower
+        grp2 = self._b_grp2
+        mr = (lam[self._g_var2] * self._sgn2)[grp2]
+        act = np.flatnonzero((mr > 0) & (self._b_v2 == self._g_v2[grp2]))
+        ga = grp2[act]
+        share = np.bincount(ga, minlength=2 * self._g_var.size)[ga]
+        y[self._b_row2[act]] = mr[act] * self._b_inv2[act] / share
         return y
 
     def _warm_flags(self, y0: np.ndarray) -> np.ndarray:
