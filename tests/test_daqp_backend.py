@@ -155,8 +155,12 @@ def test_random_qp_matches_clarabel(kind: str, seed: int) -> None:
     prog = random_qp(seed, kind)
     s = Solver(prog, "daqp", preset="high")
     b = _backend(s)
-    assert b._ms > 0  # the original form: every single-entry row is a bound candidate
-    sol = s.solve()
+    assert b._ms == 0  # A not changed yet: all rows general
+    _check(s.solve(), prog)
+    sol = s.solve(Ax=prog.A.data)  # an A update: bounds (z = R x form unless P is singular)
+    assert (b._Ri is None) == (kind == "singular")
+    if kind != "dense":  # dense R^-1: only the last variable can have a bound
+        assert b._ms > 0
     _check(sol, prog, _oracle(prog))
 
 
@@ -216,6 +220,7 @@ def test_warm_start_explicit_and_cold() -> None:
 def test_bound_coefficient_becoming_zero_repartitions() -> None:
     prog = random_qp(3, "diag")
     s = Solver(prog, "daqp", preset="high")
+    s.solve(Ax=prog.A.data)  # bounds are used from the first A update on
     b = _backend(s)
     rows = b._b_row.copy()
     Ax = prog.A.data.copy()
@@ -274,7 +279,6 @@ def test_all_rows_single_entry() -> None:
     u = np.r_[1.0, 0.2, 0.1, 0.3, 0.05, 0.4, 3.0, np.inf]
     prog = QP(P, q, A, l, u)
     s = Solver(prog, "daqp", preset="high")
-    assert _backend(s)._mg == 0
     _check(s.solve(), prog, _oracle(prog))
     Ax = prog.A.data * 1.2
     sol = s.solve(Ax=Ax, u=u + 0.1)
@@ -308,9 +312,9 @@ def test_infeasible_bounds_on_one_variable() -> None:
     A = np.array([[1.0, 0, 0, 0], [-2.0, 0, 0, 0], [1.0, 1.0, 1.0, 1.0]])
     prog = QP(P, q, A, np.array([-np.inf, -np.inf, -1.0]), np.array([1.0, -4.0, 1.0]))
     s = Solver(prog, "daqp")
+    assert s.solve().status == Status.INFEASIBLE  # general rows: DAQP's own status
+    assert s.solve(Ax=prog.A.data * 1.0).status == Status.INFEASIBLE  # bounds, z = R x form
     assert _backend(s)._dups
-    assert s.solve().status == Status.INFEASIBLE
-    assert s.solve(Ax=prog.A.data * 1.0).status == Status.INFEASIBLE  # z = R x form
     ok = s.solve(u=np.array([1.0, -1.0, 1.0]))  # x0 in [0.5, 1]: feasible again
     cur = QP(P, q, A, prog.l, np.array([1.0, -1.0, 1.0]))
     _check(ok, cur, _oracle(cur))
@@ -318,6 +322,8 @@ def test_infeasible_bounds_on_one_variable() -> None:
     A2 = np.array([[1.0, 0, 0, 0], [3.0, 0, 0, 0]])
     bad = QP(P, q, A2, np.array([2.0, -np.inf]), np.array([2.0, 3.0]))
     assert robmpc.solve(bad, "daqp").status == Status.INFEASIBLE
+    s = Solver(bad, "daqp")
+    assert s.solve(Ax=bad.A.data).status == Status.INFEASIBLE
     good = QP(P, q, A2, np.array([0.5, -np.inf]), np.array([0.5, 3.0]))
     _check(robmpc.solve(good, "daqp", preset="high"), good, _oracle(good))
 

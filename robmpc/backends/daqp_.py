@@ -22,8 +22,10 @@ explicit ``eps_prox >= 0``, keep the original form. The switch to this form happ
 keeps the original form and saves the two products ``R^{-T} q`` and ``R^{-1} z`` per solve
 (about 2 us of a ~10 us DAQP re-solve of a condensed MPC QP).
 
-Rows with one structural entry ``a x_j`` (bounds, ``x0`` equalities) are passed as DAQP simple
-bounds on its variable ``j`` (the first ``ms`` entries of ``bupper`` / ``blower``), which DAQP
+From the first ``Ax`` update on (the same new setup; with ``A`` fixed every row stays a general
+row, which measured as fast for vector-only updates), rows with one structural entry ``a x_j``
+(bounds, ``x0`` equalities) are passed as DAQP simple bounds on its variable ``j`` (the first
+``ms`` entries of ``bupper`` / ``blower``), which DAQP
 handles without a row of ``A``: in the original form always (``a != 0``), in the ``z = R x`` form
 when row ``j`` of ``R^-1`` has no nonzero off its diagonal (``x_j = R^-1_jj z_j``; for a block
 diagonal ``H`` every variable but the non-last ones of each dense block); the other single-entry
@@ -214,7 +216,11 @@ class DAQPBackend(Backend):
         n, m, Ri = self._n, self._m, self._Ri
         ent, var = self._s_ent, self._s_var
         ok = self._Ax[ent] != 0
-        if Ri is not None:
+        if not self._transform:
+            # A has not changed yet: all rows stay general (bounds would add a gather and a
+            # dual mapping to every vector-only update and measured no faster there)
+            ok[:] = False
+        elif Ri is not None:
             ok &= np.count_nonzero(Ri, axis=1)[var] == 1
         ent, var, row = ent[ok], var[ok], self._s_row[ok]
         order = np.lexsort((row, var))
@@ -340,8 +346,8 @@ class DAQPBackend(Backend):
             # first change of A: switch to the z = R x form if it applies (one new setup, the
             # working set is lost once; A updates are cheaper in that form from then on)
             self._transform = True
-            if Px is None and self._Rc is not None:
-                self._Ri = self._Rc
+            if Px is None and (self._Rc is not None or self._s_ent.size):
+                self._Ri = self._Rc  # None: the original form, with simple bounds now
                 resetup = True
         if Px is not None:
             self._H[self._Pij] = Px
