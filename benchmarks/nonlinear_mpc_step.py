@@ -16,8 +16,9 @@ Methods (medians and 90th percentiles of the wall time per step, in one run):
   the *feedback* time (what the loop waits for after the measurement) and the full step
   (feedback + preparation for the next instant);
 * robmpc converged SQP (mode "sqp", OSQP at 1e-8 with polishing, l1-merit line search,
-  step tolerance 1e-6), warm-started from the shifted previous solution; also with
-  ``contraction_stop`` (stop when the observed linear rate bounds the remaining distance);
+  step tolerance 1e-6), warm-started from the shifted previous solution, confirming
+  convergence with a last QP (``contraction_stop=False``); also with ``contraction_stop``
+  (robmpc's default: stop when the observed linear rate bounds the remaining distance);
   the same SQP with DAQP (dense active set, primal tolerance 1e-9; also with the rate stop) and
   PIQP (interior point, 1e-9), each cost-checked against IPOPT on its own closed-loop states;
   and the DAQP SQP on the condensed QP (``SQPSettings(form="condensed")``, states eliminated);
@@ -327,7 +328,7 @@ def main() -> None:
         eps_abs=1e-8,
         eps_rel=1e-8,
         solver_options={"polishing": True},
-        settings=SQPSettings(step_tol=1e-6),
+        settings=SQPSettings(step_tol=1e-6, contraction_stop=False),
     )
     sqp_rate = SuccessiveLinearizationMPC(
         ocp,
@@ -341,17 +342,24 @@ def main() -> None:
     # primal tolerance 1e-9) and PIQP (interior point, 1e-9)
     extra_sqp = {
         "DAQP": SuccessiveLinearizationMPC(
-            ocp, "daqp", eps_abs=1e-9, settings=SQPSettings(step_tol=1e-6)
+            ocp, "daqp", eps_abs=1e-9, settings=SQPSettings(step_tol=1e-6, contraction_stop=False)
         ),
         "DAQP, rate stop": SuccessiveLinearizationMPC(
             ocp, "daqp", eps_abs=1e-9, settings=SQPSettings(step_tol=1e-6, contraction_stop=True)
         ),
         # the same SQP on the condensed QP (states eliminated, SQPSettings(form="condensed"))
         "DAQP, condensed": SuccessiveLinearizationMPC(
-            ocp, "daqp", eps_abs=1e-9, settings=SQPSettings(step_tol=1e-6, form="condensed")
+            ocp,
+            "daqp",
+            eps_abs=1e-9,
+            settings=SQPSettings(step_tol=1e-6, contraction_stop=False, form="condensed"),
         ),
         "PIQP": SuccessiveLinearizationMPC(
-            ocp, "piqp", eps_abs=1e-9, eps_rel=1e-9, settings=SQPSettings(step_tol=1e-6)
+            ocp,
+            "piqp",
+            eps_abs=1e-9,
+            eps_rel=1e-9,
+            settings=SQPSettings(step_tol=1e-6, contraction_stop=False),
         ),
     }
     # warm up (imports, first factorization)

@@ -143,7 +143,19 @@ def test_sqp_report_contents(cstr_problem) -> None:
     st = ctrl.step(sysc.to_scaled_state((0.6, 335.0)))
     rep = st.info["sqp"]
     assert isinstance(rep, SQPReport)
-    assert rep.converged and rep.step_norms[-1] <= 1e-8
+    assert rep.converged
+    # default stop: the last step is below step_tol, or the observed rate bounds the rest
+    d1, d0 = rep.step_norms[-1], rep.step_norms[-2]
+    theta = d1 / d0
+    assert d1 <= 1e-8 or (theta < 0.5 and theta / (1 - theta) * d1 <= 1e-8)
+    # and the plan is where a run that always confirms with a last QP ends up
+    confirm = SuccessiveLinearizationMPC(
+        ocp, "clarabel", preset="high", settings=SQPSettings(contraction_stop=False)
+    )
+    st_c = confirm.step(sysc.to_scaled_state((0.6, 335.0)))
+    assert st_c.info["sqp"].step_norms[-1] <= 1e-8
+    assert st_c.info["sqp"].iterations > rep.iterations
+    np.testing.assert_allclose(st.plan.inputs, st_c.plan.inputs, atol=1e-8)
     assert all(s is robmpc.Status.OPTIMAL for s in rep.qp_statuses)
     assert rep.iterations == len(rep.qp_iterations) == st.info["iterations"]
     for name in ("time_linearize", "time_update", "time_solve", "time_glue"):

@@ -307,7 +307,11 @@ class SQPSettings:
         bounds the remaining distance to the limit, :math:`\theta/(1-\theta)\,\|d_k\|
         \le` ``step_tol`` (after a full step whose violation is below ``feasibility_tol``).
         Saves the last, confirming QP of a linearly converging Gauss-Newton iteration; the
-        bound is an estimate (it assumes the rate does not grow).
+        bound is an estimate (it assumes the rate does not grow: the standard a-posteriori
+        estimate of a contraction, :math:`\|y_{k+1} - y^*\| \le \theta/(1-\theta)\|d_k\|`).
+        On by default: on the CSTR benchmark it cuts the QPs per step from 3.1 to 2.1 with the
+        same cost (relative difference to IPOPT 1.9e-9 with and without it); set False to
+        always confirm convergence with a last QP.
     form : {"auto", "sparse", "condensed"}
         QP given to the solver: ``"sparse"`` (states and inputs, dynamics as equality rows,
         :class:`robmpc.sl_transcribe.LinearizedQP`) or ``"condensed"`` (states eliminated
@@ -331,7 +335,7 @@ class SQPSettings:
     penalty_factor: float = 2.0
     regularization: float = 0.0
     rti_initialization: str = "sqp"
-    contraction_stop: bool = False
+    contraction_stop: bool = True
     form: str = "auto"
 
     def __post_init__(self) -> None:
