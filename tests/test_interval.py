@@ -369,7 +369,130 @@ def test_cstr_certified_jacobian_box_contains_every_jacobian(cstr_case) -> None:
     samp = span.max(axis=0) - span.min(axis=0)
     width = np.concatenate([jp.A_ub - jp.A_lb, jp.B_ub - jp.B_lb], axis=1)
     assert np.all(width <= 2.0 * samp + 1e-12)
-    with pytest.raises(robmpc.exceptions.ValidationError, match="kind='hull'"):
+    assert jp.method.startswith("certified box")
+
+
+@pytest.fixture(scope="module")
+def cstr_hull(cstr_case):
+    sysc, _ = cstr_case
+    box = jacobian_polytope(
+        sysc.model, *REGION, sysc.u_lb, sysc.u_ub, method="interval", subdivisions=8
+    )
+    hull = jacobian_polytope(
+        sysc.model,
+        *REGION,
+        sysc.u_lb,
+        sysc.u_ub,
+        method="interval",
+        kind="hull",
+        subdivisions=8,
+    )
+    return box, hull
+
+
+def _facets(V):
+    """Facet inequalities ``N z <= c`` of conv(V), each checked here to be a supporting
+    hyperplane through d affinely independent vertices (qhull only proposes them)."""
+    from scipy.spatial import ConvexHull
+
+    d = V.shape[1]
+    F = ConvexHull(V).equations
+    N, c = F[:, :-1], -F[:, -1]
+    r = V @ N.T - c  # (n, facets)
+    assert np.all(r <= 1e-12)
+    for k in range(len(F)):
+        P = V[np.abs(r[:, k]) <= 1e-12]
+        assert len(P) >= d and np.linalg.matrix_rank(P[1:] - P[0], tol=1e-10) == d - 1
+    return np.column_stack([N, c])
+
+
+def test_cstr_certified_hull_contains_every_jacobian_and_lies_in_the_box(cstr_case, cstr_hull):
+    from scipy.optimize import linprog
+
+    sysc, _ = cstr_case
+    box, hull = cstr_hull
+    assert hull.certified and not hull.is_estimate and hull.kind == "hull"
+    assert hull.method.startswith("certified hull") and "verified" in hull.method
+    assert 6 < hull.n_vertices <= 1024
+    X, U = _dense(sysc, 20000, 21)  # a fresh dense sample of the region
+    A, B = sysc.model.jacobians(X, U)
+    J = np.concatenate([A, B], axis=2).reshape(len(X), -1)
+    V = np.concatenate([hull.A_vertices, hull.B_vertices], axis=2).reshape(hull.n_vertices, -1)
+    lo = np.concatenate([hull.A_lb, hull.B_lb], axis=1).ravel()
+    hi = np.concatenate([hull.A_ub, hull.B_ub], axis=1).ravel()
+    assert np.all(J >= lo) and np.all(J <= hi)
+    var = np.flatnonzero(V.max(axis=0) > V.min(axis=0))
+    const = np.setdiff1d(np.arange(V.shape[1]), var)
+    # constant entries (a few ulps wide enclosures) sit at their midpoint, as in the box
+    assert np.allclose(J[:, const], V[0, const], rtol=1e-12, atol=1e-12)
+    Vv, Jv = V[:, var], J[:, var]
+    # (1) an LP per point: lambda >= 0, sum lambda = 1, Vv^T lambda = J  (feasibility), with a
+    # 1e-9 relative slack only for the LP's own rounding; checked on a random subset of 1000
+    rng = np.random.default_rng(22)
+    A_eq = np.vstack([Vv.T, np.ones((1, len(Vv)))])
+    for j in rng.choice(len(Jv), 1000, replace=False):
+        b = np.append(Jv[j], 1.0)
+        res = linprog(np.zeros(len(Vv)), A_eq=A_eq, b_eq=b, bounds=(0, None), method="highs")
+        assert res.status == 0
+        assert np.allclose(A_eq @ res.x, b, rtol=0, atol=1e-9 * (1 + np.abs(b).max()))
+    # (1') all 20000 points against the inflated hull's facets, computed here independently
+    scale = np.abs(Vv).max(axis=0)
+    F = _facets(Vv / scale)
+    assert len(F) > Vv.shape[1]
+    assert np.all((Jv / scale) @ F[:, :-1].T <= F[:, -1] + 1e-12)
+    # the margin is real: some facet is near-active (the hull is tight, not a loose box)
+    slack = F[:, -1] - (Jv / scale) @ F[:, :-1].T
+    assert slack.min() < 0.05 * (F[:, -1] - (Vv / scale).mean(axis=0) @ F[:, :-1].T).max()
+    # (2) inside the certified box (up to the 1e-9 inflation about the centroid)
+    blo = np.concatenate([box.A_lb, box.B_lb], axis=1).ravel()
+    bhi = np.concatenate([box.A_ub, box.B_ub], axis=1).ravel()
+    tol = 2e-9 * (bhi - blo) + 1e-15
+    assert np.all(V >= blo - tol) and np.all(V <= bhi + tol)
+    assert hull.n_vertices > box.n_vertices  # more vertices, ...
+    # ... but much smaller: most corners of the box lie outside the hull
+    Bv = np.concatenate([box.A_vertices, box.B_vertices], axis=2).reshape(box.n_vertices, -1)
+    out = (Bv[:, var] / scale) @ F[:, :-1].T - F[:, -1]
+    frac_out = float(np.mean(out.max(axis=1) > 1e-9))
+    from scipy.spatial import ConvexHull
+
+    vol = ConvexHull(Vv / scale).volume / np.prod((bhi - blo)[var] / scale)
+    print(f"box corners outside the hull: {frac_out:.2f}; hull/box volume: {vol:.3g}")
+    assert frac_out > 0.5 and vol < 0.2
+
+
+def test_cstr_certified_hull_admits_a_contraction_metric(cstr_case, cstr_hull) -> None:
+    from robmpc import contraction_metric
+    from robmpc.exceptions import TighteningError
+
+    sysc, _ = cstr_case
+    box, hull = cstr_hull
+    with pytest.raises(TighteningError, match="no contraction metric"):
+        contraction_metric(box.A_vertices, box.B_vertices)
+    m = contraction_metric(hull.A_vertices, hull.B_vertices)
+    P, K, rho = np.asarray(m.P), np.asarray(m.K), float(m.rate)
+    # the sampled hull (an estimate) gives rho ~ 0.62; the certified hull's rate is larger
+    print("certified hull:", hull.n_vertices, "vertices, rho =", rho)
+    assert 0.624 < rho < 0.99
+    # the LMI at every vertex, checked with numpy eigenvalues:
+    # [[rho^2 E, (A E + B Y)^T], [A E + B Y, E]] >= 0, E = P^-1, Y = -K E
+    E = np.linalg.inv(P)
+    Y = -K @ E
+    for Av, Bv in zip(hull.A_vertices, hull.B_vertices):
+        M = Av @ E + Bv @ Y
+        S = np.block([[rho**2 * E, M.T], [M, E]])
+        assert np.linalg.eigvalsh(0.5 * (S + S.T))[0] >= -1e-7 * np.linalg.eigvalsh(E)[-1]
+    # hence contraction at the exact Jacobians of a dense sample of the region
+    X, U = _dense(sysc, 20000, 23)
+    Aj, Bj = sysc.model.jacobians(X, U)
+    lam, V = np.linalg.eigh(P)
+    Ph, Pmh = (V * np.sqrt(lam)) @ V.T, (V / np.sqrt(lam)) @ V.T
+    rates = np.linalg.norm(Ph @ (Aj - Bj @ K) @ Pmh, 2, axis=(1, 2))
+    assert np.all(rates <= rho + 1e-6)
+
+
+def test_certified_hull_max_vertices_and_affine_model() -> None:
+    sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
+    with pytest.raises(robmpc.exceptions.ValidationError, match="fewer subdivisions"):
         jacobian_polytope(
             sysc.model,
             *REGION,
@@ -377,8 +500,16 @@ def test_cstr_certified_jacobian_box_contains_every_jacobian(cstr_case) -> None:
             sysc.u_ub,
             method="interval",
             kind="hull",
-            interval_f=f,
+            subdivisions=4,
+            max_vertices=20,
         )
+    # an affine model: one point (every entry constant)
+    rng = np.random.default_rng(24)
+    A, B = rng.normal(size=(2, 2)), rng.normal(size=(2, 1))
+    m = robmpc.LinearModel(A, B)
+    jp = jacobian_polytope(m, [-1, -1], [1, 1], [-1], [1], method="interval", kind="hull")
+    assert jp.certified and jp.n_vertices == 1
+    assert np.allclose(jp.A_vertices[0], A) and np.allclose(jp.B_vertices[0], B)
 
 
 def test_cstr_certified_hessian_bound_dominates_finite_differences(cstr_case) -> None:

@@ -369,7 +369,8 @@ class JacobianPolytope:
     A_vertices : ndarray (V, nx, nx)
         Vertices. ``kind="box"``: every combination of the bounds of the entries that vary
         (constant entries are not duplicated). ``kind="hull"``: the inflated sampled Jacobians
-        that are vertices of their convex hull.
+        that are vertices of their convex hull (``method="interval"``: the inflated vertices of
+        the convex hull of all corners of the per-sub-box enclosure boxes).
     B_vertices : ndarray (V, nx, nu)
         Paired with ``A_vertices`` (vertex ``i`` is ``(A_vertices[i], B_vertices[i])``).
     n_samples : int
@@ -385,6 +386,9 @@ class JacobianPolytope:
         (``method="interval"``: the interval hull of certified enclosures).
     subdivisions : tuple of int or None
         Sub-boxes per dimension of :math:`(x, u)` (interval method).
+    method : str
+        How the polytope was obtained, starting with ``"estimate"`` (sampled) or
+        ``"certified"`` (``"certified hull ..."`` for ``method="interval", kind="hull"``).
     """
 
     A_lb: FloatArray
@@ -399,6 +403,7 @@ class JacobianPolytope:
     is_estimate: bool = True
     certified: bool = False
     subdivisions: tuple[int, ...] | None = None
+    method: str = ""
 
     @property
     def n_vertices(self) -> int:
@@ -481,7 +486,7 @@ def jacobian_polytope(
     "vertices of a polytope containing the Jacobians"). Either is an **estimate**: the true
     extremes may lie between samples (the inflation is meant to cover that; it is no proof).
 
-    ``method="interval"`` (``kind="box"`` only) gives a **certified** box instead: interval
+    ``method="interval"`` gives a **certified** box instead: interval
     arithmetic with forward-mode derivatives encloses :math:`\{(A, B)(x, u) : (x, u) \in
     C_b\}` over each sub-box :math:`C_b` of a grid (``subdivisions`` per dimension), and the
     box is the interval hull of these enclosures; every Jacobian over the region lies in it
@@ -490,6 +495,20 @@ def jacobian_polytope(
     (constant entries, a few ulps wide) are put at their midpoint in the vertices instead of
     doubling their number. ``inflation`` (default 0 here) and ``abs_margin`` widen it further
     if asked.
+
+    ``method="interval", kind="hull"`` gives a **certified hull**, usually much tighter than
+    that box: the convex hull of the union of the per-sub-box enclosure boxes, i.e. of all
+    corners (over the varying entries; constant entries at their midpoint as above) of every
+    sub-box's interval box. Each Jacobian lies in its sub-box's box, so in the hull. The
+    corners are pruned to the hull's vertices with qhull (:class:`scipy.spatial.ConvexHull`
+    on the varying entries); against qhull's floating point the pruned vertices are scaled
+    about their centroid by :math:`1 + 10^{-9}` and containment is then **verified**: every
+    corner must satisfy the facet inequalities (``ConvexHull.equations`` of the inflated
+    vertices) with value :math:`\le 0`. If that check (or qhull) fails, all corners are kept
+    as the vertices (still certified, just not pruned). ``inflation`` is not used with this
+    kind. Each sub-box contributes :math:`2^{\#\text{varying}}` corners, so the hull grows
+    with ``subdivisions``: a :class:`ValidationError` beyond ``max_vertices`` (use fewer
+    subdivisions or ``kind="box"``).
 
     Parameters
     ----------
@@ -530,27 +549,38 @@ def jacobian_polytope(
     nx, nu = xl.size, ul.size
     per: tuple[int, ...] | None = None
     if meth == "interval":
-        if kind != "box":
-            raise ValidationError(
-                "kind='hull' is not available with method='interval' (the certified set is "
-                "the box of the interval Jacobians); use kind='box'"
-            )
         lo_z, hi_z = np.concatenate([xl, ul]), np.concatenate([xu, uu])
         Lb, Hb, per = _sub_boxes(lo_z, hi_z, subdivisions)
         nz = nx + nu
         seed = np.eye(nz)
+        nb = int(Lb.shape[0])
 
         def reduce(jet: Any, rows: slice) -> tuple[FloatArray, FloatArray]:
+            if kind == "hull":  # keep every sub-box's enclosure
+                m = rows.stop - rows.start
+                return jet.der.lo.reshape(m, -1), jet.der.hi.reshape(m, -1)
             return jet.der.lo.min(axis=0), jet.der.hi.max(axis=0)
 
         parts = _enclose(model, Lb, Hb, nx, seed[:nx], seed[nx:], 1, interval_f, reduce)
+        if kind == "hull":
+            verts, lo, hi, how = _certified_hull(
+                np.concatenate([p[0] for p in parts]),
+                np.concatenate([p[1] for p in parts]),
+                max_vertices,
+            )
+            n_vert = verts.shape[0]
+            desc = (
+                f"certified hull: convex hull of the interval Jacobian enclosures of {nb} "
+                f"sub-boxes ({n_vert} vertices, {how})"
+            )
+            return _polytope(verts, lo, hi, nx, nu, nb, 0.0, kind, False, True, per, desc)
         J = np.stack(
             [
                 np.min([p[0] for p in parts], axis=0).ravel(),
                 np.max([p[1] for p in parts], axis=0).ravel(),
             ]
         )
-        n_eval = int(Lb.shape[0])
+        n_eval = nb
     else:
         X, U, _ = _samples(xl, xu, ul, uu, n_samples, rng, grid_points)
         A, B = model.jacobians(X, U)
@@ -590,6 +620,41 @@ def jacobian_polytope(
         for r, combo in enumerate(itertools.product((0, 1), repeat=var_idx.size)):
             sel = np.asarray(combo, dtype=bool)
             verts[r, var_idx] = np.where(sel, hi[var_idx], lo[var_idx])
+    if meth == "interval":
+        desc = f"certified box: interval hull of the Jacobian enclosures of {n_eval} sub-boxes"
+    else:
+        desc = f"estimate: sampled {kind} of {n_eval} exact Jacobians (not certified)"
+    return _polytope(
+        verts,
+        lo,
+        hi,
+        nx,
+        nu,
+        n_eval,
+        inflation,
+        kind,
+        meth == "sampled",
+        meth == "interval",
+        per,
+        desc,
+    )
+
+
+def _polytope(
+    verts: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    nx: int,
+    nu: int,
+    n_eval: int,
+    inflation: float,
+    kind: str,
+    is_estimate: bool,
+    certified: bool,
+    per: tuple[int, ...] | None,
+    desc: str,
+) -> JacobianPolytope:
+    n_vert = verts.shape[0]
     verts = verts.reshape(n_vert, nx, nx + nu)
     lo_m, hi_m = lo.reshape(nx, nx + nu), hi.reshape(nx, nx + nu)
     return JacobianPolytope(
@@ -602,10 +667,76 @@ def jacobian_polytope(
         n_samples=n_eval,
         inflation=inflation,
         kind=kind,
-        is_estimate=meth == "sampled",
-        certified=meth == "interval",
+        is_estimate=is_estimate,
+        certified=certified,
         subdivisions=per,
+        method=desc,
     )
+
+
+_HULL_INFLATION = 1e-9
+
+
+def _certified_hull(
+    Jlo: FloatArray, Jhi: FloatArray, max_vertices: int
+) -> tuple[FloatArray, FloatArray, FloatArray, str]:
+    """Vertices of a polytope containing every box ``[Jlo[b], Jhi[b]]`` (rows: sub-boxes).
+
+    Returns ``(vertices, lo, hi, how)``. Entries whose interval hull is narrower than
+    ``1e-12`` relative are put at their midpoint (as for the certified box); the corners of
+    every sub-box box over the other entries are pruned with qhull, the pruned set is scaled
+    about its centroid by ``1 + 1e-9`` and kept only if every corner satisfies the facet
+    inequalities of the scaled set; otherwise all (distinct) corners are the vertices.
+    """
+    lo, hi = Jlo.min(axis=0), Jhi.max(axis=0)
+    scale = np.maximum(np.abs(lo), np.abs(hi))
+    var_idx = np.flatnonzero(hi - lo > 1e-12 * np.maximum(scale, 1.0))
+    nv = var_idx.size
+    base = 0.5 * (lo + hi)
+    if nv == 0:
+        return base[None, :], lo, hi, "no varying entries"
+    corners = np.array(list(itertools.product((0, 1), repeat=nv)), dtype=bool)
+    Plo, Phi = Jlo[:, var_idx], Jhi[:, var_idx]
+    pts = np.where(corners[None, :, :], Phi[:, None, :], Plo[:, None, :]).reshape(-1, nv)
+    pts = np.unique(pts, axis=0)
+
+    def full(P: FloatArray) -> FloatArray:
+        out = np.tile(base, (P.shape[0], 1))
+        out[:, var_idx] = P
+        return out
+
+    how = "all corners kept"
+    kept = pts
+    if nv == 1:
+        kept = pts[[int(np.argmin(pts[:, 0])), int(np.argmax(pts[:, 0]))]]
+        how = "interval"
+    elif pts.shape[0] > nv + 1:
+        from scipy.spatial import ConvexHull, QhullError
+
+        try:
+            V = pts[np.sort(ConvexHull(pts).vertices)]
+            c = V.mean(axis=0)
+            Vi = c + (1.0 + _HULL_INFLATION) * (V - c)
+            eq = ConvexHull(Vi).equations  # n . x + b <= 0 inside
+            step = max(1, 2**22 // max(eq.shape[0], 1))  # bounded memory
+            inside = all(
+                bool(np.all(pts[i : i + step] @ eq[:, :-1].T + eq[:, -1] <= 0.0))
+                for i in range(0, pts.shape[0], step)
+            )
+            if inside:
+                kept = Vi
+                how = "qhull-pruned, inflated by 1e-9 and verified"
+            else:
+                how = "containment check failed: all corners kept"
+        except QhullError:
+            how = "qhull failed: all corners kept"
+    if kept.shape[0] > max_vertices:
+        raise ValidationError(
+            f"the certified Jacobian hull has {kept.shape[0]} vertices > max_vertices = "
+            f"{max_vertices} ({how}); use fewer subdivisions, kind='box' or raise max_vertices"
+        )
+    V = full(kept)
+    return V, np.minimum(lo, V.min(axis=0)), np.maximum(hi, V.max(axis=0)), how
 
 
 def _hull_vertices(J: FloatArray, inflation: float) -> FloatArray:
