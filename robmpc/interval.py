@@ -479,7 +479,40 @@ def _axis(axis: int, ndim: int, name: str = "axis") -> int:
 # ----------------------------------------------------------------------------------------------
 
 
-class Interval:
+class _UfuncArithmetic:
+    """Python operators routed through the numpy ufuncs (so ``__array_ufunc__`` decides)."""
+
+    __slots__ = ()
+
+    def __add__(self: Any, o: Any) -> Any:
+        return np.add(self, o)
+
+    def __radd__(self: Any, o: Any) -> Any:
+        return np.add(o, self)
+
+    def __sub__(self: Any, o: Any) -> Any:
+        return np.subtract(self, o)
+
+    def __rsub__(self: Any, o: Any) -> Any:
+        return np.subtract(o, self)
+
+    def __mul__(self: Any, o: Any) -> Any:
+        return np.multiply(self, o)
+
+    def __rmul__(self: Any, o: Any) -> Any:
+        return np.multiply(o, self)
+
+    def __truediv__(self: Any, o: Any) -> Any:
+        return np.true_divide(self, o)
+
+    def __rtruediv__(self: Any, o: Any) -> Any:
+        return np.true_divide(o, self)
+
+    def __pow__(self: Any, p: Any) -> Any:
+        return np.power(self, p)
+
+
+class Interval(_UfuncArithmetic):
     r"""Array of closed intervals :math:`[\text{lo}, \text{hi}]` (elementwise, any shape).
 
     Arithmetic (``+ - * / **``, unary ``-``, ``@``) and the supported numpy ufuncs
@@ -626,33 +659,6 @@ class Interval:
 
     # -- arithmetic --------------------------------------------------------------------------
 
-    def __add__(self, o: Any) -> Any:
-        return np.add(self, o)
-
-    def __radd__(self, o: Any) -> Any:
-        return np.add(o, self)
-
-    def __sub__(self, o: Any) -> Any:
-        return np.subtract(self, o)
-
-    def __rsub__(self, o: Any) -> Any:
-        return np.subtract(o, self)
-
-    def __mul__(self, o: Any) -> Any:
-        return np.multiply(self, o)
-
-    def __rmul__(self, o: Any) -> Any:
-        return np.multiply(o, self)
-
-    def __truediv__(self, o: Any) -> Any:
-        return np.true_divide(self, o)
-
-    def __rtruediv__(self, o: Any) -> Any:
-        return np.true_divide(o, self)
-
-    def __pow__(self, p: Any) -> Any:
-        return np.power(self, p)
-
     def __neg__(self) -> Interval:
         return _neg(self)
 
@@ -778,7 +784,7 @@ def _expand(a: Interval, k: int) -> Interval:
     return _make(a.lo[idx], a.hi[idx])
 
 
-class Jet:
+class Jet(_UfuncArithmetic):
     r"""Interval jet: enclosures of a value and its derivatives w.r.t. ``n`` variables.
 
     For a quantity :math:`y(z)` with :math:`z` ranging over a box, ``val`` encloses
@@ -897,33 +903,6 @@ class Jet:
         return out
 
     # -- arithmetic --------------------------------------------------------------------------
-
-    def __add__(self, o: Any) -> Any:
-        return np.add(self, o)
-
-    def __radd__(self, o: Any) -> Any:
-        return np.add(o, self)
-
-    def __sub__(self, o: Any) -> Any:
-        return np.subtract(self, o)
-
-    def __rsub__(self, o: Any) -> Any:
-        return np.subtract(o, self)
-
-    def __mul__(self, o: Any) -> Any:
-        return np.multiply(self, o)
-
-    def __rmul__(self, o: Any) -> Any:
-        return np.multiply(o, self)
-
-    def __truediv__(self, o: Any) -> Any:
-        return np.true_divide(self, o)
-
-    def __rtruediv__(self, o: Any) -> Any:
-        return np.true_divide(o, self)
-
-    def __pow__(self, p: Any) -> Any:
-        return np.power(self, p)
 
     def __neg__(self) -> Jet:
         return _j_neg(self)
