@@ -479,10 +479,36 @@ def _axis(axis: int, ndim: int, name: str = "axis") -> int:
 # ----------------------------------------------------------------------------------------------
 
 
-class _UfuncArithmetic:
-    """Python operators routed through the numpy ufuncs (so ``__array_ufunc__`` decides)."""
+class _Enclosure:
+    """What :class:`Interval` and :class:`Jet` share: Python operators routed through the numpy
+    ufuncs (so ``__array_ufunc__`` decides), iteration, conversion to an object array of 0-d
+    elements, and refusal of every conversion that would lose the enclosure."""
 
     __slots__ = ()
+
+    def __iter__(self: Any) -> Any:
+        for i in range(len(self)):
+            yield self[i]
+
+    # -- conversions that would lose the enclosure ------------------------------------------
+
+    __float__ = _no_float
+    __int__ = _no_float  # type: ignore[assignment]
+    __complex__ = _no_float  # type: ignore[assignment]
+    __bool__ = _no_bool
+    __lt__ = _no_compare
+    __le__ = _no_compare
+    __gt__ = _no_compare
+    __ge__ = _no_compare
+    __hash__ = None  # type: ignore[assignment]
+
+    def __array__(self: Any, dtype: Any = None, copy: Any = None) -> NDArray[Any]:
+        if dtype is not None and np.dtype(dtype) != np.dtype(object):
+            _no_float(self)
+        out = np.empty(self.shape, dtype=object)
+        for idx in np.ndindex(*self.shape):
+            out[idx] = self[idx]
+        return out
 
     def __add__(self: Any, o: Any) -> Any:
         return np.add(self, o)
@@ -512,7 +538,7 @@ class _UfuncArithmetic:
         return np.power(self, p)
 
 
-class Interval(_UfuncArithmetic):
+class Interval(_Enclosure):
     r"""Array of closed intervals :math:`[\text{lo}, \text{hi}]` (elementwise, any shape).
 
     Arithmetic (``+ - * / **``, unary ``-``, ``@``) and the supported numpy ufuncs
@@ -632,30 +658,6 @@ class Interval(_UfuncArithmetic):
         v = _as_interval(value)
         self.lo[idx] = v.lo
         self.hi[idx] = v.hi
-
-    def __iter__(self) -> Any:
-        for i in range(len(self)):
-            yield self[i]
-
-    # -- conversions that would lose the enclosure ------------------------------------------
-
-    __float__ = _no_float
-    __int__ = _no_float  # type: ignore[assignment]
-    __complex__ = _no_float  # type: ignore[assignment]
-    __bool__ = _no_bool
-    __lt__ = _no_compare
-    __le__ = _no_compare
-    __gt__ = _no_compare
-    __ge__ = _no_compare
-    __hash__ = None  # type: ignore[assignment]
-
-    def __array__(self, dtype: Any = None, copy: Any = None) -> NDArray[Any]:
-        if dtype is not None and np.dtype(dtype) != np.dtype(object):
-            _no_float(self)
-        out = np.empty(self.shape, dtype=object)
-        for idx in np.ndindex(*self.shape):
-            out[idx] = _make(self.lo[idx], self.hi[idx])
-        return out
 
     # -- arithmetic --------------------------------------------------------------------------
 
@@ -784,7 +786,7 @@ def _expand(a: Interval, k: int) -> Interval:
     return _make(a.lo[idx], a.hi[idx])
 
 
-class Jet(_UfuncArithmetic):
+class Jet(_Enclosure):
     r"""Interval jet: enclosures of a value and its derivatives w.r.t. ``n`` variables.
 
     For a quantity :math:`y(z)` with :math:`z` ranging over a box, ``val`` encloses
@@ -879,28 +881,6 @@ class Jet(_UfuncArithmetic):
                 raise IntervalError("assigning a first-order jet into a second-order one")
             shp = (*target, self.n, self.n)
             self.hess[t] = _make(np.broadcast_to(v.hess.lo, shp), np.broadcast_to(v.hess.hi, shp))
-
-    def __iter__(self) -> Any:
-        for i in range(len(self)):
-            yield self[i]
-
-    __float__ = _no_float
-    __int__ = _no_float  # type: ignore[assignment]
-    __complex__ = _no_float  # type: ignore[assignment]
-    __bool__ = _no_bool
-    __lt__ = _no_compare
-    __le__ = _no_compare
-    __gt__ = _no_compare
-    __ge__ = _no_compare
-    __hash__ = None  # type: ignore[assignment]
-
-    def __array__(self, dtype: Any = None, copy: Any = None) -> NDArray[Any]:
-        if dtype is not None and np.dtype(dtype) != np.dtype(object):
-            _no_float(self)
-        out = np.empty(self.shape, dtype=object)
-        for idx in np.ndindex(*self.shape):
-            out[idx] = self[idx]
-        return out
 
     # -- arithmetic --------------------------------------------------------------------------
 
