@@ -1575,6 +1575,17 @@ def _design(
 # ----------------------------------------------------------------------------------------------
 
 
+def _input_vertices(jp: Any, nx: int, nu: int) -> tuple[FloatArray, FloatArray]:
+    """Distinct ``(A, B_u)`` vertex pairs of a Jacobian polytope of the augmented map.
+
+    The augmented map's inputs are ``(u, theta)``; only the ``u`` columns of ``B`` enter the
+    contraction LMI, and dropping the ``theta`` columns makes many vertices coincide.
+    """
+    AB = np.concatenate([jp.A_vertices, jp.B_vertices[:, :, :nu]], axis=2)
+    ABu = np.unique(AB.reshape(AB.shape[0], -1), axis=0).reshape(-1, nx, nx + nu)
+    return ABu[:, :, :nx], ABu[:, :, nx:]
+
+
 class AdaptiveSLMPC(_AdaptiveBase):
     r"""Robust adaptive MPC for nonlinear parameter-affine models by successive linearization.
 
@@ -1782,20 +1793,17 @@ class AdaptiveSLMPC(_AdaptiveBase):
         if self.settings.certified:
             self._certified_setup(metric, xl, xu, ul, uu, P_terminal)
             return
-        if True:
-            jp = jacobian_polytope(
-                self.augmented,
-                xl,
-                xu,
-                np.concatenate([ul, lo]),
-                np.concatenate([uu, hi]),
-                n_samples=400,
-                rng=rng if rng is not None else np.random.default_rng(0),
-                max_vertices=4096,
-            )
-            AB = np.concatenate([jp.A_vertices, jp.B_vertices[:, :, :nu]], axis=2)
-            ABu = np.unique(AB.reshape(AB.shape[0], -1), axis=0).reshape(-1, nx, nx + nu)
-            Av, Bv = ABu[:, :, :nx], ABu[:, :, nx:]
+        jp = jacobian_polytope(
+            self.augmented,
+            xl,
+            xu,
+            np.concatenate([ul, lo]),
+            np.concatenate([uu, hi]),
+            n_samples=400,
+            rng=rng if rng is not None else np.random.default_rng(0),
+            max_vertices=4096,
+        )
+        Av, Bv = _input_vertices(jp, nx, nu)
         self.jacobian_box = jp
         self.metric = metric if metric is not None else _lmi(Av, Bv, self.settings)
         # terminal quantities from the linearization at the target
@@ -1882,9 +1890,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
         )
         if not jp.certified:  # pragma: no cover - method="interval" always certifies
             raise TighteningError("certified mode: the Jacobian box is not certified")
-        AB = np.concatenate([jp.A_vertices, jp.B_vertices[:, :, :nu]], axis=2)
-        ABu = np.unique(AB.reshape(AB.shape[0], -1), axis=0).reshape(-1, nx, nx + nu)
-        Av, Bv = ABu[:, :, :nx], ABu[:, :, nx:]
+        Av, Bv = _input_vertices(jp, nx, nu)
         self.jacobian_box = jp
         if metric is None:
             try:
