@@ -428,12 +428,10 @@ class CondensedLinearizedQP:
     Cost per linearization: the solve with :math:`L` for :math:`N n_u + n_x + 1` right-hand
     sides, the products :math:`H M`, :math:`M^\top H M`, :math:`C M`, a Cholesky
     factorization of the :math:`n_w \times n_w` matrix :math:`H_c` and the product with
-    :math:`R^{-1}`; all dense, meant for small problems (dense solvers such as DAQP). With
-    :math:`L = I - S` (:math:`S` strictly block lower triangular, :math:`S^N = 0`) the solve is
-    :math:`L^{-1} = \prod_{j<J} (I + S^{2^j})`, :math:`2^J \ge N` (``J`` dense products and
-    ``J-1`` squarings, no LAPACK call: LAPACK's fixed cost dominates at these sizes) when
-    :math:`N n_x \le 64`, else the block forward substitution
-    :math:`Z_k = A_k Z_{k-1} + b_k`.
+    :math:`R^{-1}`; all dense, meant for small problems (dense solvers such as DAQP). The solve
+    with the unit lower block-bidiagonal :math:`L` (:math:`-A_k` at block :math:`(k, k-1)`) is
+    one BLAS ``dtrsm`` call; the solve with :math:`L^\top` for the multipliers is the block
+    back substitution :math:`v_k \mathrel{+}= A_{k+1}^\top v_{k+1}`.
 
     Parameters
     ----------
@@ -487,13 +485,10 @@ class CondensedLinearizedQP:
         self.n = nw
         # L: unit lower block-bidiagonal, -A_k at block (k, k-1); indices of those entries
         Nx = N * nx
-        self._S = np.zeros((Nx, Nx))  # L = I - S, S: A_k at block (k, k-1)
+        self._S = np.zeros((Nx, Nx))  # strictly lower part of L: -A_k at block (k, k-1)
         kk, ii, jj = np.meshgrid(np.arange(1, N), np.arange(nx), np.arange(nx), indexing="ij")
         self._Lr = (kk * nx + ii).reshape(-1)
         self._Lc = ((kk - 1) * nx + jj).reshape(-1)
-        self._doubling = False  # measured: slower than the triangular solve (N nx = 40)
-        self._use_trsm = True  # BLAS dtrsm on L (the unit diagonal is implied, S holds -A_k)
-        self._powers: list[FloatArray] = []
         # right-hand sides [blkdiag(B_k) | A_0 in block 0 | c]
         # (and the identity: Z then also holds Psi = L^-1 for the multipliers, L^-T = Psi^T;
         # the extra columns cost nothing in the block substitution, whose cost is per block)
@@ -610,42 +605,20 @@ class CondensedLinearizedQP:
         return y, lam
 
     def _solve_L(self, A_stack: FloatArray, rhs: FloatArray) -> FloatArray:
-        """``L^{-1} rhs`` (see the class notes); keeps what :meth:`_solve_LT` needs."""
-        nx, N = self._nx, self._N
-        if self._doubling:
-            S = self._S
-            if N > 1:
-                S[self._Lr, self._Lc] = A_stack[1:].reshape(-1)
-            Z = rhs
-            P = S
-            powers = []
-            span = 1
-            while span < N:
-                powers.append(P)
-                Z = Z + P @ Z
-                span *= 2
-                if span < N:
-                    P = P @ P
-            self._powers = powers
-            return Z
-        if self._use_trsm:
-            # L = I - S, one BLAS-3 triangular solve (no LAPACK wrapper overhead)
-            S = self._S
-            if N > 1:
-                S[self._Lr, self._Lc] = -A_stack[1:].reshape(-1)
-            return np.asarray(self._dtrsm(1.0, S, rhs, lower=1, diag=1), dtype=float)
-        Z = rhs.reshape(N, nx, -1)
-        for k in range(1, N):
-            Z[k] += A_stack[k] @ Z[k - 1]
-        return rhs
+        """``L^{-1} rhs`` (see the class notes): one BLAS-3 triangular solve.
+
+        ``dtrsm`` directly, without a LAPACK wrapper: the unit diagonal is implied and ``_S``
+        holds ``-A_k`` at block ``(k, k-1)``. (Measured on N nx = 40: faster than block
+        substitution and than doubling ``(I + S)(I + S^2)...``.)
+        """
+        S = self._S
+        if self._N > 1:
+            S[self._Lr, self._Lc] = -A_stack[1:].reshape(-1)
+        return np.asarray(self._dtrsm(1.0, S, rhs, lower=1, diag=1), dtype=float)
 
     def _solve_LT(self, v: FloatArray) -> FloatArray:
         """``L^{-T} v`` for the Jacobians of the last :meth:`condense`."""
         nx, N = self._nx, self._N
-        if self._doubling:
-            for P in self._powers:
-                v = v + P.T @ v
-            return v
         A = self._A_stack
         out = np.array(v, dtype=float).reshape(N, nx)
         for k in range(N - 2, -1, -1):
