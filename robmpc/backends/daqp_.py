@@ -330,6 +330,7 @@ class DAQPBackend(Backend):
             out[self._G_pos2] = lu[self._G_idx2]
             k = self._ms + self._mg
             bu, bl = out[:k], out[k:]
+        # bytes against the current mask: about half of count_nonzero(eqmask != old)
         eqbytes = (bl == bu).tobytes()
         if eqbytes != self._eqbytes:
             self._eqbytes = eqbytes
@@ -385,7 +386,6 @@ class DAQPBackend(Backend):
             bu, bl, sense = self._daqp_bounds()
             kw["bupper"] = bu
             kw["blower"] = bl
-            # bytes against the current mask: about half of count_nonzero(eqmask != old)
             if flip and self._last_y is not None:
                 # a bound row changed sign: the ends of its DAQP bound swap, so the working
                 # set is carried over per row (from the last duals), not per DAQP bound side
