@@ -1389,6 +1389,11 @@ def discrete_map_jet(
     IntervalError
         If the model cannot be evaluated on intervals (the message says why and what to do).
     """
+    if interval_f is not None and not callable(interval_f):
+        raise ValidationError(
+            f"interval_f must be a callable f(x, u) like the model's f, got "
+            f"{type(interval_f).__name__}"
+        )
     X = jet_variables(x_lo, x_hi, x_seed, order)
     U = jet_variables(u_lo, u_hi, u_seed, order)
     if X.shape[0] != U.shape[0]:

@@ -355,3 +355,21 @@ def test_sweep_lambda_with_process_pool() -> None:
         robmpc.sweep(lambda a: a, {"a": [1, 2]})
     df = robmpc.sweep(lambda a: 2 * a, {"a": [1, 2]}, executor="serial")
     assert list(df["value"]) == [2, 4]
+
+
+def test_sqp_contraction_stop_must_be_bool() -> None:
+    from robmpc.exceptions import OptionError
+
+    with pytest.raises(OptionError, match="contraction_stop"):
+        robmpc.SQPSettings(contraction_stop="yes")
+
+
+def test_interval_f_must_be_callable() -> None:
+    from robmpc.systems import cstr
+    from robmpc.tubes.estimates import lipschitz_constant
+
+    s = cstr(dt=0.1)
+    with pytest.raises(robmpc.ValidationError, match="interval_f must be a callable"):
+        lipschitz_constant(
+            s.model, [-0.5, -0.5], [0.5, 0.1], s.u_lb, s.u_ub, method="interval", interval_f=3
+        )

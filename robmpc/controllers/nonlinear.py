@@ -339,6 +339,10 @@ class SQPSettings:
     form: str = "auto"
 
     def __post_init__(self) -> None:
+        if not isinstance(self.contraction_stop, bool):
+            raise OptionError(
+                f"SQPSettings.contraction_stop must be True or False, got {self.contraction_stop!r}"
+            )
         if self.form not in ("auto", "sparse", "condensed"):
             raise OptionError(
                 f"SQPSettings.form must be 'auto', 'sparse' or 'condensed', got {self.form!r}"
