@@ -450,3 +450,57 @@ def test_condensed_soft_terminal_and_margins(cstr_problem) -> None:
         )
     with pytest.raises(OptionError, match="form"):
         SQPSettings(form="dense")
+
+
+class _EagerShiftSLMPC(SuccessiveLinearizationMPC):
+    """The same controller with the shift done eagerly (a user override of the terminal step):
+    no lazy terminal step and no reuse of the last line-search batch across steps."""
+
+    def _terminal_step(self, z):
+        return SuccessiveLinearizationMPC._terminal_step(self, z)
+
+
+def test_rate_stop_reuses_last_batch_as_next_linearization() -> None:
+    """With the rate stop, the last line-search batch (stages + terminal point) linearizes the
+    next step's shifted guess: the closed loop is the same as with an eager shift and fresh
+    linearizations, and it needs fewer model evaluations."""
+    sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
+    model = sysc.model
+    calls = {"n": 0}
+    discrete_map = model._map  # every model evaluation (values or complex-step batch) runs it
+
+    def counting(X, U):
+        calls["n"] += 1
+        return discrete_map(X, U)
+
+    model._map = counting
+    ocp = NonlinearOCP(
+        model,
+        N,
+        robmpc.QuadraticCost(sysc.Q, sysc.R),
+        state_set=sysc.state_set(),
+        input_set=sysc.input_set(),
+        state_reference=sysc.x_ref,
+        input_reference=sysc.u_ref,
+    )
+    rng = np.random.default_rng(3)
+    W = rng.uniform(-2e-3, 2e-3, (25, 2))
+    runs = {}
+    for name, cls in (("reuse", SuccessiveLinearizationMPC), ("eager", _EagerShiftSLMPC)):
+        ctrl = cls(ocp, "daqp", eps_abs=1e-9, settings=SQPSettings(step_tol=1e-6))
+        calls["n"] = 0
+        x = sysc.to_scaled_state((0.3, 335.0))
+        us, reused = [], 0
+        for t in range(25):
+            st = ctrl.step(x)
+            assert st.success and st.info["sqp"].converged
+            reused += ctrl._pending_lin is not None
+            us.append(st.u.copy())
+            x = model.step(x, st.u) + W[t]
+        runs[name] = (np.array(us), calls["n"], reused)
+    (u_re, n_re, k_re), (u_ea, n_ea, k_ea) = runs["reuse"], runs["eager"]
+    np.testing.assert_allclose(u_re, u_ea, rtol=0, atol=1e-10)
+    assert k_ea == 0 and k_re >= 15  # most steps stop on the rate test and hand on the batch
+    # each handed-on batch saves a model evaluation: the values-only check of the last step
+    # is folded into the batch that the next step's first QP would otherwise evaluate
+    assert n_re <= n_ea - (k_re - 1)

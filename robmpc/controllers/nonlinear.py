@@ -117,6 +117,8 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+# (A, B, c, F) of a batch of stages: Jacobians, affine offsets and values of the discrete map
+_Linearization = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -571,6 +573,9 @@ class SuccessiveLinearizationMPC(Controller):
     def _reset_state(self) -> None:
         self._guess: tuple[FloatArray, FloatArray] | None = None
         self._pending: tuple[FloatArray, FloatArray] | None = None
+        # (plan states, v_N, (A, B, c, F) of the shifted plan): see _sqp's ``_shift_lin``
+        self._pending_lin: tuple[FloatArray, FloatArray, _Linearization] | None = None
+        self._shift_lin: tuple[FloatArray, _Linearization] | None = None
         self._prepared: dict[str, Any] | None = None
         self.last_report: SQPReport | None = None
         self.preparation_time = float("nan")
@@ -625,7 +630,12 @@ class SuccessiveLinearizationMPC(Controller):
         self, X: FloatArray, U: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """``(A, B, c, F)`` of all stages; ``F = F(x_k, u_k)`` comes out of the same batch."""
-        Xs = X[:-1]
+        return self._linearize_rows(X[:-1], U)
+
+    def _linearize_rows(
+        self, Xs: FloatArray, U: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``(A, B, c, F)`` at the points ``(Xs[k], U[k])`` (one batched model call)."""
         m = self.model
         vj = getattr(m, "_values_and_jacobians", None)
         if (
@@ -721,11 +731,20 @@ class SuccessiveLinearizationMPC(Controller):
         U: FloatArray,
         mode: str = "sqp",
         fill_last: bool = False,
+        lin0: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None,
     ) -> tuple[Status, FloatArray, FloatArray, SQPReport]:
         """Converged SQP from ``(X, U)``.
 
         ``fill_last``: ``X[-1]`` is a placeholder for ``F(X[-2], U[-1])`` (the shifted guess's
         terminal step), taken from the first linearization batch, which evaluates it anyway.
+        ``lin0``: ``(A, B, c, F)`` at ``(X[:-1], U)`` if already known (the previous step's
+        last line-search batch, see ``_shift_lin``).
+
+        Sets ``self._shift_lin``: when the iteration stops on the rate test right after a
+        full step, the line search evaluated that step with the Jacobians on the ``N`` stages
+        *and* the terminal point ``(z_N, terminal_law(z_N))``; rows ``1..N`` of that batch are the
+        linearization of the shifted plan, which the next step's first QP needs. Stored as
+        ``(v_N, (A, B, c, F))``; None otherwise.
         """
         st = self.settings
         tm = _Timer()
@@ -741,10 +760,19 @@ class SuccessiveLinearizationMPC(Controller):
         message = f"iteration limit {st.max_iterations} reached"
         converged = False
         h = math.nan
-        cache: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
+        cache: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None
         # (h, J, grad J) at the current y when known (the accepted line-search trial point)
         at_y: tuple[float, float, FloatArray] | None = None
+        cache = lin0
+        shift_lin: tuple[FloatArray, _Linearization] | None = None
+        # the rate stop can hand the next step its first linearization (see the docstring)
+        shift_ok = (
+            st.contraction_stop
+            and type(self)._shifted is SuccessiveLinearizationMPC._shifted
+            and type(self)._terminal_step is SuccessiveLinearizationMPC._terminal_step
+        )
         for _ in range(st.max_iterations):
+            shift_lin = None
             Xc, Uc = lqp.unpack(y)
             try:
                 sol, ys, lam_qp, Fv = self._qp(Xc, Uc, x0, q, tm, cache)
@@ -811,7 +839,8 @@ class SuccessiveLinearizationMPC(Controller):
                 noise = 1e-10 * (1.0 + abs(phi0))
                 cache = None
                 # with the rate stop about to fire, the next QP will not be needed: evaluate
-                # the full step with F only, not with the Jacobians
+                # the full step with F only, or (default shift) with the Jacobians of the
+                # stages and of the terminal point, which linearize the next step's guess
                 expect_stop = False
                 if st.contraction_stop and len(norms) >= 2 and norms[-2] > 0:
                     th = dn / norms[-2]
@@ -819,7 +848,21 @@ class SuccessiveLinearizationMPC(Controller):
                 while t >= st.min_step:
                     yt = y + t * d
                     Ft = None
-                    if t == 1.0 and not expect_stop:
+                    if t == 1.0 and expect_stop and shift_ok:
+                        Xt, Ut = lqp.unpack(yt)
+                        ta = time.perf_counter()
+                        try:
+                            vN = self.terminal_law(Xt[-1])
+                            A_, B_, c_, F_ = self._linearize_rows(Xt, np.vstack([Ut, vN[None]]))
+                        except ModelError:  # e.g. at the terminal point: judge with F only
+                            pass
+                        else:
+                            n_ = self.horizon
+                            cache = (A_[:n_], B_[:n_], c_[:n_], F_[:n_])
+                            shift_lin = (vN, (A_[1:], B_[1:], c_[1:], F_[1:]))
+                            Ft = F_[:n_]
+                        tm.lin += time.perf_counter() - ta
+                    elif t == 1.0 and not expect_stop:
                         # full step: evaluate it with the Jacobians (one vectorized call),
                         # reused by the next QP when the step is accepted
                         Xt, Ut = lqp.unpack(yt)
@@ -840,7 +883,7 @@ class SuccessiveLinearizationMPC(Controller):
                         ok = True
                         break
                     t *= st.backtrack
-                    cache = None
+                    cache = shift_lin = None
                 if not ok:
                     status = Status.NUMERICAL_ERROR
                     message = (
@@ -873,6 +916,7 @@ class SuccessiveLinearizationMPC(Controller):
                         message = f"converged (rate estimate {theta:.2g})"
                         break
         self._penalty = nu
+        self._shift_lin = shift_lin if converged else None
         self._last_slacks = lqp.slacks(y)
         if math.isnan(h):
             h = self._merit(y, x0, q, 0.0, want_objective=False)[1]
@@ -1013,6 +1057,7 @@ class SuccessiveLinearizationMPC(Controller):
             status, X, U, rep = self._rti_feedback(x)
         else:
             fill_last = False
+            lin0 = None
             cls = type(self)
             if (
                 st.mode == "sqp"
@@ -1029,6 +1074,9 @@ class SuccessiveLinearizationMPC(Controller):
                 X0 = np.vstack([Xp[1:], Xp[-1:]])
                 U0 = np.vstack([Up[1:], vN[None]])
                 fill_last = True
+                pl = self._pending_lin
+                if pl is not None and pl[0] is Xp and np.array_equal(pl[1], vN):
+                    lin0 = pl[2]  # the previous step's last batch (see _sqp)
             else:
                 guess = self._take_guess()
                 if guess is not None:
@@ -1047,7 +1095,7 @@ class SuccessiveLinearizationMPC(Controller):
                 status, X, U, rep = self._rti_feedback(x)
             else:
                 mode = "sqp" if st.mode == "sqp" else "rti-init"
-                status, X, U, rep = self._sqp(x, q, X0, U0, mode, fill_last)
+                status, X, U, rep = self._sqp(x, q, X0, U0, mode, fill_last, lin0)
         self.last_report = rep
         info: dict[str, Any] = {
             "sqp": rep,
@@ -1066,6 +1114,9 @@ class SuccessiveLinearizationMPC(Controller):
             self._guess = self._pending = None
             return _Outcome(status, None, rep.time_solve, info)
         self._after_solve(X, U)
+        shift_lin = self._shift_lin if rep.mode == "sqp" else None
+        if shift_lin is not None:
+            self._pending_lin = (X, shift_lin[0], shift_lin[1])
         ocp = self.ocp
 
         def cost_fn(p: Plan) -> float:
@@ -1078,6 +1129,7 @@ class SuccessiveLinearizationMPC(Controller):
     def _after_solve(self, X: FloatArray, U: FloatArray) -> None:
         """Remember the solution; it is shifted lazily (in the preparation phase)."""
         self._pending = (X, U)
+        self._pending_lin = None
         self._guess = None
 
     def _take_guess(self) -> tuple[FloatArray, FloatArray] | None:
