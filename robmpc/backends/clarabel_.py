@@ -107,6 +107,7 @@ class ClarabelBackend(Backend):
         m, n = prog.m, prog.n
         part = RowPartition(self._l, self._u)
         self._part = part
+        self._kinds = self._row_kinds()
         neq, nup, nlo = part.eq.size, part.up.size, part.lo.size
         # labelled stacked constraint matrix: entries refer to A.data (+-(k+1)) or cone data
         lab_A = sp.csc_matrix(
@@ -134,6 +135,11 @@ class ClarabelBackend(Backend):
         self._sign = np.sign(lab)
         self._Lpattern = (L.indices.astype(np.int64), L.indptr.astype(np.int64), L.shape)
         self._Pmask = triu_mask(prog.P)
+        # b = [l[eq], u[up], -l[lo], g] as one signed gather from [l, u, g]
+        self._bidx = np.concatenate(
+            [part.eq, m + part.up, part.lo, 2 * m + np.arange(self._g.size)]
+        ).astype(np.int64)
+        self._bsign = np.concatenate([np.ones(neq + nup), -np.ones(nlo), np.ones(self._g.size)])
         Pt = triu_csc(prog.P, self._Pmask, Px)
         Ac = self._Ac(Ax)
         b = self._b()
@@ -151,6 +157,14 @@ class ClarabelBackend(Backend):
         self._setup_time = time.perf_counter() - t0
         self._Px_cur = Px
         self._Ax_cur = Ax
+        # the (unscaled) data Clarabel holds, to send only the entries that change
+        self._loaded = {"q": np.array(self._q, dtype=float), "b": b, "A": Ac.data.copy()}
+        self._loaded["P"] = Pt.data.copy()
+
+    def _row_kinds(self) -> bytes:
+        """Equality rows and finite bounds of the current ``l, u`` (what the setup depends on)."""
+        l, u = self._l, self._u
+        return (l == u).tobytes() + (u < np.inf).tobytes() + (l > -np.inf).tobytes()
 
     def _Ac(self, Ax: np.ndarray) -> sp.csc_matrix:
         idx, ptr, shape = self._Lpattern
@@ -161,14 +175,16 @@ class ClarabelBackend(Backend):
         return self._sign * src[self._perm]
 
     def _b(self) -> np.ndarray:
-        p = self._part
-        return np.concatenate([self._l[p.eq], self._u[p.up], -self._l[p.lo], self._g])
+        src = np.concatenate([self._l, self._u, self._g])
+        return self._bsign * src[self._bidx]
 
     def update(self, q=None, l=None, u=None, Px=None, Ax=None, *, Gx=None, g=None) -> None:  # type: ignore[no-untyped-def]
         """Vectors, matrix values and cone values in place (one ``solver.update`` call).
 
         The cone rows are rows of Clarabel's ``A`` and ``b`` (``-G x + s = g``), so new cone
-        values ``Gx`` / ``g`` are a value update of ``A`` / ``b`` with the setup pattern.
+        values ``Gx`` / ``g`` are a value update of ``A`` / ``b`` with the setup pattern. Only
+        the entries that differ from the data Clarabel holds are sent (an ``(indices,
+        values)`` update when they are fewer than half, else the whole vector).
         """
         kw: dict[str, Any] = {}
         if Gx is not None:
@@ -185,7 +201,7 @@ class ClarabelBackend(Backend):
                 self._l = l
             if u is not None:
                 self._u = u
-            if not self._part.same(self._l, self._u):
+            if self._row_kinds() != self._kinds:  # not RowPartition.same: 3x faster
                 self._build(self._Px_cur if Px is None else Px, self._Ax_cur if Ax is None else Ax)
                 return
             kw["b"] = self._b()
@@ -197,10 +213,21 @@ class ClarabelBackend(Backend):
         if Ax is not None:
             self._Ax_cur = Ax
             kw["A"] = self._Ac_data(Ax)
-        if kw:
+        send: dict[str, Any] = {}
+        loaded = self._loaded
+        for key, val in kw.items():
+            idx = (val != loaded[key]).nonzero()[0]
+            if not idx.size:
+                continue
+            loaded[key] = val
             # Python lists, not arrays: clarabel 0.11 reads an ndarray element by element
             # (~70 ns each: 40 us for a 558-entry A), a list about 4x faster including tolist()
-            self._solver.update(**{k: v.tolist() for k, v in kw.items()})
+            if 2 * idx.size < val.size:
+                send[key] = (idx.tolist(), val[idx].tolist())
+            else:
+                send[key] = val.tolist()
+        if send:
+            self._solver.update(**send)
 
     def solve(self, warm_start=True) -> Solution:  # type: ignore[no-untyped-def]
         r = self._solver.solve()

@@ -646,6 +646,10 @@ class _TubeSOCP:
         self.a_hv = A.add(R_, C_, 0.0)
         R_, C_ = _grid(rb, iz.start + ks * nx, nx, nx)
         self.a_hz = A.add(R_, C_, 0.0)
+        # the three point-estimate blocks are consecutive triplets: one slice for load()
+        self.a_h = slice(self.a_hzh.start, self.a_hz.stop)
+        if not (self.a_hzh.stop == self.a_hv.start and self.a_hv.stop == self.a_hz.start):
+            raise RuntimeError("point-estimate blocks are not contiguous")  # pragma: no cover
         lo.append(np.zeros(N * nx))
         up.append(np.zeros(N * nx))
         m += N * nx
@@ -801,6 +805,11 @@ class _TubeSOCP:
             Pm[np.ix_(idx, idx)] = Pm[np.ix_(idx, idx)].toarray() + 2.0 * M.T @ R @ M
             Lu[idx] += -2.0 * M.T @ R
         self._Lx, self._Lu, self._Lxx = Lx, Lu, Lxx
+        self._rows0 = np.flatnonzero(np.any(Lxx != 0.0, axis=1))  # only (v_0, z_0) depend on x
+        self._Lxx0 = Lxx[self._rows0]
+        self._target_key: tuple[FloatArray, FloatArray, bytes, bytes] | None = None
+        self._q_target = np.zeros(n)
+        self._c_target = 0.0
         self._Wsum, self._RN, self._Q, self._R = Wsum, N * R, Q, R
         qv, self.objective_constant = self.cost_terms(np.zeros(nx), x_r, u_r)
         Pc = sp.csc_matrix(Pm)
@@ -857,25 +866,36 @@ class _TubeSOCP:
 
         With :math:`\hat z_0 = x` substituted, the constant holds
         :math:`\|x - x_r\|_Q^2 + \sum_{k \ge 1}\|x_r\|_{W_k}^2 + N\|u_r\|_R^2` and the
-        :math:`x`-parts of :math:`\|v_0 + K z_0 - K x - u_r\|_R^2`.
+        :math:`x`-parts of :math:`\|v_0 + K z_0 - K x - u_r\|_R^2`. The target parts are
+        computed once per target; per state only the rows of :math:`(v_0, z_0)` change.
         """
-        q = self._Lx @ x_r + self._Lu @ u_r + self._Lxx @ x
+        tk = self._target_key
+        if tk is None or not (
+            (tk[0] is x_r and tk[1] is u_r) or (tk[2] == x_r.tobytes() and tk[3] == u_r.tobytes())
+        ):
+            self._q_target = self._Lx @ x_r + self._Lu @ u_r
+            self._c_target = float(
+                x_r @ self._Wsum @ x_r + u_r @ self._RN @ u_r - u_r @ self._R @ u_r
+            )
+            # the objects (a target passed again is not copied) and their bytes (values)
+            self._target_key = (x_r, u_r, x_r.tobytes(), u_r.tobytes())
+        q = self._q_target.copy()
+        q[self._rows0] += self._Lxx0 @ x
         Kx_u = self.K @ x + u_r
         e = x - x_r
-        const = float(
-            x_r @ self._Wsum @ x_r
-            + u_r @ self._RN @ u_r
-            - u_r @ self._R @ u_r
-            + Kx_u @ self._R @ Kx_u
-            + e @ self._Q @ e
-        )
-        return q, const
+        return q, self._c_target + float(Kx_u @ self._R @ Kx_u + e @ self._Q @ e)
 
     def _prepare(self, tube: StageModel) -> tuple[FloatArray, ...]:
-        """Metric-scaled, flattened stage data (cached per StageModel object)."""
+        r"""Metric-scaled, flattened stage data (cached per StageModel object).
+
+        Also the point-estimate prediction rows as affine maps of :math:`\hat\theta`:
+        values ``base + theta @ coef`` of the blocks ``(B_h K - A_h)_{1..N-1}, -B_h,
+        -B_h K`` (contiguous in the value array), their offsets ``a_h``, and
+        :math:`A_h - B_h K` of stage 0 (its product with ``x`` goes into the first bound).
+        """
         if self._prep_key is tube:
             return self._prep
-        S = self.S
+        S, K = self.S, self.K
         N, nx, nu, p = self.N, self.nx, self.nu, self.p
         SA = np.matmul(S, tube.A).reshape(N, nx * nx)
         SB = np.matmul(S, tube.B).reshape(N, nx * nu)
@@ -883,9 +903,20 @@ class _TubeSOCP:
         SAi = np.matmul(S, tube.Ai).reshape(N, p, nx * nx)
         SBi = np.matmul(S, tube.Bi).reshape(N, p, nx * nu)
         Sdi = tube.di @ S.T  # (N, p, nx)
-        Ai = tube.Ai.reshape(N, p, nx * nx)
-        Bi = tube.Bi.reshape(N, p, nx * nu)
-        self._prep = (SA, SB, Sa, SAi, SBi, Sdi, Ai, Bi)
+
+        def blocks(A: FloatArray, B: FloatArray) -> FloatArray:
+            BK = np.matmul(B, K)
+            return np.concatenate([(BK[1:] - A[1:]).ravel(), -B.ravel(), -BK.ravel()])
+
+        h_base = blocks(tube.A, tube.B)
+        h_coef = np.stack([blocks(tube.Ai[:, i], tube.Bi[:, i]) for i in range(p)])
+        a_base = tube.a.ravel()
+        a_coef = np.ascontiguousarray(tube.di.transpose(1, 0, 2).reshape(p, N * nx))
+        # rows (i, r) of [A_h - B_h K at theta = 0; its coefficients of theta_i], stage 0
+        M0 = np.concatenate(
+            [(tube.A[0] - tube.B[0] @ K)[None], tube.Ai[0] - np.matmul(tube.Bi[0], K)]
+        ).reshape((p + 1) * nx, nx)
+        self._prep = (SA, SB, Sa, SAi, SBi, Sdi, h_base, h_coef, a_base, a_coef, M0)
         self._prep_key = tube
         return self._prep
 
@@ -905,8 +936,7 @@ class _TubeSOCP:
         point-estimate model; the initial cone the offset :math:`S x`. Only values change:
         every block is stored dense, explicit zeros included.
         """
-        N, nx, nu = self.N, self.nx, self.nu
-        SA, SB, Sa, SAi, SBi, Sdi, Ai, Bi = self._prepare(tube)
+        SA, SB, Sa, SAi, SBi, Sdi, h_base, h_coef, a_base, a_coef, M0 = self._prepare(tube)
         g = self.gvec
         key = (tube, center.tobytes(), sqrt_shape.tobytes())
         if self.cone_key is None or not (
@@ -925,17 +955,11 @@ class _TubeSOCP:
         else:
             self.pending_key = None
         g[self.g_0] = self.S @ x
-        # cost model with the point estimate
-        A_h = tube.A + (theta_hat @ Ai).reshape(N, nx, nx)
-        B_h = tube.B + (theta_hat @ Bi).reshape(N, nx, nu)
-        a_h = tube.a + theta_hat @ tube.di
-        BK = np.matmul(B_h, self.K)
-        vals = self.vals
-        vals[self.a_hzh] = (BK[1:] - A_h[1:]).ravel()
-        vals[self.a_hv] = -B_h.ravel()
-        vals[self.a_hz] = -BK.ravel()
-        a_h[0] += (A_h[0] - BK[0]) @ x
-        ah = a_h.ravel()
+        # cost model with the point estimate: prediction rows affine in theta_hat
+        self.vals[self.a_h] = h_base + theta_hat @ h_coef
+        ah = a_base + theta_hat @ a_coef
+        y = (M0 @ x).reshape(self.p + 1, self.nx)
+        ah[: self.nx] += y[0] + theta_hat @ y[1:]
         self.l[self.rows_h] = ah
         self.u[self.rows_h] = ah
 
