@@ -361,3 +361,46 @@ def test_sl_mpc_qp_partition() -> None:
     nrows_dyn = np.count_nonzero(np.bincount(prog.A.indices, minlength=prog.m) > 1)
     # dynamics rows plus the bound rows of the one terminal variable with a non-diagonal row
     assert b._Ri is not None and b._mg <= nrows_dyn + 2
+
+
+def test_tied_bound_rows_share_the_multiplier() -> None:
+    """Two rows at the same finite end of one variable share the bound's multiplier equally
+    (``y_r c_r`` equal, KKT holds); with distinct ends the duals are unique (vs Clarabel)."""
+    P = np.diag([1.0, 2.0, 1.0])
+    q = np.array([-5.0, 3.0, 0.5])
+    # x0 <= 1 and 2 x0 <= 2 (the same end), x1 >= -0.5 and 3 x1 <= 6, one general row
+    A = np.array([[1.0, 0, 0], [2.0, 0, 0], [0, -1.0, 0], [0, 3.0, 0], [1.0, 1.0, 1.0]])
+    l = np.array([-np.inf, -np.inf, -np.inf, -np.inf, -2.0])
+    u = np.array([1.0, 2.0, 0.5, 6.0, 2.0])
+    prog = QP(P, q, A, l, u)
+    s = Solver(prog, "daqp", preset="high")
+    sol = s.solve(Ax=prog.A.data)  # bounds from the first A update on
+    b = _backend(s)
+    assert b._pair and b._tie and b._ms == 2
+    _check(sol, prog)
+    assert sol.x is not None and sol.y is not None
+    np.testing.assert_allclose(sol.x, [1.0, -0.5, -0.5], atol=1e-9)
+    # mu = 4 on x0 <= 1, split equally: y_0 * 1 = y_1 * 2 = 2
+    np.testing.assert_allclose(sol.y[:2], [2.0, 1.0], atol=1e-9)
+    assert sol.y[2] > 0 and sol.y[3] == 0 and sol.y[4] == 0
+    # 2 x0 <= 3: x0 <= 1 alone is active, the duals are unique
+    u2 = u.copy()
+    u2[1] = 3.0
+    sol = s.solve(u=u2)
+    assert not b._tie
+    cur = QP(P, q, A, l, u2)
+    _check(sol, cur, _oracle(cur))
+    assert sol.y is not None and sol.y[1] == 0 and sol.y[0] > 0
+    # and tied again, with new coefficients on the tied rows
+    Ax = prog.A.data.copy()
+    assert prog.A.indices[1] == 1
+    Ax[1] = 4.0  # 4 x0 <= 2: ties with x0 <= 0.5
+    u3 = u.copy()
+    u3[0] = 0.5
+    sol = s.solve(Ax=Ax, u=u3)
+    assert b._tie
+    cur = QP(P, q, sp.csc_matrix((Ax, prog.A.indices, prog.A.indptr), shape=A.shape), l, u3)
+    _check(sol, cur)
+    assert sol.y is not None and sol.x is not None
+    np.testing.assert_allclose(sol.x[0], 0.5, atol=1e-9)
+    np.testing.assert_allclose([sol.y[0] * 1.0, sol.y[1] * 4.0], [4.5 / 2, 4.5 / 2], atol=1e-9)

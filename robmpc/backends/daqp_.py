@@ -36,7 +36,9 @@ per row in robmpc's convention. Disjoint ranges on one variable are reported as 
 without calling DAQP (whose setup rejects a bound with lower > upper). A bound coefficient
 updated to 0 re-partitions (new setup); one changing sign carries the working set over per row.
 In the ``z = R x`` form the general rows ``A[G] R^-1`` are a fixed linear map of ``Ax``,
-precomputed as one sparse matrix (rebuilt with ``Px``), instead of a dense product per update.
+precomputed (rebuilt with ``Px``) as a gather, a product and, where several entries meet, a
+bincount, instead of a dense product per update (and without scipy's sparse dispatch, 5-10 us
+per call at these sizes).
 """
 
 from __future__ import annotations
@@ -247,10 +249,39 @@ class DAQPBackend(Backend):
         self._g_var2 = np.concatenate((gvar, gvar))
         self._sgn2 = np.concatenate((np.ones(ng), -np.ones(ng)))
         k = ms + mg
-        self._b_template = np.concatenate((np.full(k, np.inf), np.full(k, -np.inf)))
-        self._g_pos2 = np.concatenate((gvar, gvar + k))
-        self._G_pos2 = np.concatenate((ms + np.arange(mg), k + ms + np.arange(mg)))
-        self._G_idx2 = np.concatenate((G + m, G))  # u[G] into bupper, l[G] into blower
+        # [bupper; blower] as one gather from [signed bounds per variable (2 ng); l; u; +inf;
+        # -inf]: the variables' bounds, u[G] / l[G] for the general rows, +-inf elsewhere
+        out_idx = np.concatenate((np.full(k, 2 * (ng + m)), np.full(k, 2 * (ng + m) + 1)))
+        out_idx[np.concatenate((gvar, gvar + k))] = np.arange(2 * ng)
+        out_idx[np.concatenate((ms + np.arange(mg), k + ms + np.arange(mg)))] = 2 * ng + (
+            np.concatenate((G + m, G))  # u[G] into bupper, l[G] into blower
+        )
+        self._out_idx = out_idx
+        self._infs = np.array([np.inf, -np.inf])
+        # at most two rows per variable (the usual upper / lower pair): the bound of a variable
+        # is the min of two gathers (first and last row of its group, the same for one row)
+        # instead of a reduceat; ties between the two are looked at for the duals
+        sizes = np.diff(np.append(gstart, nb))
+        self._pair = bool(self._dups and sizes.max() <= 2)
+        if self._pair:
+            last = gstart + sizes - 1
+            self._s0 = np.concatenate((gstart, gstart + nb))
+            self._s1 = np.concatenate((last, last + nb))
+            two = np.flatnonzero(np.concatenate((sizes, sizes)) == 2)
+            self._t0, self._t1 = self._s0[two], self._s1[two]
+        self._tie = True
+        # duals per program row as lam[src] * coefficient: a general row's DAQP row (factor
+        # 1), a bound row's variable (factor 1 / c, or 0 where the row is not at the end of
+        # the variable's bound: one factor for mu > 0, one for mu < 0, see _duals)
+        src = np.empty(m, dtype=np.intp)
+        src[G] = ms + np.arange(mg)
+        src[row] = var
+        self._y_src = src
+        C = np.zeros(2 * m)
+        C[G] = 1.0
+        C[G + m] = 1.0
+        self._C_template = C
+        self._C_pos2 = np.concatenate((row, row + m))
         self._eqbytes = b""
         self._set_coefficients()
         # general rows: the values of A[G] (or of A[G] R^-1) as a linear map of Ax
@@ -263,17 +294,29 @@ class DAQPBackend(Backend):
         if Ri is None:
             self._g_ent = e
             self._g_flat = gi * n + cols
-            self._T = None
+            self._T = False
         else:
             Rs = sp.csr_matrix(Ri)  # R^-1 without its zeros
             lens = np.diff(Rs.indptr)[cols]
             start = np.repeat(Rs.indptr[cols] - np.cumsum(lens) + lens, lens)
             take = start + np.arange(int(lens.sum()))
             k = Rs.indices[take]
-            self._T = sp.csc_matrix(
+            T = sp.csc_matrix(
                 (Rs.data[take], (np.repeat(gi * n, lens) + k, np.repeat(e, lens))),
                 shape=(mg * n, A.nnz),
             )
+            # T @ Ax as a gather, a product and a bincount over the positions T reaches, in
+            # T's CSC order (the order of scipy's csc_matvec, so the sums are the same bits)
+            self._T = True
+            self._T_data = np.array(T.data)
+            self._T_src = np.repeat(np.arange(T.shape[1]), np.diff(T.indptr))
+            pos, inv = np.unique(T.indices, return_inverse=True)
+            self._T_npos = pos.size
+            self._T_inv: np.ndarray | None = None
+            if pos.size < T.nnz:  # positions reached by several entries: summed by bincount
+                self._T_pos, self._T_inv = pos, inv
+            else:
+                self._T_pos = np.array(T.indices)
         self._Mbuf = np.zeros((mg, n))
 
     def _set_coefficients(self) -> bool:
@@ -292,17 +335,29 @@ class DAQPBackend(Backend):
         m, row = self._m, self._b_row
         self._b_idx2 = np.concatenate((np.where(pos, row + m, row), np.where(pos, row, row + m)))
         self._b_inv2 = np.concatenate((self._b_inv, -self._b_inv))
+        self._b_inv22 = np.concatenate((self._b_inv, self._b_inv))
+        coef = np.ones(m)
+        coef[row] = self._b_inv
+        self._y_coef = coef  # duals with one row per variable: y = lam[src] * coef
         return True
 
     def _general_matrix(self) -> np.ndarray:
-        """DAQP's general-row matrix ``A[G]`` (or ``A[G] R^-1``) from ``_Ax``."""
+        """DAQP's general-row matrix ``A[G]`` (or ``A[G] R^-1``) from ``_Ax``.
+
+        One buffer, rewritten at the positions the map reaches (the others stay 0) and handed
+        to DAQP by every update of ``A``; it is only written right before such an update.
+        """
         if self._free_row:
             return np.zeros((1, self._n))
-        if self._T is None:
-            M = self._Mbuf
+        M = self._Mbuf
+        if not self._T:
             M.reshape(-1)[self._g_flat] = self._Ax[self._g_ent]
             return M
-        return np.reshape(self._T @ self._Ax, (self._mg, self._n))
+        v = self._T_data * self._Ax[self._T_src]
+        if self._T_inv is not None:
+            v = np.bincount(self._T_inv, weights=v, minlength=self._T_npos)
+        M.reshape(-1)[self._T_pos] = v
+        return M
 
     def _daqp_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """DAQP's ``bupper``, ``blower`` (bounds then general rows) and sense flags."""
@@ -314,20 +369,25 @@ class DAQPBackend(Backend):
             lu = np.concatenate((self._bl, self._bu))
             v = lu[self._b_idx2]
             v *= self._b_inv2  # [upper ends; -lower ends] per row
-            ng = self._g_var.size
             if self._dups:
+                ng = self._g_var.size
                 self._b_v2 = v
-                v = np.minimum.reduceat(v, self._g_start2)  # [upper; -lower] per variable
+                if self._pair:
+                    # two rows at the same finite end: they share its multiplier (the general
+                    # path of _duals; an infinite end is never active)
+                    va = v[self._t0]
+                    self._tie = bool(np.count_nonzero((va == v[self._t1]) & (va < np.inf)))
+                    v = np.minimum(v[self._s0], v[self._s1])  # [upper; -lower] per variable
+                else:
+                    v = np.minimum.reduceat(v, self._g_start2)
                 self._g_v2 = v
                 # rows of one variable with disjoint ranges: infeasible, reported by solve
                 # (DAQP's setup fails on a bound with lower > upper: it gets a sorted pair)
                 gap = v[:ng] + v[ng:]
-                self._conflict = bool(gap.min() < 0)
+                self._conflict = bool(np.count_nonzero(gap < 0))
                 if self._conflict:
                     v = np.concatenate((np.maximum(v[:ng], -v[ng:]), np.maximum(v[ng:], -v[:ng])))
-            out = self._b_template.copy()  # [bupper; blower], +-inf on unbounded variables
-            out[self._g_pos2] = v * self._sgn2
-            out[self._G_pos2] = lu[self._G_idx2]
+            out = np.concatenate((v * self._sgn2, lu, self._infs))[self._out_idx]
             k = self._ms + self._mg
             bu, bl = out[:k], out[k:]
         # bytes against the current mask: about half of count_nonzero(eqmask != old)
@@ -404,14 +464,23 @@ class DAQPBackend(Backend):
             return lam[: self._m]
         if self._allgen:
             return lam
+        t = lam[self._y_src]  # per row: its DAQP row's or its variable's multiplier
+        if not self._dups:
+            return t * self._y_coef
+        if self._pair and not self._tie:
+            # one row attains each end of a variable's bound: it gets mu / c for mu > 0 at the
+            # upper end, mu < 0 at the lower end ([upper ends; lower ends] factors C, 0 for
+            # the rows not at that end)
+            att = self._b_v2 == self._g_v2[self._b_grp2]
+            C = self._C_template.copy()
+            C[self._C_pos2] = np.where(att, self._b_inv22, 0.0)
+            m = self._m
+            return t * np.where(t > 0, C[:m], C[m:])
+        # the rows attaining the active end of their variable's bound share its multiplier:
+        # in the stacked [upper; -lower] layout, mu > 0 selects the upper half, mu < 0 the lower
         ms = self._ms
         y = np.zeros(self._m)
         y[self._G] = lam[ms:]
-        if not self._dups:
-            y[self._b_row] = lam[self._g_var] * self._b_inv
-            return y
-        # the rows attaining the active end of their variable's bound share its multiplier:
-        # in the stacked [upper; -lower] layout, mu > 0 selects the upper half, mu < 0 the lower
         grp2 = self._b_grp2
         mr = (lam[self._g_var2] * self._sgn2)[grp2]
         act = np.flatnonzero((mr > 0) & (self._b_v2 == self._g_v2[grp2]))
