@@ -157,9 +157,8 @@ class ClarabelBackend(Backend):
         self._setup_time = time.perf_counter() - t0
         self._Px_cur = Px
         self._Ax_cur = Ax
-        # the (unscaled) data Clarabel holds, to send only the entries that change
-        self._loaded = {"q": np.array(self._q, dtype=float), "b": b, "A": Ac.data.copy()}
-        self._loaded["P"] = Pt.data.copy()
+        # the (unscaled) matrix data Clarabel holds, to send only the entries that change
+        self._loaded = {"A": Ac.data.copy(), "P": Pt.data.copy()}
 
     def _row_kinds(self) -> bytes:
         """Equality rows and finite bounds of the current ``l, u`` (what the setup depends on)."""
@@ -182,11 +181,14 @@ class ClarabelBackend(Backend):
         """Vectors, matrix values and cone values in place (one ``solver.update`` call).
 
         The cone rows are rows of Clarabel's ``A`` and ``b`` (``-G x + s = g``), so new cone
-        values ``Gx`` / ``g`` are a value update of ``A`` / ``b`` with the setup pattern. Only
-        the entries that differ from the data Clarabel holds are sent (an ``(indices,
-        values)`` update when they are fewer than half, else the whole vector).
+        values ``Gx`` / ``g`` are a value update of ``A`` / ``b`` with the setup pattern. Of
+        ``P`` and ``A`` only the entries that differ from the data Clarabel holds are sent (as
+        an ``(indices, values)`` update when they are fewer than half); vectors are sent whole
+        (cheaper than finding their changes).
         """
-        kw: dict[str, Any] = {}
+        # Python lists, not arrays: clarabel 0.11 reads an ndarray element by element
+        # (~70 ns each: 40 us for a 558-entry A), a list about 4x faster including tolist()
+        send: dict[str, Any] = {}
         if Gx is not None:
             self._cone_data = Gx
             if Ax is None:
@@ -195,7 +197,7 @@ class ClarabelBackend(Backend):
             self._g = g
         if q is not None:
             self._q = q
-            kw["q"] = q
+            send["q"] = q.tolist()
         if l is not None or u is not None:
             if l is not None:
                 self._l = l
@@ -204,30 +206,26 @@ class ClarabelBackend(Backend):
             if self._row_kinds() != self._kinds:  # not RowPartition.same: 3x faster
                 self._build(self._Px_cur if Px is None else Px, self._Ax_cur if Ax is None else Ax)
                 return
-            kw["b"] = self._b()
+            send["b"] = self._b().tolist()
         elif g is not None:
-            kw["b"] = self._b()
+            send["b"] = self._b().tolist()
         if Px is not None:
             self._Px_cur = Px
-            kw["P"] = Px[self._Pmask]
+            self._send_changed(send, "P", Px[self._Pmask])
         if Ax is not None:
             self._Ax_cur = Ax
-            kw["A"] = self._Ac_data(Ax)
-        send: dict[str, Any] = {}
-        loaded = self._loaded
-        for key, val in kw.items():
-            idx = (val != loaded[key]).nonzero()[0]
-            if not idx.size:
-                continue
-            loaded[key] = val
-            # Python lists, not arrays: clarabel 0.11 reads an ndarray element by element
-            # (~70 ns each: 40 us for a 558-entry A), a list about 4x faster including tolist()
-            if 2 * idx.size < val.size:
-                send[key] = (idx.tolist(), val[idx].tolist())
-            else:
-                send[key] = val.tolist()
+            self._send_changed(send, "A", self._Ac_data(Ax))
         if send:
             self._solver.update(**send)
+
+    def _send_changed(self, send: dict[str, Any], key: str, val: np.ndarray) -> None:
+        """Queue the entries of matrix data ``val`` that differ from the loaded ones."""
+        idx = (val != self._loaded[key]).nonzero()[0]
+        if idx.size:
+            self._loaded[key] = val
+            send[key] = (
+                (idx.tolist(), val[idx].tolist()) if 2 * idx.size < val.size else val.tolist()
+            )
 
     def solve(self, warm_start=True) -> Solution:  # type: ignore[no-untyped-def]
         r = self._solver.solve()

@@ -807,7 +807,10 @@ class _TubeSOCP:
         self._Lx, self._Lu, self._Lxx = Lx, Lu, Lxx
         self._rows0 = np.flatnonzero(np.any(Lxx != 0.0, axis=1))  # only (v_0, z_0) depend on x
         self._Lxx0 = Lxx[self._rows0]
-        self._target_key: tuple[FloatArray, FloatArray, bytes, bytes] | None = None
+        self._target_key: tuple[bytes, bytes] | None = None
+        self._Qh, self._Rh = _sqrtm_psd(Q), _sqrtm_psd(R)
+        self._W = np.vstack([self._Qh, self._Rh @ K])
+        self._w_target = np.zeros(nx + nu)
         self._q_target = np.zeros(n)
         self._c_target = 0.0
         self._Wsum, self._RN, self._Q, self._R = Wsum, N * R, Q, R
@@ -869,21 +872,20 @@ class _TubeSOCP:
         :math:`x`-parts of :math:`\|v_0 + K z_0 - K x - u_r\|_R^2`. The target parts are
         computed once per target; per state only the rows of :math:`(v_0, z_0)` change.
         """
-        tk = self._target_key
-        if tk is None or not (
-            (tk[0] is x_r and tk[1] is u_r) or (tk[2] == x_r.tobytes() and tk[3] == u_r.tobytes())
-        ):
+        key = (x_r.tobytes(), u_r.tobytes())
+        if self._target_key != key:
             self._q_target = self._Lx @ x_r + self._Lu @ u_r
             self._c_target = float(
                 x_r @ self._Wsum @ x_r + u_r @ self._RN @ u_r - u_r @ self._R @ u_r
             )
-            # the objects (a target passed again is not copied) and their bytes (values)
-            self._target_key = (x_r, u_r, x_r.tobytes(), u_r.tobytes())
+            self._w_target = np.concatenate([-self._Qh @ x_r, self._Rh @ u_r])
+            self._target_key = key
         q = self._q_target.copy()
         q[self._rows0] += self._Lxx0 @ x
-        Kx_u = self.K @ x + u_r
-        e = x - x_r
-        return q, self._c_target + float(Kx_u @ self._R @ Kx_u + e @ self._Q @ e)
+        # ||x - x_r||_Q^2 + ||K x + u_r||_R^2 as the squared norm of [Q^1/2 (x - x_r);
+        # R^1/2 (K x + u_r)] = W x + w (a sum of squares: no cancellation)
+        w = self._W @ x + self._w_target
+        return q, self._c_target + float(w @ w)
 
     def _prepare(self, tube: StageModel) -> tuple[FloatArray, ...]:
         r"""Metric-scaled, flattened stage data (cached per StageModel object).
