@@ -368,9 +368,10 @@ def test_tied_bound_rows_share_the_multiplier() -> None:
     (``y_r c_r`` equal, KKT holds); with distinct ends the duals are unique (vs Clarabel)."""
     P = np.diag([1.0, 2.0, 1.0])
     q = np.array([-5.0, 3.0, 0.5])
-    # x0 <= 1 and 2 x0 <= 2 (the same end), x1 >= -0.5 and 3 x1 <= 6, one general row
+    # x0 in [-1, 1] and 2 x0 in [-3, 2] (the same upper end), x1 >= -0.5 and 3 x1 <= 6, one
+    # general row
     A = np.array([[1.0, 0, 0], [2.0, 0, 0], [0, -1.0, 0], [0, 3.0, 0], [1.0, 1.0, 1.0]])
-    l = np.array([-np.inf, -np.inf, -np.inf, -np.inf, -2.0])
+    l = np.array([-1.0, -3.0, -np.inf, -np.inf, -2.0])
     u = np.array([1.0, 2.0, 0.5, 6.0, 2.0])
     prog = QP(P, q, A, l, u)
     s = Solver(prog, "daqp", preset="high")
@@ -404,3 +405,28 @@ def test_tied_bound_rows_share_the_multiplier() -> None:
     assert sol.y is not None and sol.x is not None
     np.testing.assert_allclose(sol.x[0], 0.5, atol=1e-9)
     np.testing.assert_allclose([sol.y[0] * 1.0, sol.y[1] * 4.0], [4.5 / 2, 4.5 / 2], atol=1e-9)
+
+
+def test_pair_duals_equal_the_general_mapping() -> None:
+    """At most two bound rows per variable, no ties: the per-row duals (lam[src] * factor)
+    are the same numbers as the general mapping (multiplier to the rows at the active end)."""
+    checked = 0
+    for seed in range(40):
+        for kind in ("diag", "block"):
+            prog, xf = random_qp_point(200 + seed, kind)
+            s = Solver(prog, "daqp", preset="high")
+            rng = np.random.default_rng(seed)
+            Ax = prog.A.data * rng.uniform(0.8, 1.2, prog.A.nnz)
+            l, u = moved_bounds(prog, xf, Ax, xf + 0.3 * rng.standard_normal(prog.n))
+            sol = s.solve(Ax=Ax, l=l, u=u)
+            b = _backend(s)
+            if not (b._pair and not b._tie) or sol.status != Status.OPTIMAL:
+                continue
+            lam = sol.info["lam"]
+            fast = b._duals(lam)
+            b._tie = True  # force the general mapping
+            general = b._duals(lam)
+            np.testing.assert_array_equal(fast, general)
+            assert np.count_nonzero(lam[: b._ms]) > 0  # some bound is active
+            checked += 1
+    assert checked >= 5

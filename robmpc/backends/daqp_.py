@@ -267,8 +267,6 @@ class DAQPBackend(Backend):
             last = gstart + sizes - 1
             self._s0 = np.concatenate((gstart, gstart + nb))
             self._s1 = np.concatenate((last, last + nb))
-            two = np.flatnonzero(np.concatenate((sizes, sizes)) == 2)
-            self._t0, self._t1 = self._s0[two], self._s1[two]
         self._tie = True
         # duals per program row as lam[src] * coefficient: a general row's DAQP row (factor
         # 1), a bound row's variable (factor 1 / c, or 0 where the row is not at the end of
@@ -373,18 +371,19 @@ class DAQPBackend(Backend):
                 ng = self._g_var.size
                 self._b_v2 = v
                 if self._pair:
-                    # two rows at the same finite end: they share its multiplier (the general
-                    # path of _duals; an infinite end is never active)
-                    va = v[self._t0]
-                    self._tie = bool(np.count_nonzero((va == v[self._t1]) & (va < np.inf)))
                     v = np.minimum(v[self._s0], v[self._s1])  # [upper; -lower] per variable
+                    # the rows at the end of their variable's bound (for _duals): one per
+                    # variable and side (the min is one of the two), two where both rows give
+                    # the same end, which then share the multiplier (the general _duals)
+                    self._att = self._b_v2 == v[self._b_grp2]
+                    self._tie = np.count_nonzero(self._att) != 2 * ng
                 else:
                     v = np.minimum.reduceat(v, self._g_start2)
                 self._g_v2 = v
                 # rows of one variable with disjoint ranges: infeasible, reported by solve
                 # (DAQP's setup fails on a bound with lower > upper: it gets a sorted pair)
                 gap = v[:ng] + v[ng:]
-                self._conflict = bool(np.count_nonzero(gap < 0))
+                self._conflict = bool(np.count_nonzero(gap < 0.0))
                 if self._conflict:
                     v = np.concatenate((np.maximum(v[:ng], -v[ng:]), np.maximum(v[ng:], -v[:ng])))
             out = np.concatenate((v * self._sgn2, lu, self._infs))[self._out_idx]
@@ -471,11 +470,10 @@ class DAQPBackend(Backend):
             # one row attains each end of a variable's bound: it gets mu / c for mu > 0 at the
             # upper end, mu < 0 at the lower end ([upper ends; lower ends] factors C, 0 for
             # the rows not at that end)
-            att = self._b_v2 == self._g_v2[self._b_grp2]
             C = self._C_template.copy()
-            C[self._C_pos2] = np.where(att, self._b_inv22, 0.0)
+            C[self._C_pos2] = self._att * self._b_inv22
             m = self._m
-            return t * np.where(t > 0, C[:m], C[m:])
+            return t * np.where(t > 0.0, C[:m], C[m:])
         # the rows attaining the active end of their variable's bound share its multiplier:
         # in the stacked [upper; -lower] layout, mu > 0 selects the upper half, mu < 0 the lower
         ms = self._ms
