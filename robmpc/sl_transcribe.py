@@ -409,16 +409,27 @@ class CondensedLinearizedQP:
     :math:`\min \tfrac12 w^\top H_c w + q_c^\top w` with :math:`H_c = M^\top H M`,
     :math:`q_c = M^\top (H m_0 + q)` and the inequality rows :math:`C y \in [l, u]` of the
     sparse QP as :math:`C M w \in [l - C m_0, u - C m_0]` (the same rows in the same order, so
-    the same multipliers). It is passed to the solver in the Cholesky coordinates
-    :math:`z = R w`, :math:`H_c = R^\top R`, as
+    the same multipliers). It is passed to the solver in Cholesky coordinates centred at a
+    point :math:`\bar w`: with :math:`H_c = R^\top R`, :math:`z = R w`,
+    :math:`q_z = R^{-\top} q_c` and :math:`\zeta = z - R\bar w`, the objective is
+    :math:`\tfrac12 z^\top z + q_z^\top z = \tfrac12\zeta^\top\zeta + (R\bar w + q_z)^\top
+    \zeta + \text{const}`, so the solver sees
 
     .. math::
 
-        \min_z\ \tfrac12 z^\top z + (R^{-\top} q_c)^\top z
-        \quad\text{s.t.}\quad l - C m_0 \le C M R^{-1} z \le u - C m_0 ,
+        \min_\zeta\ \tfrac12 \zeta^\top \zeta + (R\bar w + q_z)^\top \zeta
+        \quad\text{s.t.}\quad l - C m_0 - A_z R\bar w \le A_z \zeta
+        \le u - C m_0 - A_z R\bar w,
+        \qquad A_z = C M R^{-1}:
 
-    so the Hessian of the solver's program is the constant identity and a new linearization
-    is an update of ``A`` and the vectors only (for every backend). The multipliers of the
+    the Hessian is the constant identity, so a new linearization is an update of ``A`` and
+    the vectors only (for every backend). The SQP centres at its iterate (:math:`\zeta` is
+    the step, the objective the predicted cost change); without :math:`\bar w` the centre is
+    the unconstrained minimizer :math:`R\bar w = -q_z` (a projection, zero linear cost). The
+    centring matters for solvers with relative stopping criteria: uncentred, the objective's
+    dropped constant can be orders of magnitude larger than the cost (on the soft CSTR
+    problem with an l1 weight of 1e3 the optimal value was -6.7e6 for a cost of 12.6, and
+    clarabel stopped 1.3e-2 away from the optimal inputs). The multipliers of the
     eliminated equality rows follow from stationarity in the states,
     :math:`L^\top \lambda_{dyn} = -\omega`, :math:`\omega_k = (H y + q + C^\top \mu)_{x_k}`,
     and :math:`\lambda_{init} = A_0^\top \lambda_{dyn,0} - \omega_0` (robmpc's sign convention
@@ -505,6 +516,7 @@ class CondensedLinearizedQP:
         up = np.where(np.isfinite(self._u_ineq), 0.0, np.inf)
         self.qp = QP(sp.identity(nw, format="csc"), np.zeros(nw), Ad, lo, up)
         self._nx, self._nu, self._N, self._nX, self._nU = nx, nu, N, nX, nU
+        self.n_states = nX  # the decision vector of the sparse QP is (states, w)
         self._state: dict[str, Any] | None = None
         self._eye_w = np.eye(nw)
         # a check of positive definiteness at zero Jacobians (H_c >= R-part > 0 if PD at all)
@@ -524,7 +536,7 @@ class CondensedLinearizedQP:
         """Eliminate the states for Jacobians ``A, B``, offsets ``c (N, nx)`` and cost ``q``.
 
         Returns the CSC data ``Ax`` of the solver's constraint matrix (column-major, dense
-        pattern); :meth:`vectors` gives ``(q, l, u)`` for a measured state.
+        pattern); :meth:`vectors` gives the bounds for a measured state.
         """
         nx, nU, nw = self._nx, self._nU, self.nw
         rhs = self._rhs.copy()
@@ -554,7 +566,9 @@ class CondensedLinearizedQP:
         Az = CE[:, :nw] @ Li.T
         self._state = {
             "Z": Z,
+            "Lc": Lc,
             "Li": Li,
+            "Az": Az,
             "qz0": Li @ qc0,
             "Qz": Li @ G[:nw, nw : nw + nx],
             "Cm0c": CE[:, -1],
@@ -563,27 +577,40 @@ class CondensedLinearizedQP:
         }
         return np.asarray(Az.T.reshape(-1), dtype=float)
 
-    def vectors(self, x0: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``(q, l, u)`` of the solver's program for the measured state ``x0``."""
+    def vectors(
+        self, x0: FloatArray, w_bar: FloatArray | None = None
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(q, l, u)`` of the solver's program for the measured state ``x0``.
+
+        ``w_bar``: the centre :math:`\bar w` (inputs then slacks, e.g. those of the SQP
+        iterate); None centres at the unconstrained minimizer, where ``q`` is zero.
+        """
         s = self._state
         assert s is not None, "condense() first"
         qz = s["qz0"] + s["Qz"] @ x0
-        shift = s["Cm0c"] + s["CMx0"] @ x0
-        return qz, self._l_ineq - shift, self._u_ineq - shift
+        if w_bar is None:
+            zbar = -qz
+            qp = np.zeros_like(qz)
+        else:
+            zbar = s["Lc"].T @ w_bar
+            qp = zbar + qz
+        s["zbar"] = zbar
+        shift = s["Cm0c"] + s["CMx0"] @ x0 + s["Az"] @ zbar
+        return qp, self._l_ineq - shift, self._u_ineq - shift
 
     def expand(
         self, z: FloatArray, mu: FloatArray | None, x0: FloatArray, q: FloatArray | None = None
     ) -> tuple[FloatArray, FloatArray | None]:
-        """Decision vector and multipliers of the *sparse* QP from the condensed solution.
+        r"""Decision vector and multipliers of the *sparse* QP from the condensed solution.
 
-        ``z`` solves the program in Cholesky coordinates, ``mu`` are its multipliers (the
-        inequality rows of the sparse QP); returns ``(y, lambda)`` in the variable and row order
-        of :class:`LinearizedQP` (``lambda`` None if ``mu`` is).
+        ``z`` solves the centred program (:math:`\zeta` of the class notes), ``mu`` are its
+        multipliers (the inequality rows of the sparse QP); returns ``(y, lambda)`` in the
+        variable and row order of :class:`LinearizedQP` (``lambda`` None if ``mu`` is).
         """
         s = self._state
         assert s is not None
         nx, nU, nX, N = self._nx, self._nU, self._nX, self._N
-        w = s["Li"].T @ z
+        w = s["Li"].T @ (z + s["zbar"])
         Z = s["Z"]
         lqp = self.lqp
         y = np.empty(lqp.n)

@@ -440,6 +440,15 @@ def test_condensed_soft_terminal_and_margins(cstr_problem) -> None:
     }
     s, d = c["sparse"].step(x0), c["condensed"].step(x0)
     assert s.success and d.success
+    # an interior-point solver with relative stopping criteria on the condensed program: its
+    # objective is centred at the SQP iterate (uncentred it was -6.7e6 for a cost of 12.6, and
+    # clarabel stopped 1.3e-2 away from these inputs)
+    ipm = SuccessiveLinearizationMPC(
+        p, "clarabel", preset="high", settings=SQPSettings(step_tol=1e-9, form="condensed")
+    ).step(x0)
+    assert ipm.success and ipm.info["sqp"].converged
+    np.testing.assert_allclose(ipm.plan.inputs, s.plan.inputs, atol=1e-7)
+    assert abs(ipm.plan.cost - s.plan.cost) <= 1e-9 * s.plan.cost
     np.testing.assert_allclose(d.plan.inputs, s.plan.inputs, atol=1e-6)
     assert abs(d.plan.cost - s.plan.cost) <= 1e-7 * s.plan.cost
     np.testing.assert_allclose(d.plan.slacks["state"], s.plan.slacks["state"], atol=1e-6)

@@ -688,8 +688,11 @@ class SuccessiveLinearizationMPC(Controller):
         q: FloatArray,
         tm: _Timer,
         lin: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None,
+        w_bar: FloatArray | None = None,
     ) -> tuple[Any, FloatArray | None, FloatArray | None, FloatArray]:
         """Linearize at (X, U) (or use ``lin``), load values and solve.
+
+        ``w_bar``: the iterate's decision vector (the centre of the condensed program).
 
         Returns ``(solution, y, lambda, F)``: the solver's solution, the primal and dual
         solution in the variables and rows of the sparse QP (None when the QP failed) and
@@ -709,7 +712,8 @@ class SuccessiveLinearizationMPC(Controller):
             t4 = t3
         else:
             Ax = cqp.condense(A, B, c, q)
-            qz, lo, up = cqp.vectors(x0)
+            # centred at the iterate: the program's variable is the step (see the class notes)
+            qz, lo, up = cqp.vectors(x0, None if w_bar is None else w_bar[cqp.n_states :])
             t2 = time.perf_counter()
             sol = self.solver.solve(q=qz, l=lo, u=up, Ax=Ax, warm_start=self.options.warm_start)
             t3 = time.perf_counter()
@@ -775,7 +779,7 @@ class SuccessiveLinearizationMPC(Controller):
             shift_lin = None
             Xc, Uc = lqp.unpack(y)
             try:
-                sol, ys, lam_qp, Fv = self._qp(Xc, Uc, x0, q, tm, cache)
+                sol, ys, lam_qp, Fv = self._qp(Xc, Uc, x0, q, tm, cache, y)
             except ModelError as exc:
                 status, message = Status.NUMERICAL_ERROR, f"model evaluation failed: {exc}"
                 break
@@ -968,6 +972,7 @@ class SuccessiveLinearizationMPC(Controller):
         tm = _Timer()
         lo: FloatArray | None
         up: FloatArray | None
+        w_bar: FloatArray | None = None
         try:
             ta = time.perf_counter()
             A, B, c = self._linearize(X, U)
@@ -978,13 +983,21 @@ class SuccessiveLinearizationMPC(Controller):
                 self.solver.update(q=q, Ax=Ax)
             else:
                 # condensed: the x0-dependent parts of q, l, u are affine maps applied at the
-                # feedback (CondensedLinearizedQP.vectors)
+                # feedback (CondensedLinearizedQP.vectors), centred at the guess's inputs
                 Ax = self.cqp.condense(A, B, c, q)
                 self.solver.update(Ax=Ax)
                 lo = up = None
+                w_bar = self.lqp.pack(X, U)[self.cqp.n_states :]
             tc = time.perf_counter()
             tm.lin, tm.upd = tb - ta, tc - tb
-            self._prepared = {"lo": lo, "up": up, "q": q, "refs": (xr, ur), "timer": tm}
+            self._prepared = {
+                "lo": lo,
+                "up": up,
+                "q": q,
+                "refs": (xr, ur),
+                "timer": tm,
+                "w_bar": w_bar,
+            }
         except ModelError as exc:
             self._prepared = {"error": f"model evaluation failed: {exc}", "refs": (xr, ur)}
         except np.linalg.LinAlgError as exc:
@@ -1008,7 +1021,7 @@ class SuccessiveLinearizationMPC(Controller):
             ts = time.perf_counter()
             sol = self.solver.solve(l=lo, u=up, warm_start=self.options.warm_start)
         else:
-            qz, lo, up = cqp.vectors(x0)
+            qz, lo, up = cqp.vectors(x0, prep["w_bar"])
             ts = time.perf_counter()
             sol = self.solver.solve(q=qz, l=lo, u=up, warm_start=self.options.warm_start)
         tm.solve = time.perf_counter() - ts
