@@ -161,7 +161,35 @@ def cvxpy_sizes(prob: Any) -> dict[str, int]:
     }
 
 
-def run(horizon: int, steps: int, seed: int = 0, rebuilt: bool = True) -> dict[str, Any]:
+class _TimedClarabel:
+    """The backend's ``clarabel.DefaultSolver`` with the wall time of each ``solve()`` kept."""
+
+    def __init__(self, raw: Any) -> None:
+        self.raw = raw
+        self.walls: list[float] = []
+
+    def solve(self) -> Any:
+        t0 = time.perf_counter()
+        r = self.raw.solve()
+        self.walls.append(time.perf_counter() - t0)
+        return r
+
+    def update(self, **kw: Any) -> None:
+        self.raw.update(**kw)
+
+
+def run(
+    horizon: int, steps: int, seed: int = 0, rebuilt: bool = True, block: int = 10
+) -> dict[str, Any]:
+    """Time the paths along one closed loop (driven by the native controller's inputs).
+
+    The closed loop runs in blocks of ``block`` steps: the native controller solves the
+    block's steps (recording each step's data), then cvxpy DPP solves the same steps, then
+    the rebuilt cvxpy model. Within a block each path runs as in a control loop of its own
+    (its caches warm from its previous step); alternating blocks keep the paths under the
+    same machine load. ``block=1`` interleaves the paths step by step (each then starts
+    with the caches the others left behind).
+    """
     import cvxpy as cp
 
     ctrl = build(horizon)
@@ -172,18 +200,11 @@ def run(horizon: int, steps: int, seed: int = 0, rebuilt: bool = True) -> dict[s
     x = np.array([1.0, 1.5])
     nat_w, nat_s, dpp_w, dpp_s, reb_w, reb_s, du, du_reb = [], [], [], [], [], [], [], []
     nat_it, dpp_it = [], []
-    for t in range(steps):
-        if ctrl._prev is not None:
-            ctrl.observe(ctrl._prev[0], ctrl._prev[1], x)
-        tube = ctrl._stage_model(x)
-        t0 = time.perf_counter()
-        sol, parts = ctrl._solve_once(x, tube)
-        nat_w.append(time.perf_counter() - t0)
-        nat_s.append(sol.solve_time)
-        nat_it.append(sol.iterations)
-        u = parts["v"][0] - ctrl.design.K @ (x - parts["z"][0])
-        # cvxpy (DPP) at the same data
-        c, th, Sh = ctrl.parameter_set.center, ctrl.theta_hat, ctrl.parameter_set.sqrt_shape
+    backend = ctrl.solver._backend  # type: ignore[attr-defined]
+    timed = _TimedClarabel(backend._solver)
+    K = ctrl.design.K
+
+    def dpp(t: int, x: Any, c: Any, th: Any, Sh: Any, u: Any) -> None:
         xp.value, cp_.value, thp.value, Shp.value = x, c, th, Sh
         t0 = time.perf_counter()
         prob.solve(solver=cp.CLARABEL, **opts)
@@ -192,21 +213,47 @@ def run(horizon: int, steps: int, seed: int = 0, rebuilt: bool = True) -> dict[s
             dpp_w.append(w)
             dpp_s.append(prob.solver_stats.solve_time or np.nan)
             dpp_it.append(prob.solver_stats.num_iters)
-        du.append(float(np.max(np.abs(u - (v.value[0] - ctrl.design.K @ (x - z.value[0]))))))
-        # cvxpy rebuilt with constants
-        if rebuilt:
+        du.append(float(np.max(np.abs(u - (v.value[0] - K @ (x - z.value[0]))))))
+
+    def reb(t: int, x: Any, c: Any, th: Any, Sh: Any, u: Any) -> None:
+        t0 = time.perf_counter()
+        pr, vr, zr = formulate(ctrl, x, c, th, Sh)
+        pr.solve(solver=cp.CLARABEL, **opts)
+        w = time.perf_counter() - t0
+        if t > 0:
+            reb_w.append(w)
+            reb_s.append(pr.solver_stats.solve_time or np.nan)
+        du_reb.append(float(np.max(np.abs(u - (vr.value[0] - K @ (x - zr.value[0]))))))
+
+    others = [dpp] + ([reb] if rebuilt else [])
+    record = []
+    backend._solver = timed
+    try:
+        for t in range(steps):
+            if ctrl._prev is not None:
+                ctrl.observe(ctrl._prev[0], ctrl._prev[1], x)
+            tube = ctrl._stage_model(x)
             t0 = time.perf_counter()
-            pr, vr, zr = formulate(ctrl, x, c, th, Sh)
-            pr.solve(solver=cp.CLARABEL, **opts)
-            w = time.perf_counter() - t0
-            if t > 0:
-                reb_w.append(w)
-                reb_s.append(pr.solver_stats.solve_time or np.nan)
-            du_reb.append(
-                float(np.max(np.abs(u - (vr.value[0] - ctrl.design.K @ (x - zr.value[0])))))
-            )
-        ctrl._prev = (x, u)
-        x = plant.step(x, u, rng.uniform(-W_BAR, W_BAR, 2))
+            sol, parts = ctrl._solve_once(x, tube)
+            nat_w.append(time.perf_counter() - t0)
+            nat_s.append(sol.solve_time)
+            nat_it.append(sol.iterations)
+            u = parts["v"][0] - K @ (x - parts["z"][0])
+            ps = ctrl.parameter_set
+            step = (t, x, ps.center, ctrl.theta_hat, ps.sqrt_shape, u)
+            record.append(step)
+            if len(record) == block or t == steps - 1:
+                backend._solver = timed.raw
+                for f in others:
+                    for st in record:
+                        f(*st)
+                record.clear()
+                backend._solver = timed
+            ctrl._prev = (x, u)
+            x = plant.step(x, u, rng.uniform(-W_BAR, W_BAR, 2))
+    finally:
+        backend._solver = timed.raw
+    raw_w = timed.walls
     ms = lambda a: 1e3 * float(np.nanmedian(a))  # noqa: E731
     p90 = lambda a: 1e3 * float(np.nanpercentile(a, 90))  # noqa: E731
     res: dict[str, Any] = {
@@ -214,6 +261,9 @@ def run(horizon: int, steps: int, seed: int = 0, rebuilt: bool = True) -> dict[s
         "native_p90_ms": p90(nat_w),
         "native_solver_median_ms": ms(nat_s),
         "native_iterations": float(np.median(nat_it)),
+        "native_clarabel_wall_median_ms": ms(raw_w),
+        "native_rest_median_ms": ms(np.asarray(nat_w) - np.asarray(raw_w)),
+        "block": block,
         "cvxpy_median_ms": ms(dpp_w),
         "cvxpy_p90_ms": p90(dpp_w),
         "cvxpy_solver_median_ms": ms(dpp_s),
@@ -239,8 +289,20 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--horizon", type=int, nargs="+", default=[10, 20])
     ap.add_argument("--no-rebuilt", action="store_true", help="skip the rebuilt-cvxpy baseline")
+    ap.add_argument(
+        "--block",
+        type=int,
+        default=10,
+        help="steps per block: each path solves a block's steps in a row, blocks alternate "
+        "(1: the paths interleaved step by step)",
+    )
     args = ap.parse_args(argv)
-    results = [run(N, args.steps, rebuilt=not args.no_rebuilt) for N in args.horizon]
+    results = [
+        run(N, args.steps, rebuilt=not args.no_rebuilt, block=args.block) for N in args.horizon
+    ]
+    print(
+        f"timing: {args.steps} closed-loop steps, the paths alternating in blocks of {args.block}"
+    )
     print(f"clarabel settings on all paths (non-defaults): {results[0]['clarabel_options']}")
     print()
     print("problem sizes (conic form handed to clarabel)")
@@ -284,6 +346,15 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
             f"{r['cvxpy_median_ms']:>13.3f} {r['cvxpy_p90_ms']:>6.3f} "
             f"{r['cvxpy_solver_median_ms']:>8.3f} {r['cvxpy_iterations']:>3.0f} | "
             f"{r['ratio_median']:>9.1f} {r['ratio_p90']:>5.1f} | {reb} | {du:>8.1e}"
+        )
+    print()
+    print(
+        "native step split [ms, medians]: clarabel solve() wall | the rest (robmpc data + Solver)"
+    )
+    for N, r in zip(args.horizon, results):
+        print(
+            f"{N:>3} | {r['native_clarabel_wall_median_ms']:>8.3f} | "
+            f"{r['native_rest_median_ms']:>8.3f}"
         )
     print(
         "\nbaseline = cvxpy with Parameters (DPP, compiled once) is the target; 'rebuilt' = "
