@@ -7,7 +7,9 @@ unconfirmed), while the parameter set shrinks:
 * **native**: the controller's persistent :class:`robmpc.Solver` ("clarabel"); per step the
   set/estimate-dependent coefficients are written as values into the cone blocks
   (``Gx``, ``g``) and the linear rows (``Ax``, ``l``, ``u``, ``q``) of a fixed sparsity
-  pattern; no rebuild. Timed: data assembly + ``Solver.solve`` (``ctrl._solve_once``).
+  pattern; no rebuild (the backend sends Clarabel only the matrix entries that changed).
+  Timed: data assembly + ``Solver.solve`` (``ctrl._solve_once``); the split into the wall
+  time of Clarabel's ``solve()`` and the rest (robmpc's data and the Solver layer) is printed.
 * **cvxpy (DPP)** -- the target baseline: the problem written with cvxpy norms and
   ``cp.Parameter`` for ``x``, the set centre ``c``, ``Sigma^{1/2}`` and the point estimate
   (DPP: compiled once, later solves only re-apply the parameters). Timed: ``prob.solve``.
@@ -15,14 +17,22 @@ unconfirmed), while the parameter set shrinks:
   constants, re-created every step (how it is written without Parameters). Timed: building
   the problem + ``prob.solve``.
 
+The closed loop (driven by the native inputs) runs in blocks of ``--block`` steps (default
+10): the native controller solves a block's steps, then each cvxpy path solves the same
+recorded steps. Each path so runs a few steps in a row as in a control loop of its own, and
+alternating blocks expose all paths to the same machine load; ``--block 1`` interleaves the
+paths step by step, so that each starts every step with the caches the others left (this
+was the only mode before, and it slows the small native step relatively more).
+
 Clarabel runs with IDENTICAL settings on every path: the native backend's settings that
 differ from ``clarabel.DefaultSettings()`` (tolerances 1e-6, presolve off, iterative
 refinement off as the controller's default, ...) are passed to cvxpy's CLARABEL call, so the
 ratio measures formulation + modeling overhead only. The solver's own time (Clarabel's
-``solve_time``) is reported for each path, and the sizes of both conic forms (variables,
-zero-cone / nonnegative rows, second-order cones and their rows). Run::
+``solve_time``) is reported for each path, with the iteration counts, and the sizes of both
+conic forms (variables, zero-cone / nonnegative rows, second-order cones and their rows).
+Run::
 
-    .venv/bin/python benchmarks/adaptive_mpc_step.py [--steps 200] [--horizon 10 20]
+    .venv/bin/python benchmarks/adaptive_mpc_step.py [--steps 200] [--horizon 10 20] [--block 10]
 """
 
 from __future__ import annotations
