@@ -9,9 +9,11 @@ Conic form: ``min 1/2 x'Px + q'x  s.t.  A_c x + s = b, s in K``. robmpc's rows m
 
 Clarabel's stationarity ``P x + q + A_c' z = 0`` gives ``y_i = z`` on equality and upper rows and
 ``y_i = -z`` on lower rows, and the cone duals directly. Data updates (``solver.update``) need
-``presolve_enable = False`` and ``input_sparse_dropzeros = False``, which this backend sets. A
-change of which rows are equalities or have finite bounds needs a new setup (done
-automatically). Clarabel is an interior-point method: there is no warm start.
+``presolve_enable = False`` and ``input_sparse_dropzeros = False``, which this backend sets. Of
+the matrices only the entries that differ from the loaded ones are sent (an ``(indices,
+values)`` update), the vectors ``q`` and ``b`` whole. A change of which rows are equalities or
+have finite bounds needs a new setup (done automatically). Clarabel is an interior-point
+method: there is no warm start.
 """
 
 from __future__ import annotations
