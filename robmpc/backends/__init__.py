@@ -270,18 +270,38 @@ def _keyword_errors(func: _F) -> _F:
 _F64 = np.dtype(np.float64)
 
 
-def _as_update_vector(name: str, v: Any, n: int) -> FloatArray:
-    # Always a copy: the Solver (current_program, Solution.program) and the backends (DAQP's
-    # bounds, the ProxQP / PIQP re-setup on a new equality pattern) keep the array, so a caller
-    # reusing its buffer must not change them. Fast path for the usual float64 (n,) ndarray.
+def _as_update_vector(name: str, v: Any, n: int, *, allow_inf: bool = False) -> FloatArray:
+    """``v`` as a new float64 ``(n,)`` array, checked: shape, numbers, no NaN (no inf either
+    unless ``allow_inf``, as for the bounds ``l`` / ``u``); else a :class:`DimensionError`.
+
+    Always a copy: the Solver (current_program, Solution.program) and the backends (DAQP's
+    bounds, the ProxQP / PIQP re-setup on a new equality pattern) keep the array, so a caller
+    reusing its buffer must not change them. Fast path for the usual float64 (n,) ndarray;
+    the value checks are one comparison and a count (about 1 us at a few hundred entries).
+    """
     if v.__class__ is np.ndarray and v.dtype is _F64 and v.shape == (n,):
-        return v.copy()  # type: ignore[no-any-return]
-    arr = np.array(v, dtype=np.float64)
-    if arr.shape != (n,):
-        if arr.size == n:
-            arr = arr.reshape(n)
-        else:
-            raise DimensionError(f"{name} must have shape ({n},), got {arr.shape}")
+        arr: FloatArray = v.copy()
+    else:
+        try:
+            arr = np.array(v, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise DimensionError(
+                f"{name} must be a numeric vector, got {type(v).__name__}"
+            ) from exc
+        if arr.shape != (n,):
+            if arr.size == n:
+                arr = arr.reshape(n)
+            else:
+                raise DimensionError(f"{name} must have shape ({n},), got {arr.shape}")
+    if allow_inf:
+        if np.count_nonzero(arr != arr):  # NaN is the only value unequal to itself
+            i = int(np.argmax(arr != arr))
+            raise DimensionError(
+                f"{name} contains NaN (first at index {i}); use +-inf for no bound"
+            )
+    elif np.count_nonzero(np.isfinite(arr)) != n:
+        i = int(np.argmax(~np.isfinite(arr)))
+        raise DimensionError(f"{name} contains NaN or inf (first at index {i}); pass finite values")
     return arr
 
 
@@ -360,6 +380,8 @@ class Solver:
         self._backend = backend
         self._n = program.n
         self._m = program.m
+        self._P_nnz = program.P.nnz
+        self._A_nnz = program.A.nnz
         self._cone_nnz = int(sum(c.G.nnz for c in program.cones))
         self._cone_rows = int(sum(c.dim for c in program.cones))
         # current data overrides relative to self.program: q, l, u, Px, Ax
@@ -439,6 +461,7 @@ class Solver:
 
             prog = SOCP(prog.P, prog.q, prog.A, prog.l, prog.u, cur.cones)
         self.program = prog
+        self._P_nnz, self._A_nnz = prog.P.nnz, prog.A.nnz
         self._q = self._l = self._u = self._Px = self._Ax = None
         self._Gx = self._g = None
         self._sol_program = prog
@@ -546,12 +569,21 @@ class Solver:
                 Ax = newAx if newAx is not None else Ax
         if q is not None:
             q = _as_update_vector("q", q, self._n)
+        if l is not None:
+            l = _as_update_vector("l", l, self._m, allow_inf=True)
+        if u is not None:
+            u = _as_update_vector("u", u, self._m, allow_inf=True)
+        if not pattern_changed:
+            # checked before anything is loaded, so that a bad one leaves the data unchanged
+            if Px is not None:
+                Px = _as_update_vector("Px", Px, self._P_nnz)
+            if Ax is not None:
+                Ax = _as_update_vector("Ax", Ax, self._A_nnz)
+        if q is not None:
             self._q = q
         if l is not None:
-            l = _as_update_vector("l", l, self._m)
             self._l = l
         if u is not None:
-            u = _as_update_vector("u", u, self._m)
             self._u = u
         if pattern_changed:
             # sparsity pattern changed: the vectors (and cone values) are applied, now rebuild
@@ -565,10 +597,8 @@ class Solver:
                 self._update(None, None, None, None, None, px, ax)
             return
         if Px is not None:
-            Px = _as_update_vector("Px", Px, prog.P.nnz)
             self._Px = Px
         if Ax is not None:
-            Ax = _as_update_vector("Ax", Ax, prog.A.nnz)
             self._Ax = Ax
         if cones:
             self._commit_cones(Gx, g)
@@ -627,17 +657,32 @@ class Solver:
             Call :meth:`Solution.raise_for_status` before returning.
         """
         t0 = time.perf_counter()
-        if P is None and A is None and Px is None and Ax is None and Gx is None and g is None:
-            # hot path (vectors only): _update inlined
-            if q is not None or l is not None or u is not None:
+        if P is None and A is None and Gx is None and g is None:
+            # hot path (vectors and matrix values): _update inlined, every given array checked
+            # before any is loaded
+            if q is not None or l is not None or u is not None or Px is not None or Ax is not None:
                 if q is not None:
-                    q = self._q = _as_update_vector("q", q, self._n)
+                    q = _as_update_vector("q", q, self._n)
                 if l is not None:
-                    l = self._l = _as_update_vector("l", l, self._m)
+                    l = _as_update_vector("l", l, self._m, allow_inf=True)
                 if u is not None:
-                    u = self._u = _as_update_vector("u", u, self._m)
+                    u = _as_update_vector("u", u, self._m, allow_inf=True)
+                if Px is not None:
+                    Px = _as_update_vector("Px", Px, self._P_nnz)
+                if Ax is not None:
+                    Ax = _as_update_vector("Ax", Ax, self._A_nnz)
+                if q is not None:
+                    self._q = q
+                if l is not None:
+                    self._l = l
+                if u is not None:
+                    self._u = u
+                if Px is not None:
+                    self._Px = Px
+                if Ax is not None:
+                    self._Ax = Ax
                 try:
-                    self._backend.update(q, l, u, None, None)
+                    self._backend.update(q, l, u, Px, Ax)
                 except RobMPCError:
                     raise
                 except Exception as exc:
