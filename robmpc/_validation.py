@@ -35,6 +35,8 @@ def _to_float(name: str, value: ArrayLike) -> FloatArray:
 
 
 def _check_finite(name: str, arr: FloatArray, allow_inf: bool = False) -> None:
+    if (not np.isnan(arr).any()) if allow_inf else np.isfinite(arr).all():
+        return  # the common case: one ufunc and one reduction
     bad = np.isnan(arr) if allow_inf else ~np.isfinite(arr)
     if np.any(bad):
         what = "NaN" if allow_inf else "NaN or inf"

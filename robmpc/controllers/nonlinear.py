@@ -857,7 +857,8 @@ class SuccessiveLinearizationMPC(Controller):
                         ta = time.perf_counter()
                         try:
                             vN = self.terminal_law(Xt[-1])
-                            A_, B_, c_, F_ = self._linearize_rows(Xt, np.vstack([Ut, vN[None]]))
+                            Ue = np.concatenate((Ut, vN[None]))
+                            A_, B_, c_, F_ = self._linearize_rows(Xt, Ue)
                         except ModelError:  # e.g. at the terminal point: judge with F only
                             pass
                         else:
@@ -1084,11 +1085,11 @@ class SuccessiveLinearizationMPC(Controller):
                 Xp, Up = self._pending
                 self._pending = None
                 vN = self.terminal_law(Xp[-1])
-                X0 = np.vstack([Xp[1:], Xp[-1:]])
-                U0 = np.vstack([Up[1:], vN[None]])
+                X0 = np.concatenate((Xp[1:], Xp[-1:]))
+                U0 = np.concatenate((Up[1:], vN[None]))
                 fill_last = True
                 pl = self._pending_lin
-                if pl is not None and pl[0] is Xp and np.array_equal(pl[1], vN):
+                if pl is not None and pl[0] is Xp and bool((pl[1] == vN).all()):
                     lin0 = pl[2]  # the previous step's last batch (see _sqp)
             else:
                 guess = self._take_guess()
