@@ -513,3 +513,44 @@ def test_rate_stop_reuses_last_batch_as_next_linearization() -> None:
     # each handed-on batch saves a model evaluation: the values-only check of the last step
     # is folded into the batch that the next step's first QP would otherwise evaluate
     assert n_re <= n_ea - (k_re - 1)
+
+
+def test_rti_lazy_shift_equals_eager_shift() -> None:
+    """RTI preparation takes the shifted plan's terminal step from its linearization batch:
+    the same closed loop as the eager shift (a separate model evaluation), one evaluation less
+    per step."""
+    sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
+    model = sysc.model
+    calls = {"n": 0}
+    discrete_map = model._map
+
+    def counting(X, U):
+        calls["n"] += 1
+        return discrete_map(X, U)
+
+    model._map = counting
+    ocp = NonlinearOCP(
+        model,
+        N,
+        robmpc.QuadraticCost(sysc.Q, sysc.R),
+        state_set=sysc.state_set(),
+        input_set=sysc.input_set(),
+        state_reference=sysc.x_ref,
+        input_reference=sysc.u_ref,
+    )
+    W = np.random.default_rng(4).uniform(-2e-3, 2e-3, (20, 2))
+    runs, counts = [], []
+    for cls in (SuccessiveLinearizationMPC, _EagerShiftSLMPC):
+        ctrl = cls(ocp, "daqp", settings=SQPSettings(mode="rti"))
+        x = sysc.to_scaled_state((0.3, 335.0))
+        us = []
+        calls["n"] = 0
+        for t in range(20):
+            st = ctrl.step(x)
+            assert st.success
+            us.append(st.u.copy())
+            x = discrete_map(x[None], st.u[None])[0] + W[t]  # the plant, not counted
+        runs.append(np.array(us))
+        counts.append(calls["n"])
+    np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-12)
+    assert counts[0] <= counts[1] - 19  # every preparation after the first saves one

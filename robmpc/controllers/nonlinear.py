@@ -618,6 +618,18 @@ class SuccessiveLinearizationMPC(Controller):
         _, ur = self._refs
         return np.tile(x, (self.horizon + 1, 1)), np.array(ur, dtype=float)
 
+    def _lazy_shift(self) -> bool:
+        """Whether the shift's terminal step may come out of the next linearization batch.
+
+        True unless a subclass overrides the shift or the terminal step (then it is done
+        eagerly, by :meth:`_shifted`).
+        """
+        cls = type(self)
+        return (
+            cls._shifted is SuccessiveLinearizationMPC._shifted
+            and cls._terminal_step is SuccessiveLinearizationMPC._terminal_step
+        )
+
     def _shifted(self, X: FloatArray, U: FloatArray) -> tuple[FloatArray, FloatArray]:
         vN, zN1 = self._terminal_step(X[-1])
         return np.vstack([X[1:], zN1[None]]), np.vstack([U[1:], vN[None]])
@@ -770,11 +782,7 @@ class SuccessiveLinearizationMPC(Controller):
         cache = lin0
         shift_lin: tuple[FloatArray, _Linearization] | None = None
         # the rate stop can hand the next step its first linearization (see the docstring)
-        shift_ok = (
-            st.contraction_stop
-            and type(self)._shifted is SuccessiveLinearizationMPC._shifted
-            and type(self)._terminal_step is SuccessiveLinearizationMPC._terminal_step
-        )
+        shift_ok = st.contraction_stop and self._lazy_shift()
         for _ in range(st.max_iterations):
             shift_lin = None
             Xc, Uc = lqp.unpack(y)
@@ -965,18 +973,30 @@ class SuccessiveLinearizationMPC(Controller):
         t0 = time.perf_counter()
         xr, ur, q = self._references(state_reference, input_reference)
         self._prepared = None
-        guess = self._take_guess()
-        if guess is None:
-            self.preparation_time = time.perf_counter() - t0
-            return
-        X, U = guess
+        lazy = self._pending is not None and self._guess is None and self._lazy_shift()
+        if lazy:
+            # shift lazily: the terminal step F(z_N, v_N) is the last row of the batch below
+            assert self._pending is not None
+            Xp, Up = self._pending
+            self._pending = None
+            vN = self.terminal_law(Xp[-1])
+            X, U = np.concatenate((Xp[1:], Xp[-1:])), np.concatenate((Up[1:], vN[None]))
+        else:
+            guess = self._take_guess()
+            if guess is None:
+                self.preparation_time = time.perf_counter() - t0
+                return
+            X, U = guess
         tm = _Timer()
         lo: FloatArray | None
         up: FloatArray | None
         w_bar: FloatArray | None = None
         try:
             ta = time.perf_counter()
-            A, B, c = self._linearize(X, U)
+            A, B, c, F = self._linearize_values(X, U)
+            if lazy:
+                X[-1] = F[-1]
+                self._guess = (X, U)
             tb = time.perf_counter()
             if self.cqp is None:
                 Ax = self.lqp.constraint_values(A, B)
@@ -1072,13 +1092,11 @@ class SuccessiveLinearizationMPC(Controller):
         else:
             fill_last = False
             lin0 = None
-            cls = type(self)
             if (
                 st.mode == "sqp"
                 and self._pending is not None
                 and self._guess is None
-                and cls._shifted is SuccessiveLinearizationMPC._shifted
-                and cls._terminal_step is SuccessiveLinearizationMPC._terminal_step
+                and self._lazy_shift()
             ):
                 # shift lazily: the terminal step F(z_N, v_N) comes out of the first
                 # linearization batch of the SQP (one model evaluation less per step)
