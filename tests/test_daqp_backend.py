@@ -430,3 +430,47 @@ def test_pair_duals_equal_the_general_mapping() -> None:
             assert np.count_nonzero(lam[: b._ms]) > 0  # some bound is active
             checked += 1
     assert checked >= 5
+
+
+@pytest.mark.parametrize("kind", ["diag", "block", "dense"])
+def test_partial_updates_reuse_nothing_stale(kind: str) -> None:
+    """Updates that leave parts the same (the same q, the bound rows' l / u unchanged, new
+    bound coefficients with the same l / u) equal fresh solves of the loaded program."""
+    prog, xf = random_qp_point(300, kind)
+    rng = np.random.default_rng(1)
+    s = Solver(prog, "daqp", preset="high")
+    b = _backend(s)
+    Ax = prog.A.data * rng.uniform(0.8, 1.2, prog.A.nnz)
+    l, u = moved_bounds(prog, xf, Ax, xf + 0.2 * rng.standard_normal(prog.n))
+    s.solve(Ax=Ax, l=l, u=u)
+    single = np.bincount(prog.A.indices, minlength=prog.m) == 1
+    steps = []
+    # 1. new general-row bounds only, the same q passed again
+    l2, u2 = l.copy(), u.copy()
+    l2[~single] -= 0.1
+    u2[~single] += 0.1
+    steps.append({"q": prog.q.copy(), "l": l2, "u": u2})
+    # 2. new coefficients of the bound rows (same sign), l / u unchanged (may be infeasible:
+    # then both solvers must say so)
+    Ax3 = Ax.copy()
+    Ax3[b._b_ent] *= 1.5
+    steps.append({"Ax": Ax3})
+    # 3. the old coefficients back (l / u unchanged), 4. a new q alone
+    steps.append({"Ax": Ax})
+    steps.append({"q": prog.q + 1.0})
+    feasible = 0
+    for kw in steps:
+        sol = s.solve(**kw)
+        cur = s.current_program()
+        ref = robmpc.solve(cur, "clarabel", eps_abs=1e-11, eps_rel=1e-11)
+        if ref.status == Status.INFEASIBLE:
+            assert sol.status == Status.INFEASIBLE
+            continue
+        feasible += 1
+        fresh = robmpc.solve(cur, "daqp", preset="high")
+        _check(sol, cur, _oracle(cur))
+        assert sol.x is not None and fresh.x is not None and sol.y is not None
+        assert fresh.y is not None
+        assert np.abs(sol.x - fresh.x).max() <= 1e-8 * (1 + np.abs(fresh.x).max())
+        assert np.abs(sol.y - fresh.y).max() <= 1e-8 * (1 + np.abs(fresh.y).max())
+    assert feasible >= 3

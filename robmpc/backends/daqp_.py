@@ -170,6 +170,7 @@ class DAQPBackend(Backend):
             H, f = self._H, self._f
         else:
             H, f = self._eye, self._Ri.T @ self._f
+        self._q_raw = self._f.tobytes()  # the q DAQP's f is from
         d.setup(H, f, self._general_matrix(), *self._daqp_bounds())
         if kw:
             try:
@@ -257,7 +258,14 @@ class DAQPBackend(Backend):
             np.concatenate((G + m, G))  # u[G] into bupper, l[G] into blower
         )
         self._out_idx = out_idx
-        self._infs = np.array([np.inf, -np.inf])
+        self._k = k
+        # that source, kept: l and u are copied in, the variables' bounds written in place
+        ext = np.empty(2 * (ng + m) + 2)
+        ext[-2:] = np.inf, -np.inf
+        self._ext = ext
+        self._ext_g, self._ext_l = ext[: 2 * ng], ext[2 * ng : 2 * ng + m]
+        self._ext_u = ext[2 * ng + m : 2 * (ng + m)]
+        self._b_lu_raw = b""  # the bound rows' [l; u] values _ext_g was computed from
         # at most two rows per variable (the usual upper / lower pair): the bound of a variable
         # is the min of two gathers (first and last row of its group, the same for one row)
         # instead of a reduceat; ties between the two are looked at for the duals
@@ -332,6 +340,8 @@ class DAQPBackend(Backend):
         # per update give the bounds of all variables
         m, row = self._m, self._b_row
         self._b_idx2 = np.concatenate((np.where(pos, row + m, row), np.where(pos, row, row + m)))
+        self._b_idx2e = self._b_idx2 + 2 * self._g_var.size  # the same in _ext
+        self._b_lu_raw = b""  # new factors: the variables' bounds are computed again
         self._b_inv2 = np.concatenate((self._b_inv, -self._b_inv))
         self._b_inv22 = np.concatenate((self._b_inv, self._b_inv))
         coef = np.ones(m)
@@ -364,30 +374,15 @@ class DAQPBackend(Backend):
         elif self._allgen:
             bu, bl = self._bu, self._bl
         else:
-            lu = np.concatenate((self._bl, self._bu))
-            v = lu[self._b_idx2]
-            v *= self._b_inv2  # [upper ends; -lower ends] per row
-            if self._dups:
-                ng = self._g_var.size
-                self._b_v2 = v
-                if self._pair:
-                    v = np.minimum(v[self._s0], v[self._s1])  # [upper; -lower] per variable
-                    # the rows at the end of their variable's bound (for _duals): one per
-                    # variable and side (the min is one of the two), two where both rows give
-                    # the same end, which then share the multiplier (the general _duals)
-                    self._att = self._b_v2 == v[self._b_grp2]
-                    self._tie = np.count_nonzero(self._att) != 2 * ng
-                else:
-                    v = np.minimum.reduceat(v, self._g_start2)
-                self._g_v2 = v
-                # rows of one variable with disjoint ranges: infeasible, reported by solve
-                # (DAQP's setup fails on a bound with lower > upper: it gets a sorted pair)
-                gap = v[:ng] + v[ng:]
-                self._conflict = bool(np.count_nonzero(gap < 0.0))
-                if self._conflict:
-                    v = np.concatenate((np.maximum(v[:ng], -v[ng:]), np.maximum(v[ng:], -v[:ng])))
-            out = np.concatenate((v * self._sgn2, lu, self._infs))[self._out_idx]
-            k = self._ms + self._mg
+            np.copyto(self._ext_l, self._bl)
+            np.copyto(self._ext_u, self._bu)
+            v = self._ext[self._b_idx2e]
+            raw = v.tobytes()
+            if raw != self._b_lu_raw:  # else: the variables' bounds in _ext_g stay as they are
+                self._b_lu_raw = raw
+                self._variable_bounds(v)
+            out = self._ext[self._out_idx]  # [bupper; blower]
+            k = self._k
             bu, bl = out[:k], out[k:]
         # bytes against the current mask: about half of count_nonzero(eqmask != old)
         eqbytes = (bl == bu).tobytes()
@@ -395,6 +390,31 @@ class DAQPBackend(Backend):
             self._eqbytes = eqbytes
             self._sense = np.where(bl == bu, _EQ, 0).astype(np.int32)
         return bu, bl, self._sense
+
+    def _variable_bounds(self, v: np.ndarray) -> None:
+        """The variables' [upper; lower] bounds into ``_ext_g`` from the bound rows' ends ``v``
+        (gathered from [l; u]; scaled in place); ties and conflicting ranges flagged."""
+        v *= self._b_inv2  # [upper ends; -lower ends] per row
+        if self._dups:
+            ng = self._g_var.size
+            self._b_v2 = v
+            if self._pair:
+                v = np.minimum(v[self._s0], v[self._s1])  # [upper; -lower] per variable
+                # the rows at the end of their variable's bound (for _duals): one per
+                # variable and side (the min is one of the two), two where both rows give
+                # the same end, which then share the multiplier (the general _duals)
+                self._att = self._b_v2 == v[self._b_grp2]
+                self._tie = np.count_nonzero(self._att) != 2 * ng
+            else:
+                v = np.minimum.reduceat(v, self._g_start2)
+            self._g_v2 = v
+            # rows of one variable with disjoint ranges: infeasible, reported by solve
+            # (DAQP's setup fails on a bound with lower > upper: it gets a sorted pair)
+            gap = v[:ng] + v[ng:]
+            self._conflict = bool(np.count_nonzero(gap < 0.0))
+            if self._conflict:
+                v = np.concatenate((np.maximum(v[:ng], -v[ng:]), np.maximum(v[ng:], -v[:ng])))
+        np.multiply(v, self._sgn2, out=self._ext_g)
 
     def _resetup(self) -> None:
         self._d = self._new_model(self._d.settings)
@@ -439,7 +459,10 @@ class DAQPBackend(Backend):
             self._resetup()
             return
         if q is not None:
-            kw["f"] = q if self._Ri is None else self._Ri.T @ q
+            raw = q.tobytes()
+            if raw != self._q_raw or Px is not None:  # the same q (SQP): DAQP's f stays
+                self._q_raw = raw
+                kw["f"] = q if self._Ri is None else self._Ri.T @ q
         if not self._free_row and (l is not None or u is not None or bounds_moved):
             old = self._eqbytes
             bu, bl, sense = self._daqp_bounds()
