@@ -890,10 +890,11 @@ class _TubeSOCP:
     def _prepare(self, tube: StageModel) -> tuple[FloatArray, ...]:
         r"""Metric-scaled, flattened stage data (cached per StageModel object).
 
-        Also the point-estimate prediction rows as affine maps of :math:`\hat\theta`:
-        values ``base + theta @ coef`` of the blocks ``(B_h K - A_h)_{1..N-1}, -B_h,
-        -B_h K`` (contiguous in the value array), their offsets ``a_h``, and
-        :math:`A_h - B_h K` of stage 0 (its product with ``x`` goes into the first bound).
+        Also the point-estimate prediction rows as affine maps of :math:`\hat\theta`: with
+        ``w = [1, theta]``, ``w @ H`` are the values of the blocks ``(B_h K - A_h)_{1..N-1},
+        -B_h, -B_h K`` (contiguous in the value array) followed by the offsets ``a_h``, and
+        ``w @ M0`` (rows reshaped) is :math:`A_h - B_h K` of stage 0 (its product with ``x``
+        goes into the first bound).
         """
         if self._prep_key is tube:
             return self._prep
@@ -910,15 +911,19 @@ class _TubeSOCP:
             BK = np.matmul(B, K)
             return np.concatenate([(BK[1:] - A[1:]).ravel(), -B.ravel(), -BK.ravel()])
 
-        h_base = blocks(tube.A, tube.B)
-        h_coef = np.stack([blocks(tube.Ai[:, i], tube.Bi[:, i]) for i in range(p)])
-        a_base = tube.a.ravel()
-        a_coef = np.ascontiguousarray(tube.di.transpose(1, 0, 2).reshape(p, N * nx))
+        # rows [theta = 0 part; coefficients of theta_i] of [prediction values | offsets a_h]
+        H = np.stack(
+            [np.concatenate([blocks(tube.A, tube.B), tube.a.ravel()])]
+            + [
+                np.concatenate([blocks(tube.Ai[:, i], tube.Bi[:, i]), tube.di[:, i].ravel()])
+                for i in range(p)
+            ]
+        )
         # rows (i, r) of [A_h - B_h K at theta = 0; its coefficients of theta_i], stage 0
         M0 = np.concatenate(
             [(tube.A[0] - tube.B[0] @ K)[None], tube.Ai[0] - np.matmul(tube.Bi[0], K)]
         ).reshape((p + 1) * nx, nx)
-        self._prep = (SA, SB, Sa, SAi, SBi, Sdi, h_base, h_coef, a_base, a_coef, M0)
+        self._prep = (SA, SB, Sa, SAi, SBi, Sdi, H, M0)
         self._prep_key = tube
         return self._prep
 
@@ -938,7 +943,7 @@ class _TubeSOCP:
         point-estimate model; the initial cone the offset :math:`S x`. Only values change:
         every block is stored dense, explicit zeros included.
         """
-        SA, SB, Sa, SAi, SBi, Sdi, h_base, h_coef, a_base, a_coef, M0 = self._prepare(tube)
+        SA, SB, Sa, SAi, SBi, Sdi, H, M0 = self._prepare(tube)
         g = self.gvec
         key = (tube, center.tobytes(), sqrt_shape.tobytes())
         if self.cone_key is None or not (
@@ -958,10 +963,12 @@ class _TubeSOCP:
             self.pending_key = None
         g[self.g_0] = self.S @ x
         # cost model with the point estimate: prediction rows affine in theta_hat
-        self.vals[self.a_h] = h_base + theta_hat @ h_coef
-        ah = a_base + theta_hat @ a_coef
-        y = (M0 @ x).reshape(self.p + 1, self.nx)
-        ah[: self.nx] += y[0] + theta_hat @ y[1:]
+        w = np.concatenate([[1.0], theta_hat])
+        hv = w @ H
+        nh = self.a_h.stop - self.a_h.start
+        self.vals[self.a_h] = hv[:nh]
+        ah = hv[nh:]
+        ah[: self.nx] += w @ (M0 @ x).reshape(self.p + 1, self.nx)
         self.l[self.rows_h] = ah
         self.u[self.rows_h] = ah
 
