@@ -276,6 +276,8 @@ class DAQPBackend(Backend):
             self._s0 = np.concatenate((gstart, gstart + nb))
             self._s1 = np.concatenate((last, last + nb))
         self._tie = True
+        self._CU: np.ndarray | None = None
+        self._CL: np.ndarray | None = None
         # duals per program row as lam[src] * coefficient: a general row's DAQP row (factor
         # 1), a bound row's variable (factor 1 / c, or 0 where the row is not at the end of
         # the variable's bound: one factor for mu > 0, one for mu < 0, see _duals)
@@ -324,6 +326,7 @@ class DAQPBackend(Backend):
             else:
                 self._T_pos = np.array(T.indices)
         self._Mbuf = np.zeros((mg, n))
+        self._Mflat = self._Mbuf.reshape(-1)  # a view
 
     def _set_coefficients(self) -> bool:
         """Bound coefficients in DAQP's variables from ``_Ax``; False if one is now zero."""
@@ -357,15 +360,14 @@ class DAQPBackend(Backend):
         """
         if self._free_row:
             return np.zeros((1, self._n))
-        M = self._Mbuf
         if not self._T:
-            M.reshape(-1)[self._g_flat] = self._Ax[self._g_ent]
-            return M
+            self._Mflat[self._g_flat] = self._Ax[self._g_ent]
+            return self._Mbuf
         v = self._T_data * self._Ax[self._T_src]
         if self._T_inv is not None:
             v = np.bincount(self._T_inv, weights=v, minlength=self._T_npos)
-        M.reshape(-1)[self._T_pos] = v
-        return M
+        self._Mflat[self._T_pos] = v
+        return self._Mbuf
 
     def _daqp_bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """DAQP's ``bupper``, ``blower`` (bounds then general rows) and sense flags."""
@@ -405,6 +407,7 @@ class DAQPBackend(Backend):
                 # the same end, which then share the multiplier (the general _duals)
                 self._att = self._b_v2 == v[self._b_grp2]
                 self._tie = np.count_nonzero(self._att) != 2 * ng
+                self._CU = None  # the dual factors, built by the next _duals
             else:
                 v = np.minimum.reduceat(v, self._g_start2)
             self._g_v2 = v
@@ -493,10 +496,12 @@ class DAQPBackend(Backend):
             # one row attains each end of a variable's bound: it gets mu / c for mu > 0 at the
             # upper end, mu < 0 at the lower end ([upper ends; lower ends] factors C, 0 for
             # the rows not at that end)
-            C = self._C_template.copy()
-            C[self._C_pos2] = self._att * self._b_inv22
-            m = self._m
-            return t * np.where(t > 0.0, C[:m], C[m:])
+            CU, CL = self._CU, self._CL
+            if CU is None or CL is None:  # once per change of the variables' bounds
+                C = self._C_template.copy()
+                C[self._C_pos2] = self._att * self._b_inv22
+                CU, CL = self._CU, self._CL = C[: self._m], C[self._m :]
+            return t * np.where(t > 0.0, CU, CL)
         # the rows attaining the active end of their variable's bound share its multiplier:
         # in the stacked [upper; -lower] layout, mu > 0 selects the upper half, mu < 0 the lower
         ms = self._ms
