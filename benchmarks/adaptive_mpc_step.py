@@ -209,12 +209,12 @@ def run(
     plant = ctrl.model.model(np.array([0.5, -0.4]))
     x = np.array([1.0, 1.5])
     nat_w, nat_s, dpp_w, dpp_s, reb_w, reb_s, du, du_reb = [], [], [], [], [], [], [], []
-    nat_it, dpp_it = [], []
+    nat_it, dpp_it, dobj = [], [], []
     backend = ctrl.solver._backend  # type: ignore[attr-defined]
     timed = _TimedClarabel(backend._solver)
     K = ctrl.design.K
 
-    def dpp(t: int, x: Any, c: Any, th: Any, Sh: Any, u: Any) -> None:
+    def dpp(t: int, x: Any, c: Any, th: Any, Sh: Any, u: Any, obj: float) -> None:
         xp.value, cp_.value, thp.value, Shp.value = x, c, th, Sh
         t0 = time.perf_counter()
         prob.solve(solver=cp.CLARABEL, **opts)
@@ -224,8 +224,9 @@ def run(
             dpp_s.append(prob.solver_stats.solve_time or np.nan)
             dpp_it.append(prob.solver_stats.num_iters)
         du.append(float(np.max(np.abs(u - (v.value[0] - K @ (x - z.value[0]))))))
+        dobj.append(abs(obj - float(prob.value)) / max(1.0, abs(float(prob.value))))
 
-    def reb(t: int, x: Any, c: Any, th: Any, Sh: Any, u: Any) -> None:
+    def reb(t: int, x: Any, c: Any, th: Any, Sh: Any, u: Any, obj: float) -> None:
         t0 = time.perf_counter()
         pr, vr, zr = formulate(ctrl, x, c, th, Sh)
         pr.solve(solver=cp.CLARABEL, **opts)
@@ -250,7 +251,8 @@ def run(
             nat_it.append(sol.iterations)
             u = parts["v"][0] - K @ (x - parts["z"][0])
             ps = ctrl.parameter_set
-            step = (t, x, ps.center, ctrl.theta_hat, ps.sqrt_shape, u)
+            obj = float(sol.objective) + ctrl.socp.objective_constant
+            step = (t, x, ps.center, ctrl.theta_hat, ps.sqrt_shape, u, obj)
             record.append(step)
             if len(record) == block or t == steps - 1:
                 backend._solver = timed.raw
@@ -279,6 +281,7 @@ def run(
         "cvxpy_solver_median_ms": ms(dpp_s),
         "cvxpy_iterations": float(np.median(dpp_it)),
         "max_abs_du": float(np.max(du)),
+        "max_rel_dobj": float(np.max(dobj)),
         "native_sizes": native_sizes(ctrl),
         "cvxpy_sizes": cvxpy_sizes(prob),
         "set_updates": ctrl.n_set_updates,
@@ -338,7 +341,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         f"{'N':>3} | {'native med':>10} {'p90':>6} {'(solver)':>8} {'it':>3} | "
         f"{'cvxpy DPP med':>13} {'p90':>6} {'(solver)':>8} {'it':>3} | "
         f"{'ratio med':>9} {'p90':>5} | {'rebuilt med':>11} {'(solver)':>8} "
-        f"{'ratio':>6} | {'max|du|':>8}"
+        f"{'ratio':>6} | {'max|du|':>8} {'max dobj':>8}"
     )
     print(hdr)
     print("-" * len(hdr))
@@ -355,7 +358,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
             f"{r['native_solver_median_ms']:>8.3f} {r['native_iterations']:>3.0f} | "
             f"{r['cvxpy_median_ms']:>13.3f} {r['cvxpy_p90_ms']:>6.3f} "
             f"{r['cvxpy_solver_median_ms']:>8.3f} {r['cvxpy_iterations']:>3.0f} | "
-            f"{r['ratio_median']:>9.1f} {r['ratio_p90']:>5.1f} | {reb} | {du:>8.1e}"
+            f"{r['ratio_median']:>9.1f} {r['ratio_p90']:>5.1f} | {reb} | {du:>8.1e} "
+            f"{r['max_rel_dobj']:>8.1e}"
         )
     print()
     print(
@@ -368,7 +372,9 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         )
     print(
         "\nbaseline = cvxpy with Parameters (DPP, compiled once) is the target; 'rebuilt' = "
-        "the cvxpy problem re-created with constants every step. Clarabel's reported "
+        "the cvxpy problem re-created with constants every step; max|du| = first-input "
+        "difference native vs cvxpy, max dobj = relative objective difference native vs "
+        "cvxpy DPP. Clarabel's reported "
         "solve_time can exceed the wall time around its solve() (docs/backends.md)."
     )
     return results
