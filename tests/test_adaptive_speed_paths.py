@@ -200,3 +200,24 @@ def test_clarabel_changed_entry_updates_equal_fresh_setups():
     assert any(isinstance(c.get("A"), list) for c in spy.calls)  # step 5: whole A
     step3 = spy.calls[3]  # one update call per step
     assert isinstance(step3["A"], tuple) and len(step3["A"][0]) == prog.cone_nnz  # Gx only
+
+
+def test_benchmark_paths_agree_and_settings_are_shared():
+    """benchmarks/adaptive_mpc_step.py: native = cvxpy DPP = rebuilt cvxpy, same clarabel settings.
+
+    A tiny run (N = 4, 6 steps in blocks of 4, so a partial last block): the first inputs and
+    the objectives of the paths agree, the native solves take Clarabel's 1e-6 tolerances and
+    its non-default settings are the ones handed to cvxpy, and the native time contains the
+    wall time of Clarabel's own solve().
+    """
+    from benchmarks import adaptive_mpc_step as bench
+
+    res = bench.run(4, 6, rebuilt=True, block=4)
+    assert res["max_abs_du"] <= 1e-6 and res["max_abs_du_rebuilt"] <= 1e-6
+    assert res["max_rel_dobj"] <= 1e-7
+    opts = res["clarabel_options"]
+    assert opts["tol_gap_abs"] == opts["tol_gap_rel"] == opts["tol_feas"] == 1e-6
+    assert opts["presolve_enable"] is False and opts["iterative_refinement_enable"] is False
+    assert 0.0 < res["native_clarabel_wall_median_ms"] <= res["native_median_ms"]
+    assert res["native_rest_median_ms"] > 0.0
+    assert res["native_iterations"] > 0 and res["cvxpy_iterations"] > 0
