@@ -46,10 +46,11 @@ Offline design (estimates, not certificates, wherever sampling is involved):
 :func:`contraction_metric`, :func:`jacobian_polytope`, :func:`disturbance_bound_P`,
 :func:`lipschitz_constant`, :func:`linearization_error_bound`; emptiness checks
 :func:`check_nonempty`; terminal conditions :func:`lipschitz_terminal_condition`,
-:func:`lipschitz_max_horizon`.
+:func:`lipschitz_max_horizon`, and the interval-arithmetic proof of terminal invariance and
+cost decrease :func:`certify_terminal`.
 
 The implementation lives in :mod:`robmpc.tubes` (``linear``, ``lipschitz``, ``contraction``,
-``estimates``); import from here (or from ``robmpc``).
+``estimates``, ``terminal``); import from here (or from ``robmpc``).
 """
 
 from __future__ import annotations

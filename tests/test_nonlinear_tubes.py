@@ -504,3 +504,92 @@ def test_robust_sl_takes_certified_linearization_bounds() -> None:
     )
     with pytest.raises(ValidationError, match="P-metric"):
         RobustSLMPC(ocp, W, region=SMALL, metric=ctrl.metric, L_tilde=inP)
+
+
+# -- certified terminal conditions (terminal_check="interval") --------------------------------
+
+
+@pytest.mark.parametrize("tube", ["contraction", "lipschitz_lqr"])
+def test_certified_terminal_bounds_dominate_fresh_samples(tube) -> None:
+    """The interval proof's bounds of sup V_f(f(x, k_f(x))) and sup Delta are upper bounds of
+    the values at 20000 fresh points (own RK4, own terminal law, own cost), and meet the
+    requirements; the design is then no longer an estimate."""
+    sysc, ocp = _setup(2e-3, 10)
+    W = sysc.disturbance_set()
+    if tube == "contraction":
+        ctrl = ContractionTubeMPC(ocp, W, region=REGION, terminal_check="interval")
+        required = ctrl.terminal.alpha - ctrl.terminal.required_margin
+    else:
+        ctrl = LipschitzTubeMPC(
+            ocp, W, region=REGION, K="lqr", norm="lqr", terminal_check="interval"
+        )
+        required = ctrl.terminal.alpha_terminal
+    t = ctrl.terminal
+    cert = t.certificate
+    assert cert.certified and not t.is_estimate
+    assert t.cost_decrease_checked_on.startswith("certified")
+    assert cert.beta_bound <= cert.beta_required == pytest.approx(required, rel=1e-15)
+    assert cert.cost_decrease_bound <= cert.tolerance == t.cost_decrease_tolerance
+    xr, ur = ocp.state_reference[-1], ocp.input_reference[-1]
+    K, _ = _own_dare(sysc, xr, ur)
+    shrink = t.alpha / t.alpha_terminal
+    Z = _fresh_samples(ctrl.ocp.Hf, ctrl.ocp.hf, 20000, seed=7, shrink=shrink, centre=xr)
+    dec, _, Zn = _decrease(sysc, Z, xr, ur, t.K, ctrl.ocp.cost.P)
+    V = np.max(np.abs((Zn - xr) @ t.T.T), axis=1)
+    assert V.max() <= cert.beta_bound
+    assert dec.max() <= cert.cost_decrease_bound
+    np.testing.assert_allclose(t.K, K, rtol=1e-5)
+
+
+def test_certificate_fails_where_the_conditions_fail() -> None:
+    """Where a real point violates a condition the proof must fail: the unscaled DARE weight
+    (its decrease is positive at sampled points) and an invariance bound below the sampled
+    supremum."""
+    from robmpc.tubes.terminal import certify_terminal
+
+    sysc, ocp = _setup(2e-3, 10)
+    ctrl = ContractionTubeMPC(ocp, sysc.disturbance_set(), region=REGION)
+    t = ctrl.terminal
+    xr, ur = ocp.state_reference[-1], ocp.input_reference[-1]
+    args = (ocp.model, t.T, xr, ur, t.K, t.alpha)
+    req = t.alpha - t.required_margin
+    P0 = np.asarray(ocp.cost.P)
+    Q, R = ocp.cost.Q, ocp.cost.R
+    Z = _fresh_samples(ctrl.ocp.Hf, ctrl.ocp.hf, 20000, seed=8, centre=xr)
+    dec0, _, Zn = _decrease(sysc, Z, xr, ur, t.K, P0)
+    assert dec0.max() > 1e-6  # the unscaled weight really fails somewhere
+    c1 = certify_terminal(*args, req, P0, Q, R, tolerance=t.cost_decrease_tolerance, max_boxes=600)
+    assert not c1.certified and not c1.cost_decrease_holds and c1.invariance_holds
+    assert c1.cost_decrease_bound >= dec0.max()
+    V = np.max(np.abs((Zn - xr) @ t.T.T), axis=1)
+    c2 = certify_terminal(
+        *args,
+        0.999 * V.max(),
+        t.terminal_weight,
+        Q,
+        R,
+        tolerance=t.cost_decrease_tolerance,
+        max_boxes=600,
+    )
+    assert not c2.certified and not c2.invariance_holds and c2.worst_box is not None
+    assert c2.beta_bound >= V.max()
+
+
+def test_certificate_bad_input() -> None:
+    from robmpc.exceptions import OptionError
+    from robmpc.tubes.terminal import certify_terminal
+
+    sysc, ocp = _setup(2e-3, 10)
+    with pytest.raises(OptionError, match="terminal_check"):
+        ContractionTubeMPC(ocp, sysc.disturbance_set(), region=REGION, terminal_check="proof")
+    xr, ur = ocp.state_reference[-1], ocp.input_reference[-1]
+    K = np.zeros((1, 2))
+    common = (ocp.model, np.eye(2), xr, ur, K)
+    with pytest.raises(ValidationError, match="level"):
+        certify_terminal(*common, -0.1, 0.1, np.eye(2), np.eye(2), np.eye(1))
+    with pytest.raises(ValidationError, match="max_boxes"):
+        certify_terminal(*common, 0.1, 0.1, np.eye(2), np.eye(2), np.eye(1), max_boxes=0)
+    with pytest.raises(ValidationError, match="T must be"):
+        certify_terminal(
+            ocp.model, np.zeros((2, 2)), xr, ur, K, 0.1, 0.1, np.eye(2), np.eye(2), np.eye(1)
+        )

@@ -63,8 +63,10 @@ Notes
   bounds are sampled estimates, reported as such (``lipschitz_method``, ``metric_method``,
   ``L_tilde_method``). Certified bounds of :mod:`robmpc.tubes.estimates` (``method="interval"``)
   are accepted and keep their ``"certified: ..."`` label (``L=``, ``jacobians=``,
-  ``L_tilde=``). The terminal invariance and (K1) cost-decrease checks are always sampled
-  (:class:`TerminalDesign`); only the linear conditions (constraint containment) are exact.
+  ``L_tilde=``). The terminal invariance and (K1) cost-decrease checks are sampled by default
+  (:class:`TerminalDesign`; the linear conditions, constraint containment, are exact);
+  ``terminal_check="interval"`` proves them on the whole terminal level set
+  (:mod:`robmpc.tubes.terminal`).
 * Soft state constraints (``NonlinearOCP(soft_state=True)``) keep the QPs feasible under model
   mismatch and at poor linearization points (elastic mode). OSQP may hit its iteration limit on
   the softened QPs at tight tolerances; Clarabel handles them well.
@@ -1299,8 +1301,13 @@ class TerminalDesign:
     cost_decrease_point : ndarray (nx,)
         The sample attaining :math:`\max_i \Delta(z_i) / \ell_i`.
     cost_decrease_checked_on : str
-        Which points (``"sampled: ..."``).
+        Which points (``"sampled: ..."``, or ``"certified: ..."`` with
+        ``terminal_check="interval"``).
     terminal_cost_mode : {"scale", "check"}
+    certificate : TerminalCertificate or None
+        With ``terminal_check="interval"``: the interval-arithmetic proof of the invariance and
+        of the cost decrease on the level set (:func:`robmpc.tubes.terminal.certify_terminal`);
+        then ``is_estimate`` is False.
     """
 
     kind: str
@@ -1324,6 +1331,7 @@ class TerminalDesign:
     cost_decrease_point: FloatArray | None = None
     cost_decrease_checked_on: str = ""
     terminal_cost_mode: str = "check"
+    certificate: Any = None
 
 
 _K1_SCALE_ROOM = 1.1  # c = 1.1 c* when the terminal weight has to be scaled
@@ -1492,6 +1500,89 @@ def _terminal_cost_mode(mode: Any, ocp: NonlinearOCP) -> str:
 
 def _k1_ok(c_req: float, mode: str) -> bool:
     return c_req <= 1.0 or (mode == "scale" and c_req * _K1_SCALE_ROOM <= _K1_SCALE_MAX)
+
+
+_TERMINAL_BOXES = 4096  # sub-box budget of terminal_check="interval"
+
+
+def _terminal_check_mode(mode: Any) -> str:
+    if mode not in ("sampled", "interval"):
+        raise OptionError(f"terminal_check must be 'sampled' or 'interval', got {mode!r}")
+    return str(mode)
+
+
+def _certify_terminal_design(
+    design: TerminalDesign, ocp: NonlinearOCP, interval_f: Any = None
+) -> TerminalDesign:
+    """``design`` with its invariance and cost decrease proved (``terminal_check="interval"``).
+
+    Raises :class:`TighteningError` when the proof fails within the sub-box budget.
+    """
+    from dataclasses import replace
+
+    from robmpc.interval import IntervalError
+    from robmpc.tubes.terminal import certify_terminal
+
+    cost = ocp.cost
+    P_f = design.terminal_weight if design.terminal_weight is not None else cost.P
+    assert P_f is not None
+    required = (
+        design.alpha_terminal
+        if design.kind == "lipschitz"
+        else design.alpha - design.required_margin
+    )
+    try:
+        cert = certify_terminal(
+            ocp.model,
+            design.T,
+            ocp.state_reference[-1],
+            ocp.input_reference[-1],
+            design.K,
+            design.alpha,
+            required,
+            P_f,
+            cost.Q,
+            cost.R,
+            cost.S,
+            tolerance=design.cost_decrease_tolerance,
+            max_boxes=_TERMINAL_BOXES,
+            interval_f=interval_f,
+        )
+    except IntervalError as exc:
+        raise TighteningError(f"terminal_check='interval': {exc}") from exc
+    if not cert.certified:
+        which = []
+        if not cert.invariance_holds:
+            which.append(
+                f"invariance (bound {cert.beta_bound:.6g} > required {cert.beta_required:.6g};"
+                f" sampled {design.beta:.6g})"
+            )
+        if not cert.cost_decrease_holds:
+            which.append(
+                f"the (K1) cost decrease (bound {cert.cost_decrease_bound:.4g} > tolerance "
+                f"{cert.tolerance:.3g})"
+            )
+        raise TighteningError(
+            f"terminal_check='interval': {' and '.join(which)} not proved on the terminal "
+            f"level set (level {design.alpha:.6g}) within {_TERMINAL_BOXES} sub-boxes; the "
+            "sampled design may hold with too little room to certify: use a smaller region or "
+            "disturbance bound, or terminal_check='sampled' (or call "
+            "robmpc.tubes.terminal.certify_terminal with a larger max_boxes)"
+        )
+    label = "(T1)-(T3)" if design.kind == "lipschitz" else "(K1)-(K3)"
+    return replace(
+        design,
+        is_estimate=False,
+        certificate=cert,
+        cost_decrease_checked_on=cert.method,
+        method=(
+            f"V_f = ||T (x - r)||_inf; linear conditions exact (support functions), invariance "
+            f"and (K1) cost decrease certified by interval arithmetic ({label}; sup V_f(f) <= "
+            f"{cert.beta_bound:.6g} <= {cert.beta_required:.6g}, sup of the decrease <= "
+            f"{cert.cost_decrease_bound:.3g}); terminal weight scaled by "
+            f"{design.cost_scale:.4g} ({design.terminal_cost_mode})"
+        ),
+    )
 
 
 def _design_terminal(
@@ -1798,6 +1889,15 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
         ``"scale"`` for the default weight (``cost.P=None``: the DARE weight of the
         linearization at the target, which the nonlinearity breaks by a few per cent) and
         ``"check"`` for a user-given one (never changed without being asked).
+    terminal_check : {"sampled", "interval"}
+        How the terminal invariance and the (K1) cost decrease of the designed terminal set are
+        checked. ``"sampled"`` (default): on the grid and random points of the level set
+        (``terminal.is_estimate`` True). ``"interval"``: in addition, proved on the whole
+        level set by interval arithmetic on the model's RK4 map
+        (:func:`robmpc.tubes.terminal.certify_terminal`; a second-order Taylor bound proves the
+        decrease at the target itself); the proof is ``terminal.certificate`` and
+        ``terminal.is_estimate`` is False. A :class:`TighteningError` says which condition could
+        not be proved. About a second on the 2-state CSTR.
     rng : numpy.random.Generator, optional
         For the sampled estimates.
     solver, settings, on_failure, ... :
@@ -1832,6 +1932,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
         norm: Any = "2",
         safety_factor: float = 1.0,
         terminal_cost: str = "auto",
+        terminal_check: str = "sampled",
         rng: np.random.Generator | None = None,
         settings: SQPSettings | None = None,
         on_failure: str = "fallback",
@@ -1857,6 +1958,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
             raise ValidationError(f"ocp must be a robmpc.NonlinearOCP, got {type(ocp).__name__}")
         nx, nu, N = ocp.nx, ocp.nu, ocp.horizon
         tc_mode = _terminal_cost_mode(terminal_cost, ocp)
+        t_check = _terminal_check_mode(terminal_check)
         gen = rng if rng is not None else np.random.default_rng(0)
         if isinstance(K, str):
             if K != "lqr":
@@ -1956,6 +2058,8 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
                 gen,
                 terminal_cost=tc_mode,
             )
+            if t_check == "interval":
+                self.terminal = _certify_terminal_design(self.terminal, ocp)
             # (T3) through the tightening module's check (raises TighteningError if it fails)
             lipschitz_terminal_condition(
                 self.terminal.alpha, self.terminal.alpha_terminal, L_V, Lrate, mu, N
@@ -2253,6 +2357,15 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         ``"scale"`` for the default weight (``cost.P=None``: the DARE weight of the
         linearization at the target, which the nonlinearity breaks by a few per cent) and
         ``"check"`` for a user-given one (never changed without being asked).
+    terminal_check : {"sampled", "interval"}
+        How the terminal invariance and the (K1) cost decrease of the designed terminal set are
+        checked. ``"sampled"`` (default): on the grid and random points of the level set
+        (``terminal.is_estimate`` True). ``"interval"``: in addition, proved on the whole
+        level set by interval arithmetic on the model's RK4 map
+        (:func:`robmpc.tubes.terminal.certify_terminal`; a second-order Taylor bound proves the
+        decrease at the target itself); the proof is ``terminal.certificate`` and
+        ``terminal.is_estimate`` is False. A :class:`TighteningError` says which condition could
+        not be proved. About a second on the 2-state CSTR.
     rng : numpy.random.Generator, optional
     solver, settings, on_failure, ... :
         As for :class:`SuccessiveLinearizationMPC`.
@@ -2285,6 +2398,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         subdivisions: int | ArrayLike = 8,
         interval_f: Any = None,
         terminal_cost: str = "auto",
+        terminal_check: str = "sampled",
         rng: np.random.Generator | None = None,
         settings: SQPSettings | None = None,
         on_failure: str = "fallback",
@@ -2307,6 +2421,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
             raise ValidationError(f"ocp must be a robmpc.NonlinearOCP, got {type(ocp).__name__}")
         nx, N = ocp.nx, ocp.horizon
         tc_mode = _terminal_cost_mode(terminal_cost, ocp)
+        t_check = _terminal_check_mode(terminal_check)
         gen = rng if rng is not None else np.random.default_rng(0)
         box = _region_box(region, nx)
         metric, self.metric_method, self.jacobians = _design_metric(
@@ -2354,6 +2469,8 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
                 gen,
                 terminal_cost=tc_mode,
             )
+            if t_check == "interval":
+                self.terminal = _certify_terminal_design(self.terminal, ocp, interval_f)
             terminal_set = self.terminal.terminal_set
         from robmpc.sets import Polytope
 
@@ -2664,6 +2781,15 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         ``"scale"`` for the default weight (``cost.P=None``: the DARE weight of the
         linearization at the target, which the nonlinearity breaks by a few per cent) and
         ``"check"`` for a user-given one (never changed without being asked).
+    terminal_check : {"sampled", "interval"}
+        How the terminal invariance and the (K1) cost decrease of the designed terminal set are
+        checked. ``"sampled"`` (default): on the grid and random points of the level set
+        (``terminal.is_estimate`` True). ``"interval"``: in addition, proved on the whole
+        level set by interval arithmetic on the model's RK4 map
+        (:func:`robmpc.tubes.terminal.certify_terminal`; a second-order Taylor bound proves the
+        decrease at the target itself); the proof is ``terminal.certificate`` and
+        ``terminal.is_estimate`` is False. A :class:`TighteningError` says which condition could
+        not be proved. About a second on the 2-state CSTR.
     solver : str
         Must support second-order cones (default ``"clarabel"``).
 
@@ -2693,6 +2819,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         interval_f: Any = None,
         robust_settings: RobustSLSettings | None = None,
         terminal_cost: str = "auto",
+        terminal_check: str = "sampled",
         rng: np.random.Generator | None = None,
         on_failure: str = "fallback",
         eps_abs: float | None = None,
@@ -2715,6 +2842,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         self.robust_settings = rs
         nx, N = ocp.nx, ocp.horizon
         tc_mode = _terminal_cost_mode(terminal_cost, ocp)
+        t_check = _terminal_check_mode(terminal_check)
         gen = rng if rng is not None else np.random.default_rng(0)
         box = _region_box(region, nx)
         assert box is not None
@@ -2789,6 +2917,8 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
             self.terminal = _design_terminal(
                 "contraction", ocp, F, fN, ocp.G, gN, need, cT, gen, terminal_cost=tc_mode
             )
+            if t_check == "interval":
+                self.terminal = _certify_terminal_design(self.terminal, ocp, interval_f)
             Xf = self.terminal.terminal_set
             if self.terminal.cost_scale != 1.0:  # (K1): the SOCP and the SQP use c P_f
                 assert self.terminal.terminal_weight is not None

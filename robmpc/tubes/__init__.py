@@ -39,6 +39,10 @@ from robmpc.tubes.lipschitz import (
     terminal_level,
     terminal_norm_lipschitz,
 )
+from robmpc.tubes.terminal import (
+    TerminalCertificate,
+    certify_terminal,
+)
 
 __all__ = [
     "ContractionMetric",
@@ -51,7 +55,9 @@ __all__ = [
     "ReachableSetTube",
     "RigidTube",
     "SupportSet",
+    "TerminalCertificate",
     "Tube",
+    "certify_terminal",
     "check_nonempty",
     "contraction_metric",
     "disturbance_bound",
