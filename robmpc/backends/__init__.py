@@ -498,7 +498,7 @@ class Solver:
         )
 
     def _check_cones(self, Gx: Any, g: Any) -> tuple[FloatArray | None, FloatArray | None]:
-        """Cone values checked for length (hot path: shape only) and copied."""
+        """Cone values checked (length, finite values) and copied."""
         if not self.program.cones:
             raise ValidationError(
                 "Gx / g update the values of cone blocks, but the program has no cones "
@@ -634,13 +634,14 @@ class Solver:
         Parameters
         ----------
         q, l, u : array_like, optional
-            New vectors (shape-checked only: this is the hot path).
+            New vectors, checked (shape, numbers, no NaN; no inf in ``q``) and copied; a
+            bad one raises :class:`DimensionError` before anything is loaded.
         P, A : matrix, optional
             New matrix values. Same sparsity pattern as the setup (or inside it): the values are
             updated in place where the solver can; a different pattern triggers a new setup.
         Px, Ax : array_like, optional
             Raw CSC data in the order of ``solver.program.P.data`` (P full symmetric) /
-            ``solver.program.A.data``.
+            ``solver.program.A.data`` (finite; checked like the vectors).
         Gx : array_like, optional
             New values of the cone matrices, ``(solver.program.cone_nnz,)``: the concatenated
             CSC data ``cones[i].G.data`` (sorted indices, explicit zeros kept) in cone order,

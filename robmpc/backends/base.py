@@ -13,8 +13,9 @@ A backend wraps one solver behind three calls:
 ``solve(warm_start)``
     solve and return a :class:`robmpc.Solution` with robmpc's dual sign convention.
 
-The arrays a backend receives are already checked by :class:`robmpc.Solver` (shapes only on the
-hot path) and owned by robmpc, so backends do not copy or re-validate them.
+The arrays a backend receives are already checked by :class:`robmpc.Solver` (float64, shape, no
+NaN; inf only in ``l`` / ``u``) and owned by robmpc (never changed after they are passed), so
+backends do not copy or re-validate them.
 """
 
 from __future__ import annotations

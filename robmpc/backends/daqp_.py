@@ -39,6 +39,18 @@ In the ``z = R x`` form the general rows ``A[G] R^-1`` are a fixed linear map of
 precomputed (rebuilt with ``Px``) as a gather, a product and, where several entries meet, a
 bincount, instead of a dense product per update (and without scipy's sparse dispatch, 5-10 us
 per call at these sizes).
+
+Per update only what changed is redone, each check exact (bytes of the inputs): DAQP's ``f``
+when ``q`` changed; the variables' bounds (intersection, ties, conflicts, the per-row dual
+factors) when the bound rows' ``l`` / ``u`` or coefficients changed (in an SQP only the ``x0``
+rows do, once per sampling instant), else only the general rows' bounds are gathered. With at
+most two rows per variable (an upper / lower pair) the intersection is one ``np.minimum`` and
+the duals are ``lam[src] * factor`` per row (``factor = 1 / c_r`` at the active end, else 0);
+ties (two rows at one end) and three or more rows per variable take the general mapping.
+On the 162 x 62 CSTR SQP QP (n = 62, 40 dynamics equalities) DAQP's own update of ``A`` (the
+product with ``R^-1`` and the refactorization of the ~43-row working set) is about 33 us, its
+re-solve about 4 us; the Python around them (Solver checks and copies, bounds, ``A R^-1``,
+duals, DAQP's wrapper, the Solution) about 35 us.
 """
 
 from __future__ import annotations
