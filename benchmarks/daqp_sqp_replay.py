@@ -11,7 +11,8 @@ wall time per ``Solver.solve`` call (update + solve + duals), next to DAQP's own
 outputs with the stored ones (max abs difference), so a change of the backend can be checked
 for identical results on the same inputs.
 
-Run: ``.venv/bin/python benchmarks/daqp_sqp_replay.py [--steps 15] [--save F | --check F]``
+Run: ``.venv/bin/python -m benchmarks.daqp_sqp_replay [--steps 15] [--form condensed]
+[--save F | --check F]``
 """
 
 from __future__ import annotations
@@ -29,11 +30,14 @@ from robmpc import Solver
 from robmpc.controllers.nonlinear import SQPSettings, SuccessiveLinearizationMPC
 
 
-def record(steps: int) -> tuple[Any, list[dict[str, Any]]]:
+def record(steps: int, form: str = "sparse") -> tuple[Any, list[dict[str, Any]]]:
     """The program and the solver calls of the DAQP rate-stop SQP over both closed loops."""
     sysc, ocp = make_problem()
     ctrl = SuccessiveLinearizationMPC(
-        ocp, "daqp", eps_abs=1e-9, settings=SQPSettings(step_tol=1e-6, contraction_stop=True)
+        ocp,
+        "daqp",
+        eps_abs=1e-9,
+        settings=SQPSettings(step_tol=1e-6, contraction_stop=True, form=form),
     )
     calls: list[dict[str, Any]] = []
     orig = ctrl.solver.solve
@@ -87,6 +91,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=15)
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--form", choices=["sparse", "condensed"], default="sparse", help="SQP QP form")
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--save", help="store calls and outputs in this file")
     g.add_argument("--check", help="replay the calls stored in this file and compare outputs")
@@ -96,7 +101,7 @@ def main() -> None:
         with open(args.check, "rb") as fh:
             program, calls, ref = pickle.load(fh)
     else:
-        program, calls = record(args.steps)
+        program, calls = record(args.steps, args.form)
     runs = [replay(program, calls) for _ in range(args.repeats)]
     wall = np.min([r[0] for r in runs], axis=0)  # per call, best of the repeats
     inner = np.min([r[1] for r in runs], axis=0)

@@ -474,3 +474,38 @@ def test_partial_updates_reuse_nothing_stale(kind: str) -> None:
         assert np.abs(sol.x - fresh.x).max() <= 1e-8 * (1 + np.abs(fresh.x).max())
         assert np.abs(sol.y - fresh.y).max() <= 1e-8 * (1 + np.abs(fresh.y).max())
     assert feasible >= 3
+
+
+@pytest.mark.parametrize("case", ["identity_H_dense_rows", "large_dense"])
+def test_large_and_permutation_maps_of_A(case: str) -> None:
+    """The A -> A[G] R^-1 map in its other forms: one gather (R^-1 = I, dense rows, as for a
+    condensed QP in Cholesky coordinates) and scipy's matvec (a large map); vs Clarabel."""
+    rng = np.random.default_rng(5)
+    if case == "identity_H_dense_rows":
+        n, mg = 15, 25
+        P = np.eye(n)
+    else:
+        n, mg = 30, 30
+        B = rng.standard_normal((n, n))
+        P = B @ B.T / n + 0.5 * np.eye(n)
+    xf = rng.standard_normal(n)
+    G = rng.standard_normal((mg, n))
+    bounds = np.eye(n)[: n // 2]  # single-entry rows too
+    A = np.vstack([G, bounds])
+    v = A @ xf
+    l = v - rng.uniform(0.0, 0.5, A.shape[0])
+    u = v + rng.uniform(0.0, 0.5, A.shape[0])
+    l[:3] = u[:3] = v[:3]  # some equalities
+    prog = QP(P, rng.standard_normal(n) * 3, A, l, u)
+    s = Solver(prog, "daqp", preset="high")
+    for k in range(3):
+        Ax = prog.A.data * rng.uniform(0.8, 1.2, prog.A.nnz)
+        lk, uk = moved_bounds(prog, xf, Ax, xf + 0.1 * k * rng.standard_normal(n))
+        sol = s.solve(Ax=Ax, l=lk, u=uk)
+        b = _backend(s)
+        if case == "identity_H_dense_rows":
+            assert b._T_perm is not None
+        else:
+            assert b._T_perm is None and b._T_mat is not None
+        cur = s.current_program()
+        _check(sol, cur, _oracle(cur))

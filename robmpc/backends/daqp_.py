@@ -107,6 +107,7 @@ _SETTING_KEYS = frozenset(
     }
 )
 
+_GATHER_MAX = 800  # entries of the A -> A[G] R^-1 map up to which it is a gather (else scipy)
 _EQ = 5  # ACTIVE | IMMUTABLE
 _ACTIVE = 1
 _LOWER = 2
@@ -315,6 +316,8 @@ class DAQPBackend(Backend):
             self._g_ent = e
             self._g_flat = gi * n + cols
             self._T = False
+            self._T_mat = None
+            self._T_perm: np.ndarray | None = None
         else:
             Rs = sp.csr_matrix(Ri)  # R^-1 without its zeros
             lens = np.diff(Rs.indptr)[cols]
@@ -325,9 +328,17 @@ class DAQPBackend(Backend):
                 (Rs.data[take], (np.repeat(gi * n, lens) + k, np.repeat(e, lens))),
                 shape=(mg * n, A.nnz),
             )
-            # T @ Ax as a gather, a product and a bincount over the positions T reaches, in
-            # T's CSC order (the order of scipy's csc_matvec, so the sums are the same bits)
+            # small maps: T @ Ax as a gather, a product and a bincount over the positions T
+            # reaches, in T's CSC order (the order of scipy's csc_matvec, so the same bits);
+            # large ones: scipy's matvec, whose per-entry cost is lower (measured crossover
+            # about 900 entries: 165 entries 4 vs 7 us, 2400 entries 15 vs 8 us)
             self._T = True
+            self._T_mat = T if T.nnz > _GATHER_MAX else None
+            self._T_perm = None
+            if T.nnz == mg * n and np.unique(T.indices).size == T.nnz and np.all(T.data == 1.0):
+                # R^-1 = I on these columns and A[G] dense (a condensed QP in Cholesky
+                # coordinates): every entry of A[G] R^-1 is one entry of Ax, so one gather
+                self._T_perm = np.repeat(np.arange(A.nnz), np.diff(T.indptr))[np.argsort(T.indices)]
             self._T_data = np.array(T.data)
             self._T_src = np.repeat(np.arange(T.shape[1]), np.diff(T.indptr))
             pos, inv = np.unique(T.indices, return_inverse=True)
@@ -375,6 +386,10 @@ class DAQPBackend(Backend):
         if not self._T:
             self._Mflat[self._g_flat] = self._Ax[self._g_ent]
             return self._Mbuf
+        if self._T_perm is not None:
+            return np.reshape(self._Ax[self._T_perm], (self._mg, self._n))
+        if self._T_mat is not None:
+            return np.reshape(self._T_mat @ self._Ax, (self._mg, self._n))
         v = self._T_data * self._Ax[self._T_src]
         if self._T_inv is not None:
             v = np.bincount(self._T_inv, weights=v, minlength=self._T_npos)
@@ -462,7 +477,7 @@ class DAQPBackend(Backend):
             self._bu = u
         flip = bounds_moved = False
         if Ax is not None:
-            self._Ax[:] = Ax
+            self._Ax = Ax  # robmpc's copy, never changed (see robmpc.backends.base)
             if self._ms and Ax[self._b_ent].tobytes() != self._b_raw:
                 old_pos = self._b_pos.tobytes()
                 if not self._set_coefficients():
