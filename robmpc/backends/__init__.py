@@ -277,7 +277,7 @@ def _as_update_vector(name: str, v: Any, n: int, *, allow_inf: bool = False) -> 
     Always a copy: the Solver (current_program, Solution.program) and the backends (DAQP's
     bounds, the ProxQP / PIQP re-setup on a new equality pattern) keep the array, so a caller
     reusing its buffer must not change them. Fast path for the usual float64 (n,) ndarray;
-    the value checks are one comparison and a count (about 1 us at a few hundred entries).
+    the value check is one ufunc and a byte search (about 1 us at a few hundred entries).
     """
     if v.__class__ is np.ndarray and v.dtype is _F64 and v.shape == (n,):
         arr: FloatArray = v.copy()
@@ -293,13 +293,14 @@ def _as_update_vector(name: str, v: Any, n: int, *, allow_inf: bool = False) -> 
                 arr = arr.reshape(n)
             else:
                 raise DimensionError(f"{name} must have shape ({n},), got {arr.shape}")
+    # a bool array's bytes are 0 / 1: one memchr instead of a count or an .all() reduction
     if allow_inf:
-        if np.count_nonzero(arr != arr):  # NaN is the only value unequal to itself
-            i = int(np.argmax(arr != arr))
+        if b"\x01" in np.isnan(arr).tobytes():
+            i = int(np.argmax(np.isnan(arr)))
             raise DimensionError(
                 f"{name} contains NaN (first at index {i}); use +-inf for no bound"
             )
-    elif np.count_nonzero(np.isfinite(arr)) != n:
+    elif b"\x00" in np.isfinite(arr).tobytes():
         i = int(np.argmax(~np.isfinite(arr)))
         raise DimensionError(f"{name} contains NaN or inf (first at index {i}); pass finite values")
     return arr
