@@ -839,7 +839,7 @@ class SuccessiveLinearizationMPC(Controller):
                 cache = None  # y moved: the next QP linearizes at the new point
                 continue
             if st.globalization == "line_search":
-                lam = 0.0 if lam_qp is None else float(np.max(np.abs(lam_qp)))
+                lam = 0.0 if lam_qp is None or not lam_qp.size else float(np.abs(lam_qp).max())
                 nu = max(nu, st.penalty_factor * lam)
                 if at_y is not None:
                     h0, J0, grad = at_y
