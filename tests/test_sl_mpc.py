@@ -469,14 +469,13 @@ class _EagerShiftSLMPC(SuccessiveLinearizationMPC):
         return SuccessiveLinearizationMPC._terminal_step(self, z)
 
 
-def test_rate_stop_reuses_last_batch_as_next_linearization() -> None:
-    """With the rate stop, the last line-search batch (stages + terminal point) linearizes the
-    next step's shifted guess: the closed loop is the same as with an eager shift and fresh
-    linearizations, and it needs fewer model evaluations."""
+def _counting_cstr_ocp():
+    """CSTR OCP whose model counts its evaluations (every values or complex-step batch runs
+    ``_map``); returns ``(sysc, ocp, calls, uncounted_map)``."""
     sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
     model = sysc.model
     calls = {"n": 0}
-    discrete_map = model._map  # every model evaluation (values or complex-step batch) runs it
+    discrete_map = model._map
 
     def counting(X, U):
         calls["n"] += 1
@@ -492,6 +491,15 @@ def test_rate_stop_reuses_last_batch_as_next_linearization() -> None:
         state_reference=sysc.x_ref,
         input_reference=sysc.u_ref,
     )
+    return sysc, ocp, calls, discrete_map
+
+
+def test_rate_stop_reuses_last_batch_as_next_linearization() -> None:
+    """With the rate stop, the last line-search batch (stages + terminal point) linearizes the
+    next step's shifted guess: the closed loop is the same as with an eager shift and fresh
+    linearizations, and it needs fewer model evaluations."""
+    sysc, ocp, calls, _ = _counting_cstr_ocp()
+    model = sysc.model
     rng = np.random.default_rng(3)
     W = rng.uniform(-2e-3, 2e-3, (25, 2))
     runs = {}
@@ -519,25 +527,7 @@ def test_rti_lazy_shift_equals_eager_shift() -> None:
     """RTI preparation takes the shifted plan's terminal step from its linearization batch:
     the same closed loop as the eager shift (a separate model evaluation), one evaluation less
     per step."""
-    sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
-    model = sysc.model
-    calls = {"n": 0}
-    discrete_map = model._map
-
-    def counting(X, U):
-        calls["n"] += 1
-        return discrete_map(X, U)
-
-    model._map = counting
-    ocp = NonlinearOCP(
-        model,
-        N,
-        robmpc.QuadraticCost(sysc.Q, sysc.R),
-        state_set=sysc.state_set(),
-        input_set=sysc.input_set(),
-        state_reference=sysc.x_ref,
-        input_reference=sysc.u_ref,
-    )
+    sysc, ocp, calls, discrete_map = _counting_cstr_ocp()
     W = np.random.default_rng(4).uniform(-2e-3, 2e-3, (20, 2))
     runs, counts = [], []
     for cls in (SuccessiveLinearizationMPC, _EagerShiftSLMPC):

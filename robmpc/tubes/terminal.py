@@ -206,36 +206,28 @@ def certify_terminal(
         E = Interval(e_lo, e_hi)
         return E @ M.T + r, s - E @ KM.T
 
+    def jet_of(e_lo: FloatArray, e_hi: FloatArray, order: int) -> Any:
+        """Interval jet of G over boxes of e (derivatives w.r.t. e)."""
+        xe, ue = x_of(e_lo, e_hi)
+        return discrete_map_jet(
+            model,
+            xe.lo,
+            xe.hi,
+            ue.lo,
+            ue.hi,
+            x_seed=M,
+            u_seed=-KM,
+            order=order,
+            interval_f=interval_f,
+        )
+
     def evaluate(lo: FloatArray, hi: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Per sub-box upper bounds of the invariance measure and of Delta."""
         c = 0.5 * (lo + hi)
         w = np.maximum(0.5 * (hi - lo), 0.0)
         w = np.nextafter(w, np.inf)  # the centre is rounded: cover the whole box
-        # centre: value and Jacobian of G at (an enclosure of) e_c
-        xc, uc = x_of(c, c)
-        jc = discrete_map_jet(
-            model,
-            xc.lo,
-            xc.hi,
-            uc.lo,
-            uc.hi,
-            x_seed=M,
-            u_seed=-KM,
-            order=1,
-            interval_f=interval_f,
-        )
-        xb, ub = x_of(c - w, c + w)
-        jb = discrete_map_jet(
-            model,
-            xb.lo,
-            xb.hi,
-            ub.lo,
-            ub.hi,
-            x_seed=M,
-            u_seed=-KM,
-            order=2,
-            interval_f=interval_f,
-        )
+        jc = jet_of(c, c, 1)  # value and Jacobian of G at (an enclosure of) e_c
+        jb = jet_of(c - w, c + w, 2)  # Jacobian and Hessians over the sub-box
         Wd = Interval(-w, w)
         Gc = jc.val - r  # (k, nx)
         # invariance: T (G(e_c) - r) + T J_B [-w, w]
