@@ -325,7 +325,10 @@ class SQPSettings:
         default) is ``"sparse"`` for every backend: measured on the CSTR benchmark (N = 20,
         DAQP) the condensing in numpy (triangular solve, ``M^T H M``, Cholesky, products, about
         100 us per QP) costs more than it saves in the dense solver (the DAQP solve and its
-        ``A`` update drop from ~115 to ~60 us per QP), so the condensed form is opt-in.
+        ``A`` update drop from ~115 to ~60 us per QP), so the condensed form is opt-in. Its
+        dense BLAS-3 calls on small matrices suffer from multithreaded BLAS on a loaded
+        machine (10-50 ms per SQP step measured on 2 shared cores, against about 1 ms with
+        ``OPENBLAS_NUM_THREADS=1``): set that variable for small condensed problems.
     """
 
     mode: str = "sqp"
