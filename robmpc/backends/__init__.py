@@ -659,37 +659,7 @@ class Solver:
             Call :meth:`Solution.raise_for_status` before returning.
         """
         t0 = time.perf_counter()
-        if P is None and A is None and Gx is None and g is None:
-            # hot path (vectors and matrix values): _update inlined, every given array checked
-            # before any is loaded
-            if q is not None or l is not None or u is not None or Px is not None or Ax is not None:
-                if q is not None:
-                    q = _as_update_vector("q", q, self._n)
-                if l is not None:
-                    l = _as_update_vector("l", l, self._m, allow_inf=True)
-                if u is not None:
-                    u = _as_update_vector("u", u, self._m, allow_inf=True)
-                if Px is not None:
-                    Px = _as_update_vector("Px", Px, self._P_nnz)
-                if Ax is not None:
-                    Ax = _as_update_vector("Ax", Ax, self._A_nnz)
-                if q is not None:
-                    self._q = q
-                if l is not None:
-                    self._l = l
-                if u is not None:
-                    self._u = u
-                if Px is not None:
-                    self._Px = Px
-                if Ax is not None:
-                    self._Ax = Ax
-                try:
-                    self._backend.update(q, l, u, Px, Ax)
-                except RobMPCError:
-                    raise
-                except Exception as exc:
-                    raise BackendError(f"{self.name}: update failed: {exc}") from exc
-        else:
+        if any(a is not None for a in (q, l, u, P, A, Px, Ax, Gx, g)):
             self._update(q, l, u, P, A, Px, Ax, Gx, g)
         if warm_start is True or warm_start is False:
             ws: Any = warm_start
