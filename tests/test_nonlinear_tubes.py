@@ -587,6 +587,10 @@ def test_certificate_bad_input() -> None:
     common = (ocp.model, np.eye(2), xr, ur, K)
     with pytest.raises(ValidationError, match="level"):
         certify_terminal(*common, -0.1, 0.1, np.eye(2), np.eye(2), np.eye(1))
+    with pytest.raises(ValidationError, match="tolerance"):
+        certify_terminal(*common, 0.1, 0.1, np.eye(2), np.eye(2), np.eye(1), tolerance="tiny")
+    with pytest.raises(ValidationError, match="beta_required"):
+        certify_terminal(*common, 0.1, -1.0, np.eye(2), np.eye(2), np.eye(1))
     with pytest.raises(ValidationError, match="max_boxes"):
         certify_terminal(*common, 0.1, 0.1, np.eye(2), np.eye(2), np.eye(1), max_boxes=0)
     with pytest.raises(ValidationError, match="T must be"):

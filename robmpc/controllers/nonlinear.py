@@ -643,15 +643,11 @@ class SuccessiveLinearizationMPC(Controller):
         A, B, c = self._linearize_values(X, U)[:3]
         return A, B, c
 
-    def _linearize_values(
-        self, X: FloatArray, U: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    def _linearize_values(self, X: FloatArray, U: FloatArray) -> _Linearization:
         """``(A, B, c, F)`` of all stages; ``F = F(x_k, u_k)`` comes out of the same batch."""
         return self._linearize_rows(X[:-1], U)
 
-    def _linearize_rows(
-        self, Xs: FloatArray, U: FloatArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    def _linearize_rows(self, Xs: FloatArray, U: FloatArray) -> _Linearization:
         """``(A, B, c, F)`` at the points ``(Xs[k], U[k])`` (one batched model call)."""
         m = self.model
         vj = getattr(m, "_values_and_jacobians", None)
@@ -704,7 +700,7 @@ class SuccessiveLinearizationMPC(Controller):
         x0: FloatArray,
         q: FloatArray,
         tm: _Timer,
-        lin: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None,
+        lin: _Linearization | None = None,
         w_bar: FloatArray | None = None,
     ) -> tuple[Any, FloatArray | None, FloatArray | None, FloatArray]:
         """Linearize at (X, U) (or use ``lin``), load values and solve.
@@ -752,7 +748,7 @@ class SuccessiveLinearizationMPC(Controller):
         U: FloatArray,
         mode: str = "sqp",
         fill_last: bool = False,
-        lin0: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None,
+        lin0: _Linearization | None = None,
     ) -> tuple[Status, FloatArray, FloatArray, SQPReport]:
         """Converged SQP from ``(X, U)``.
 
@@ -781,10 +777,9 @@ class SuccessiveLinearizationMPC(Controller):
         message = f"iteration limit {st.max_iterations} reached"
         converged = False
         h = math.nan
-        cache: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None
+        cache: _Linearization | None = lin0
         # (h, J, grad J) at the current y when known (the accepted line-search trial point)
         at_y: tuple[float, float, FloatArray] | None = None
-        cache = lin0
         shift_lin: tuple[FloatArray, _Linearization] | None = None
         # the rate stop can hand the next step its first linearization (see the docstring)
         shift_ok = st.contraction_stop and self._lazy_shift()

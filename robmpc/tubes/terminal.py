@@ -69,7 +69,7 @@ from numpy.typing import ArrayLike
 
 from robmpc._validation import as_matrix, as_square, as_vector
 from robmpc.exceptions import ValidationError
-from robmpc.tubes._common import FloatArray
+from robmpc.tubes._common import FloatArray, _check_positive
 
 __all__ = ["TerminalCertificate", "certify_terminal"]
 
@@ -183,16 +183,17 @@ def certify_terminal(
     Qm = as_square("Q", Q, nx)
     Rm = as_square("R", R, nu)
     Sm = None if S is None else as_matrix("S", S, (nx, nu))
-    if not (isinstance(level, (int, float)) and math.isfinite(level) and level > 0):
-        raise ValidationError(f"level must be a positive finite number, got {level!r}")
-    if not (isinstance(max_boxes, (int, np.integer)) and max_boxes >= 1):
+    level = _check_positive("level", level, strict=True)
+    beta_required = _check_positive("beta_required", beta_required, strict=False)
+    tolerance = _check_positive("tolerance", tolerance, strict=False)
+    if isinstance(max_boxes, bool) or not (
+        isinstance(max_boxes, (int, np.integer)) and max_boxes >= 1
+    ):
         raise ValidationError(f"max_boxes must be a positive integer, got {max_boxes!r}")
-    if not (math.isfinite(tolerance) and tolerance >= 0):
-        raise ValidationError(f"tolerance must be >= 0, got {tolerance!r}")
     cond = float(np.linalg.cond(Tm))
     if not math.isfinite(cond) or cond > 1e12:
         raise ValidationError(f"T must be well-conditioned and invertible (cond {cond:.3g})")
-    M = float(level) * np.linalg.inv(Tm)
+    M = level * np.linalg.inv(Tm)
     KM = Km @ M
     pad = 1.0 + 1e-13 * nx * max(cond, 1.0)
     W = Qm - Pf + Km.T @ Rm @ Km
@@ -269,31 +270,26 @@ def certify_terminal(
 
     lo = np.full((1, nx), -pad)
     hi = np.full((1, nx), pad)
-    done_beta: list[float] = []
-    done_dec: list[float] = []
+    # bounds of the final cover: the accepted sub-boxes, and the failed ones of the last
+    # generation when the budget runs out
+    cover_beta: list[float] = []
+    cover_dec: list[float] = []
     n_eval = 0
-    n_done = 0
     worst: FloatArray | None = None
-    inv_ok = dec_ok = True
-    beta_all = dec_all = -math.inf
     while lo.shape[0]:
         n_eval += lo.shape[0]
         b, d = evaluate(lo, hi)
         ok = (b <= beta_required) & (d <= tolerance)
-        done_beta.extend(b[ok].tolist())
-        done_dec.extend(d[ok].tolist())
-        n_done += int(ok.sum())
         fail = ~ok
+        out_of_budget = fail.any() and n_eval + 2 * int(fail.sum()) > max_boxes
+        keep = np.ones_like(ok) if out_of_budget else ok
+        cover_beta.extend(b[keep].tolist())
+        cover_dec.extend(d[keep].tolist())
         if not fail.any():
             break
-        if n_eval + 2 * int(fail.sum()) > max_boxes:
-            inv_ok = bool(np.all(b <= beta_required))
-            dec_ok = bool(np.all(d <= tolerance))
-            beta_all = max(float(np.max(b)), max(done_beta, default=-math.inf))
-            dec_all = max(float(np.max(d)), max(done_dec, default=-math.inf))
+        if out_of_budget:
             j = int(np.argmax(np.where(fail, np.maximum(b - beta_required, d - tolerance), -1)))
             worst = np.stack([lo[j], hi[j]])
-            n_done += lo.shape[0]
             break
         lo, hi = lo[fail], hi[fail]
         widths = hi - lo
@@ -303,9 +299,8 @@ def certify_terminal(
         hi[np.arange(lo.shape[0]), axis] = mid
         lo2[np.arange(lo.shape[0]), axis] = mid
         lo, hi = np.vstack([lo, lo2]), np.vstack([hi, hi2])
-    if worst is None:
-        beta_all = max(done_beta)
-        dec_all = max(done_dec)
+    beta_all, dec_all = max(cover_beta), max(cover_dec)
+    n_done = len(cover_beta)
     certified = worst is None
     method = (
         f"certified: interval jets of the discrete map over {n_done} sub-boxes of the level set "
@@ -316,8 +311,8 @@ def certify_terminal(
         method = "not certified: " + method.removeprefix("certified: ")
     return TerminalCertificate(
         certified=certified,
-        invariance_holds=inv_ok if not certified else True,
-        cost_decrease_holds=dec_ok if not certified else True,
+        invariance_holds=beta_all <= beta_required,
+        cost_decrease_holds=dec_all <= tolerance,
         beta_bound=float(beta_all),
         beta_required=float(beta_required),
         cost_decrease_bound=float(dec_all),
