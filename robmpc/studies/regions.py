@@ -646,6 +646,36 @@ def _ray_boundary(
     return lo
 
 
+def _ray_region(
+    feas: Any,
+    c: FloatArray,
+    to_x: Any,
+    extra: Any,
+    rays: int,
+    max_rays: int,
+    rtol: float,
+    scale: float,
+    ray_tol: float,
+    origin: FloatArray,
+    basis: FloatArray,
+    solver: str,
+) -> FeasibleRegion:
+    """The ray-method :class:`FeasibleRegion` around ``c`` (see :func:`_rays`)."""
+    V, (lo, hi), info = _rays(feas, c, to_x, extra, int(rays), int(max_rays), rtol, scale, ray_tol)
+    info.update({"center": c, "uncertain": feas.uncertain, "solver": solver})
+    return FeasibleRegion(
+        vertices=V,
+        area=lo,
+        method="rays",
+        area_bounds=(lo, hi),
+        error_bound=hi - lo,
+        n_problems=feas.count,
+        origin=origin,
+        basis=basis,
+        info=info,
+    )
+
+
 def _rays(
     feasible: Any,
     center: FloatArray,
@@ -843,18 +873,8 @@ def feasible_region(
 
     if not feas(to_x(c)):
         raise SetError(f"the ray center {c} is not feasible; pass center= inside the region")
-    V, (lo, hi), info = _rays(feas, c, to_x, extra, int(rays), int(max_rays), rtol, scale, ray_tol)
-    info.update({"center": c, "uncertain": feas.uncertain, "solver": solver})
-    return FeasibleRegion(
-        vertices=V,
-        area=lo,
-        method="rays",
-        area_bounds=(lo, hi),
-        error_bound=hi - lo,
-        n_problems=feas.count,
-        origin=origin,
-        basis=basis,
-        info=info,
+    return _ray_region(
+        feas, c, to_x, extra, rays, max_rays, rtol, scale, ray_tol, origin, basis, solver
     )
 
 
@@ -965,20 +985,19 @@ def _region_by_steps(
     scale = 0.25 * float(
         np.min([v for v in np.abs((hy - Hy @ c) / np.linalg.norm(Hy, axis=1)) if v > 0])
     )
-    V, (lo, hi), info = _rays(
-        feas, c, to_x, extra, int(rays), int(max_rays), rtol, scale or 1.0, ray_tol
-    )
-    info.update({"center": c, "uncertain": feas.uncertain, "solver": "controller.step"})
-    return FeasibleRegion(
-        vertices=V,
-        area=lo,
-        method="rays",
-        area_bounds=(lo, hi),
-        error_bound=hi - lo,
-        n_problems=feas.count,
-        origin=origin,
-        basis=basis,
-        info=info,
+    return _ray_region(
+        feas,
+        c,
+        to_x,
+        extra,
+        rays,
+        max_rays,
+        rtol,
+        scale or 1.0,
+        ray_tol,
+        origin,
+        basis,
+        "controller.step",
     )
 
 
