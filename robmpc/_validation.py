@@ -100,7 +100,19 @@ def as_matrix(
 
 
 def as_square(name: str, value: ArrayLike, n: int | None = None) -> FloatArray:
-    """Return ``value`` as a square float matrix (of size ``n`` if given)."""
+    """Return ``value`` as a square float matrix (of size ``n`` if given).
+
+    A scalar, 0-d or one-element array is the ``(1, 1)`` matrix, as python-control's ``lqr`` /
+    ``dlqr`` read a scalar weight (``np.array(R, ndmin=2)``); it is refused where ``n > 1``
+    (a multiple of the identity must be written as ``r * np.eye(n)``).
+    """
+    if np.ndim(value) < 2 and np.size(value) == 1:
+        if n is not None and n != 1:
+            raise DimensionError(
+                f"{name} must have shape ({n}, {n}), got a scalar; pass a ({n}, {n}) matrix "
+                f"(r * np.eye({n}) for a multiple of the identity)"
+            )
+        value = np.reshape(_to_float(name, value), (1, 1))
     arr = as_matrix(name, value, (n, n))
     if arr.shape[0] != arr.shape[1]:
         raise DimensionError(f"{name} must be square, got shape {arr.shape}")

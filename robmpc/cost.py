@@ -58,7 +58,9 @@ class QuadraticCost:
     Q : (nx, nx) array_like
         State weight, symmetric positive semidefinite.
     R : (nu, nu) array_like
-        Input weight, symmetric positive definite.
+        Input weight, symmetric positive definite. A scalar (or 0-d / one-element array) is the
+        ``(1, 1)`` weight of a single input, as in python-control's ``dlqr``; likewise ``Q``
+        for a single state.
     P : (nx, nx) array_like, optional
         Terminal weight, symmetric PSD. ``None`` (default): the LQR cost-to-go of ``(Q, R, S)``
         for the model, filled in by :class:`robmpc.OCP`.

@@ -60,8 +60,9 @@ def dlqr(
     ----------
     A : array_like, shape (nx, nx)
     B : array_like, shape (nx, nu)
-    Q : array_like, shape (nx, nx), symmetric positive semidefinite
-    R : array_like, shape (nu, nu), symmetric positive definite (a scalar is accepted if nu = 1)
+    Q : array_like, shape (nx, nx), symmetric positive semidefinite (a scalar if nx = 1)
+    R : array_like, shape (nu, nu), symmetric positive definite (a scalar, 0-d or one-element
+        array if nu = 1, as python-control's ``dlqr`` accepts)
     S : array_like, shape (nx, nu), optional
         Cross weight; ``[[Q, S], [S^T, R]]`` must be positive semidefinite.
 
@@ -89,7 +90,7 @@ def dlqr(
     Bm = as_matrix("B", B, (nx, 1) if np.ndim(B) == 1 else (nx, None))
     nu = Bm.shape[1]
     Qm = check_psd("Q", as_square("Q", Q, nx))
-    Rm = check_pd("R", as_square("R", np.reshape(R, (1, 1)) if np.ndim(R) == 0 else R, nu))
+    Rm = check_pd("R", as_square("R", R, nu))
     if S is None:
         Sm = np.zeros((nx, nu))
     else:

@@ -179,7 +179,10 @@ class LinearModel:
     B : array_like, shape (nx, nu)
         Input matrix (a 1-D array of length nx is taken as one column).
     E : array_like, shape (nx, nw), optional
-        Disturbance matrix; defaults to the identity (``nw = nx``).
+        Disturbance matrix; defaults to the identity (``nw = nx``): ``w`` adds to the discrete
+        state update, so a set ``W`` bounds the one-step state error. :meth:`from_continuous`
+        has the same default (its ``Ec`` discretizes a continuous-time disturbance input
+        instead).
     c : array_like, shape (nx,), optional
         Constant offset (affine term); defaults to zero.
     dt : float, optional
@@ -254,43 +257,67 @@ class LinearModel:
         dt: float,
         Ec: ArrayLike | None = None,
         cc: ArrayLike | None = None,
+        *,
+        E: ArrayLike | None = None,
     ) -> LinearModel:
-        r"""Exact zero-order-hold discretization of :math:`\dot x = A_c x + B_c u + E_c w + c_c`.
+        r"""Exact zero-order-hold discretization of :math:`\dot x = A_c x + B_c u + c_c`.
 
-        ``u``, ``w`` and the constant ``c_c`` are held constant over each sample. With the
-        augmented matrix
+        ``u`` and the constant ``c_c`` are held constant over each sample. With the augmented
+        matrix
 
         .. math::
 
-            M = \begin{bmatrix} A_c & B_c & E_c & c_c \\ 0 & 0 & 0 & 0 \end{bmatrix},\qquad
-            e^{M\,dt} = \begin{bmatrix} A & B & E & c \\ 0 & I & & \end{bmatrix},
+            M = \begin{bmatrix} A_c & B_c & c_c \\ 0 & 0 & 0 \end{bmatrix},\qquad
+            e^{M\,dt} = \begin{bmatrix} A & B & c \\ 0 & I & \end{bmatrix},
 
-        so :math:`A = e^{A_c dt}` and :math:`[B, E, c] = \int_0^{dt} e^{A_c s}\,ds\,[B_c, E_c, c_c]`
+        so :math:`A = e^{A_c dt}` and :math:`[B, c] = \int_0^{dt} e^{A_c s}\,ds\,[B_c, c_c]`
         (computed with :func:`scipy.linalg.expm`, valid also for singular :math:`A_c`).
+
+        **What the disturbance means.** By default, as in :class:`LinearModel`, ``w`` adds to
+        the *discrete* state update, :math:`x^+ = A x + B u + c + w` (``E = I``), so a set ``W``
+        bounds the one-step state error in the state's own units whichever constructor built
+        the model; pass ``E`` (shape ``(nx, nw)``) for another discrete disturbance matrix.
+        For a *continuous-time* disturbance input :math:`\dot x = \dots + E_c w` with ``w``
+        held over the sample, pass ``Ec``: it is discretized with ``u``,
+        :math:`E = \int_0^{dt} e^{A_c s}\,ds\,E_c` (``W`` then bounds ``w``, for example a
+        force, and its effect on the state scales with ``dt``).
 
         Parameters
         ----------
         Ac : (nx, nx); Bc : (nx, nu); dt : float > 0
-        Ec : (nx, nw), optional, default identity; cc : (nx,), optional, default zero.
+        Ec : (nx, nw), optional
+            Continuous-time disturbance input, discretized by zero-order hold.
+        cc : (nx,), optional, default zero
+            Constant term of the vector field.
+        E : (nx, nw), optional
+            Discrete-time disturbance matrix, used as given; default the identity when ``Ec``
+            is not given. Pass ``E`` or ``Ec``, not both.
         """
         A = as_square("Ac", Ac)
         nx = A.shape[0]
         B = _column_matrix("Bc", Bc, nx)
         h = _check_dt(dt, required=True)
         assert h is not None
-        E = _disturbance_matrix(Ec, nx, name="Ec")
+        if Ec is not None and E is not None:
+            raise ValidationError(
+                "pass either E (discrete-time disturbance matrix, used as given) or Ec "
+                "(continuous-time disturbance input, discretized by zero-order hold), not both"
+            )
+        Ecm = None if Ec is None else _column_matrix("Ec", Ec, nx)
         c = np.zeros(nx) if cc is None else as_vector("cc", cc, nx)
-        nu, nw = B.shape[1], E.shape[1]
+        nu = B.shape[1]
+        nw = 0 if Ecm is None else Ecm.shape[1]
         n = nx + nu + nw + 1
         M = np.zeros((n, n))
         M[:nx, :nx] = A
         M[:nx, nx : nx + nu] = B
-        M[:nx, nx + nu : nx + nu + nw] = E
+        if Ecm is not None:
+            M[:nx, nx + nu : nx + nu + nw] = Ecm
         M[:nx, -1] = c
         Phi = scipy.linalg.expm(M * h)
         Ad = Phi[:nx, :nx]
         Bd = Phi[:nx, nx : nx + nu]
-        Ed = Phi[:nx, nx + nu : nx + nu + nw]
+        Ed = Phi[:nx, nx + nu : nx + nu + nw] if Ecm is not None else E
         cd = Phi[:nx, -1]
         return cls(Ad, Bd, Ed, cd if cc is not None else None, dt=h)
 
@@ -300,7 +327,8 @@ class LinearModel:
 
         A discrete-time system is taken as is (with its ``dt``; ``dt=True``, i.e. unspecified, maps
         to ``None``). A continuous-time one is discretized by zero-order hold with ``dt``, which
-        is then required. The disturbance matrix is the identity.
+        is then required. The disturbance matrix is the identity (``w`` adds to the discrete
+        state update, as in :class:`LinearModel` and :meth:`from_continuous`).
 
         Raises
         ------

@@ -49,8 +49,104 @@ def test_zoh_singular_Ac_double_integrator():
     m = LinearModel.from_continuous([[0, 1], [0, 0]], [0, 1], T)
     np.testing.assert_allclose(m.A, [[1, T], [0, 1]], atol=1e-15)
     np.testing.assert_allclose(m.B, [[T**2 / 2], [T]], atol=1e-15)
-    np.testing.assert_array_equal(m.E, m.A @ np.zeros((2, 2)) + m.E)  # E default: ZOH of I
-    np.testing.assert_allclose(m.E, [[T, T**2 / 2], [0, T]], atol=1e-15)
+    np.testing.assert_array_equal(m.E, np.eye(2))  # default: w adds to the discrete update
+    mc = LinearModel.from_continuous([[0, 1], [0, 0]], [0, 1], T, Ec=np.eye(2))
+    np.testing.assert_allclose(mc.E, [[T, T**2 / 2], [0, T]], atol=1e-15)  # ZOH of Ec = I
+
+
+def _dc_motor():
+    """DC motor position model, x = (angle, speed, current), u = voltage.
+
+    Parameters of the Carnegie Mellon / Michigan "Control Tutorials for MATLAB" DC motor
+    (J = 0.01 kg m^2, b = 0.1 N m s, K = 0.01 N m/A, R = 1 ohm, L = 0.5 H).
+    """
+    J, b, K, R, L = 0.01, 0.1, 0.01, 1.0, 0.5
+    Ac = np.array([[0.0, 1.0, 0.0], [0.0, -b / J, K / J], [0.0, -K / L, -R / L]])
+    Bc = np.array([[0.0], [0.0], [1.0 / L]])
+    return Ac, Bc
+
+
+def test_from_continuous_default_disturbance_means_what_linear_model_means():
+    """Same W, same margins: both constructors default to w adding to the discrete update."""
+    from robmpc import Polytope, dlqr
+    from robmpc.tubes import ReachableSetTube
+
+    Ac, Bc = _dc_motor()
+    dt = 0.05
+    mc = LinearModel.from_continuous(Ac, Bc, dt)
+    md = LinearModel(mc.A, mc.B)
+    np.testing.assert_array_equal(mc.E, np.eye(3))
+    np.testing.assert_array_equal(mc.E, md.E)
+    K, _, _ = dlqr(mc.A, mc.B, np.eye(3), np.eye(1))
+    W = Polytope.box(-0.01 * np.ones(3), 0.01 * np.ones(3))
+    F = np.vstack([np.eye(3), [[1.0, -1.0, 0.5]]])
+    G = np.array([[1.0], [-1.0]])
+    margins = []
+    for m in (mc, md):
+        tube = ReachableSetTube(m.A - m.B @ K, K, W.affine_map(m.E))
+        margins.append((tube.state_margins(F, 8), tube.input_margins(G, 8)))
+    for a, b in zip(*margins):
+        np.testing.assert_allclose(a, b, rtol=1e-12)
+    # closed form of the first stage: the error after one step is w itself, h_W(F_j) = 0.01 |F_j|_1
+    np.testing.assert_allclose(margins[0][0][1], 0.01 * np.abs(F).sum(axis=1), rtol=1e-12)
+
+
+def test_from_continuous_Ec_is_the_zoh_integral_and_E_is_used_as_given():
+    import scipy.integrate
+
+    Ac, Bc = _dc_motor()
+    Ec = np.array([[0.0], [1.0 / 0.01], [0.0]])  # a load torque, through 1/J
+    dt = 0.05
+    m = LinearModel.from_continuous(Ac, Bc, dt, Ec=Ec)
+    # independent: quadrature of s -> e^{Ac s} Ec over [0, dt], and the augmented exponential
+    quad, _ = scipy.integrate.quad_vec(
+        lambda s: scipy.linalg.expm(Ac * s) @ Ec, 0.0, dt, epsabs=1e-13, epsrel=1e-12
+    )
+    M = np.zeros((4, 4))
+    M[:3, :3], M[:3, 3:] = Ac, Ec
+    aug = scipy.linalg.expm(M * dt)[:3, 3:]
+    np.testing.assert_allclose(m.E, quad, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(m.E, aug, rtol=1e-12, atol=1e-14)
+    assert m.nw == 1
+    Ed = np.array([[0.0], [1.0], [0.0]])
+    np.testing.assert_array_equal(LinearModel.from_continuous(Ac, Bc, dt, E=Ed).E, Ed)
+    with pytest.raises(ValidationError, match=r"E .*Ec"):
+        LinearModel.from_continuous(Ac, Bc, dt, Ec=Ec, E=Ed)
+
+
+@pytest.mark.parametrize("R", [0.01, np.float64(0.01), np.array(0.01), [0.01], [[0.01]]])
+def test_scalar_input_weight_is_accepted_as_python_control_does(R):
+    control = pytest.importorskip("control")
+    import robmpc
+
+    A = np.array([[1.0, 1.0], [0.0, 1.0]])
+    B = np.array([[0.5], [1.0]])
+    K_ref, P_ref, _ = control.dlqr(A, B, np.eye(2), R)
+    K, P, _ = robmpc.dlqr(A, B, np.eye(2), R)
+    np.testing.assert_allclose(K, K_ref, rtol=1e-9)
+    np.testing.assert_allclose(P, P_ref, rtol=1e-9)
+    cost = robmpc.QuadraticCost(np.eye(2), R)
+    assert cost.R.shape == (1, 1) and cost.nu == 1
+    ocp = robmpc.OCP(LinearModel(A, B), 5, cost)
+    np.testing.assert_allclose(ocp.cost.P, P_ref, rtol=1e-9)
+    # one state: a scalar Q as well
+    K1_ref, P1_ref, _ = control.dlqr(1.2, 1.0, 2.0, R)
+    K1, P1, _ = robmpc.dlqr([[1.2]], [[1.0]], 2.0, R)
+    np.testing.assert_allclose(K1, K1_ref, rtol=1e-9)
+    np.testing.assert_allclose(P1, P1_ref, rtol=1e-9)
+
+
+def test_scalar_weight_for_several_inputs_is_refused_with_the_fix():
+    import robmpc
+
+    control = pytest.importorskip("control")
+    A, B = np.eye(2), np.eye(2)
+    with pytest.raises(control.ControlDimension):  # python-control refuses it too
+        control.dlqr(A, B, np.eye(2), 0.5)
+    with pytest.raises(DimensionError, match=r"R must have shape \(2, 2\).*np.eye\(2\)"):
+        robmpc.dlqr(A, B, np.eye(2), 0.5)
+    with pytest.raises(DimensionError, match=r"Q must have shape \(2, 2\)"):
+        robmpc.dlqr(A, B, 1.0, np.eye(2))
 
 
 def test_from_statespace_matches_control_c2d():
