@@ -28,7 +28,6 @@ evaluated in one batched call of ``f`` (per Runge-Kutta stage).
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -37,7 +36,13 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_matrix, as_square, as_vector
-from robmpc.exceptions import DimensionError, ModelError, ValidationError
+from robmpc.derivatives import (
+    REMEDIES,
+    central_difference_jacobians,
+    check_jacobians,
+    complex_step_jacobians,
+)
+from robmpc.exceptions import DimensionError, ModelError, OptionError, ValidationError
 
 __all__ = [
     "LinearModel",
@@ -50,10 +55,9 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 ModelFunction = Callable[[Any, Any], Any]
 
-_COMPLEX_STEP = 1e-20
-_ComplexWarning: type[Warning] = getattr(
-    getattr(np, "exceptions", np), "ComplexWarning", RuntimeWarning
-)
+_JACOBIAN_METHODS = ("complex-step", "finite-difference")
+_CHECK_SAMPLES = 4  # points sampled around x_test (or in the bounds) by the Jacobian check
+_CHECK_RADIUS = 0.1  # half-width of that neighbourhood, relative to max(|x_test|, 1)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -399,11 +403,21 @@ class NonlinearModel:
         Sampling time; required for continuous models.
     continuous : bool
         Whether ``f`` is a continuous-time vector field (integrated by RK4).
-    jacobian : callable, optional
-        ``jacobian(x, u) -> (A, B)``, the Jacobians of ``f`` (of the vector field for continuous
-        models; they are propagated through RK4 by the chain rule). Same batching convention as
-        ``f``: ``(k, nx, nx)``, ``(k, nx, nu)`` when vectorized. If omitted the Jacobians of the
-        discrete map are computed by the complex-step method.
+    jacobian : callable or {"complex-step", "finite-difference"}, optional
+        How the Jacobians of the discrete map are computed (:mod:`robmpc.derivatives`).
+
+        - ``None`` or ``"complex-step"`` (default): complex step through the map, exact to
+          rounding for analytic model code (see the Notes).
+        - ``"finite-difference"``: central differences of the map, all stages and directions
+          in one batched call, with steps :math:`\epsilon^{1/3} \max(|z_j|, s_j)` where
+          :math:`s_j` is the typical magnitude of state or input ``j`` (the half-width of
+          ``x_bounds`` / ``u_bounds`` or ``|x_test_j|``, whichever is larger; without bounds
+          at least 1). Accurate to about :math:`10^{-10}` relative; works for any model code
+          (``np.abs``, ``np.maximum``, branches, ``math.*``).
+        - a callable ``jacobian(x, u) -> (A, B)``: the Jacobians of ``f`` (of the vector
+          field for continuous models; they are propagated through RK4 by the chain rule).
+          Same batching convention as ``f``: ``(k, nx, nx)``, ``(k, nx, nu)`` when
+          vectorized.
     nw : int, optional
         Disturbance dimension; default ``nx`` (``E = I``) or ``E.shape[1]``.
     E : array_like (nx, nw), optional
@@ -417,21 +431,42 @@ class NonlinearModel:
     x_test, u_test : array_like, optional
         Point at which ``f`` is checked at construction (default zeros). Pick one inside the
         domain of ``f`` if zero is not (e.g. a temperature of 0 K).
+    x_bounds, u_bounds : (array_like, array_like), optional
+        Boxes ``(lower, upper)`` of the states and inputs the model is used on. The Jacobian
+        check samples its points there, and their half-widths are the typical magnitudes
+        that scale finite-difference steps.
+    jacobian_check : bool
+        Check the complex-step or user Jacobians against central differences at
+        construction (default True; see the Notes).
 
     Notes
     -----
+    **Jacobian check.** At construction the Jacobians of the discrete map (complex-step, or
+    from ``jacobian=``) are compared with central differences at ``(x_test, u_test)`` and at
+    a few points sampled in ``x_bounds`` x ``u_bounds`` (without bounds: within 10 % of
+    ``max(|x_test|, 1)`` around the test point), in one batched evaluation, with a tolerance
+    from the truncation and rounding error estimates of the differences
+    (:func:`robmpc.derivatives.check_jacobians`). A disagreement raises
+    :class:`~robmpc.exceptions.ModelError` that names the remedies. Sampled points where
+    ``f`` is undefined (NaN, inf or an exception) are skipped.
+    :meth:`check_jacobians` runs the same check at any points, e.g. in a state set.
+
     **Complex-step Jacobians need complex-safe model code.** ``f`` is called with complex arrays
     ``x + i h e_j`` (``h = 1e-20``). Use numpy ufuncs that accept complex input
     (``np.exp``, ``np.sin``, ``np.sqrt``, ``**``, arithmetic), not ``math.exp``; do not
     allocate real outputs (``np.zeros((k, nx))`` and assign into it), use ``np.empty_like(x)``
     or :func:`numpy.stack`; avoid non-analytic operations (``abs``, ``np.maximum``,
     comparisons, ``np.real``). A model that drops the imaginary part is detected (the output is
-    real) and reported as :class:`~robmpc.exceptions.ModelError`; otherwise pass ``jacobian=``.
+    real) and reported as :class:`~robmpc.exceptions.ModelError` when Jacobians are first
+    asked for; one whose complex-step Jacobian is wrong (``w * np.abs(w)`` gets
+    :math:`|w|` instead of :math:`2|w|`) is caught by the Jacobian check at construction.
+    Either way, pass ``jacobian="finite-difference"`` or an analytic ``jacobian=``.
 
     Raises
     ------
     ModelError
-        If ``f`` fails at the test point, returns the wrong shape, or NaN/inf.
+        If ``f`` fails at the test point, returns the wrong shape, or NaN/inf, or if the
+        Jacobian check fails.
     """
 
     is_linear = False
@@ -444,7 +479,7 @@ class NonlinearModel:
         dt: float | None = None,
         *,
         continuous: bool = False,
-        jacobian: Callable[[Any, Any], tuple[Any, Any]] | None = None,
+        jacobian: Callable[[Any, Any], tuple[Any, Any]] | str | None = None,
         nw: int | None = None,
         E: ArrayLike | None = None,
         vectorized: bool = True,
@@ -452,6 +487,9 @@ class NonlinearModel:
         name: str | None = None,
         x_test: ArrayLike | None = None,
         u_test: ArrayLike | None = None,
+        x_bounds: tuple[ArrayLike, ArrayLike] | None = None,
+        u_bounds: tuple[ArrayLike, ArrayLike] | None = None,
+        jacobian_check: bool = True,
     ) -> None:
         if not callable(f):
             raise ModelError(f"f must be callable, got {type(f).__name__}")
@@ -472,15 +510,42 @@ class NonlinearModel:
         self.E.setflags(write=False)
         self.nw: int = self.E.shape[1]
         self.f = f
-        self.jacobian_function = jacobian
         self._perturbations: dict[int, tuple[Any, Any]] = {}
-        if jacobian is not None and not callable(jacobian):
-            raise ModelError(f"jacobian must be callable, got {type(jacobian).__name__}")
+        if isinstance(jacobian, str):
+            if jacobian not in _JACOBIAN_METHODS:
+                raise OptionError(
+                    f"jacobian must be a callable, 'complex-step' or 'finite-difference', "
+                    f"got {jacobian!r}"
+                )
+            self.jacobian_method: str = jacobian
+            self.jacobian_function: Callable[[Any, Any], tuple[Any, Any]] | None = None
+        elif jacobian is None:
+            self.jacobian_method, self.jacobian_function = "complex-step", None
+        elif callable(jacobian):
+            self.jacobian_method, self.jacobian_function = "analytic", jacobian
+        else:
+            raise ModelError(
+                f"jacobian must be callable, 'complex-step' or 'finite-difference', got "
+                f"{type(jacobian).__name__}"
+            )
         self.vectorized: bool = bool(vectorized)
         self.name: str = str(name or getattr(f, "__name__", "f"))
         x0 = np.zeros(self.nx) if x_test is None else as_vector("x_test", x_test, self.nx)
         u0 = np.zeros(self.nu) if u_test is None else as_vector("u_test", u_test, self.nu)
+        self.x_test: FloatArray = x0
+        self.u_test: FloatArray = u0
+        self.x_bounds = _bounds("x_bounds", x_bounds, self.nx)
+        self.u_bounds = _bounds("u_bounds", u_bounds, self.nu)
+        # typical magnitudes of (x, u): they scale finite-difference steps
+        typ = []
+        for z0, bnd in ((x0, self.x_bounds), (u0, self.u_bounds)):
+            base = np.ones_like(z0) if bnd is None else 0.5 * (bnd[1] - bnd[0])
+            typ.append(np.maximum(np.abs(z0), base))
+        self._typical: FloatArray = np.concatenate(typ)
+        self._typical[self._typical <= 0.0] = 1.0
         self._validate(x0, u0)
+        if jacobian_check:
+            self._construction_check(x0, u0)
 
     def __repr__(self) -> str:
         kind = "continuous, RK4" if self.continuous else "discrete"
@@ -509,6 +574,92 @@ class NonlinearModel:
             A, B = self._call_jacobian(X, U)
             if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
                 raise ModelError(f"{self.name}: jacobian(x_test, u_test) returned NaN or inf")
+
+    def _check_points(self, x0: FloatArray, u0: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``x_test`` and a few points sampled in the bounds (else around ``x_test``)."""
+        rng = np.random.default_rng(0)  # a reproducible check
+        cols = []
+        for z0, bnd in ((x0, self.x_bounds), (u0, self.u_bounds)):
+            r = rng.random((_CHECK_SAMPLES, z0.size))
+            if bnd is None:
+                half = _CHECK_RADIUS * np.maximum(np.abs(z0), 1.0)
+                lo, hi = z0 - half, z0 + half
+            else:
+                lo, hi = bnd
+            cols.append(np.vstack([z0, lo + (hi - lo) * r]))
+        return cols[0], cols[1]
+
+    def _safe_map(self, X: Any, U: Any) -> Any:
+        """The discrete map, NaN where ``f`` fails (points outside the model's domain)."""
+        with np.errstate(all="ignore"):
+            try:
+                return np.asarray(self._map(X, U), dtype=float)
+            except ModelError:
+                return np.full((X.shape[0], self.nx), np.nan)
+
+    def _construction_check(self, x0: FloatArray, u0: FloatArray) -> None:
+        """Jacobian check at ``x_test`` and sampled points (skipped for finite differences)."""
+        if self.jacobian_method == "finite-difference":
+            return
+        X, U = self._check_points(x0, u0)
+        try:
+            with np.errstate(all="ignore"):
+                _, A, B = self._values_and_jacobians(X, U)
+        except ModelError:
+            X, U = X[:1], U[:1]  # a sampled point outside the domain: check at x_test only
+            try:
+                _, A, B = self._values_and_jacobians(X, U)
+            except ModelError:
+                if self.jacobian_method == "analytic":
+                    raise
+                return  # complex step impossible: reported when Jacobians are asked for
+        if self._check(X, U, A, B) == 0 and X.shape[0] > 1:
+            self._check(X[:1], U[:1], A[:1], B[:1])
+
+    def _check(self, X: FloatArray, U: FloatArray, A: FloatArray, B: FloatArray) -> int:
+        if self.jacobian_method == "analytic":
+            source = "user (jacobian=" + (", chain rule through RK4)" if self.continuous else ")")
+            remedies = (
+                "Check the jacobian= callable: it must return (df/dx, df/du) of f"
+                + (" (of the vector field, not of the RK4 map)" if self.continuous else "")
+                + " at the points it is given; or pass jacobian='finite-difference'"
+            )
+        else:
+            source, remedies = "complex-step", REMEDIES
+        return check_jacobians(
+            self._safe_map,
+            X,
+            U,
+            A,
+            B,
+            self._typical,
+            source=source,
+            name=self.name,
+            remedies=remedies,
+        )
+
+    def check_jacobians(self, X: ArrayLike, U: ArrayLike) -> int:
+        """Check the model's Jacobians against central differences at the points ``(X, U)``.
+
+        The check of the construction (:func:`robmpc.derivatives.check_jacobians`) at any
+        points, for example sampled in a state set. Points where ``f`` is undefined are
+        skipped. With ``jacobian="finite-difference"`` there is nothing to check.
+
+        Returns
+        -------
+        int
+            The number of points checked.
+
+        Raises
+        ------
+        ModelError
+            If the Jacobians disagree with central differences beyond their error estimate.
+        """
+        Xa, Ua, _ = _pair(X, U, self.nx, self.nu, "X", "U")
+        if self.jacobian_method == "finite-difference":
+            return 0
+        _, A, B = self._values_and_jacobians(Xa, Ua)
+        return self._check(Xa, Ua, A, B)
 
     def _call_f(self, X: Any, U: Any, what: str = "") -> Any:
         """Call ``f`` on a batch (real or complex) and check the output shape."""
@@ -608,42 +759,11 @@ class NonlinearModel:
     def _values_and_jacobians(
         self, X: FloatArray, U: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        k, nx, nu = X.shape[0], self.nx, self.nu
         if self.jacobian_function is not None:
             return self._chain_rule(X, U)
-        nz = nx + nu
-        h = _COMPLEX_STEP
-        # batch layout: point i, direction j -> row i * nz + j; the perturbations i h e_j of a
-        # batch size are built once and cached
-        pert = self._perturbations.get(k)
-        if pert is None:
-            eye = np.eye(nz) * (1j * h)
-            px = np.ascontiguousarray(np.tile(eye[:, :nx], (k, 1)))
-            pu = np.ascontiguousarray(np.tile(eye[:, nx:], (k, 1)))
-            if len(self._perturbations) > 8:
-                self._perturbations.clear()
-            pert = self._perturbations[k] = (px, pu)
-        Xc = np.repeat(X, nz, axis=0) + pert[0]
-        Uc = np.repeat(U, nz, axis=0) + pert[1]
-        with warnings.catch_warnings():
-            # model code that drops imaginary parts (real buffers, math.*) must fail loudly
-            warnings.simplefilter("error", _ComplexWarning)
-            out = np.asarray(self._map(Xc, Uc))
-        if not np.iscomplexobj(out):
-            raise ModelError(
-                f"{self.name}: f returned a real array for complex input, so complex-step "
-                "Jacobians are impossible; write f with numpy operations that keep complex "
-                "values (np.empty_like(x) or np.stack instead of np.zeros((k, nx))) or pass "
-                "jacobian="
-            )
-        if not np.isfinite(out).all():
-            raise ModelError(f"{self.name}: Jacobians contain NaN or inf")
-        out = out.reshape(k, nz, nx)
-        J = out.imag  # (k, nz, nx): J[i, j, :] = h dF/dz_j
-        F = out.real[:, 0, :] if nz else np.asarray(self._map(X, U), dtype=float)
-        A = np.swapaxes(J[:, :nx, :], 1, 2) * (1.0 / h)
-        B = np.swapaxes(J[:, nx:, :], 1, 2) * (1.0 / h)
-        return np.ascontiguousarray(F, dtype=float), A, B
+        if self.jacobian_method == "finite-difference":
+            return central_difference_jacobians(self._map, X, U, self._typical, self.name)
+        return complex_step_jacobians(self._map, X, U, self._perturbations, self.name)
 
     def _chain_rule(
         self, X: FloatArray, U: FloatArray
@@ -776,6 +896,25 @@ class NonlinearModel:
         U = np.vstack([0.5 * (ul + uu), ul + (uu - ul) * gen.random((n_samples, self.nu))])
         A, _ = self.jacobians(X, U)
         return float(np.max(np.linalg.norm(A, ord=ord, axis=(1, 2))))
+
+
+def _bounds(
+    name: str, value: tuple[ArrayLike, ArrayLike] | None, n: int
+) -> tuple[FloatArray, FloatArray] | None:
+    """A box ``(lower, upper)`` with finite entries and ``lower <= upper``, or None."""
+    if value is None:
+        return None
+    try:
+        lo, hi = value
+    except (TypeError, ValueError) as exc:
+        raise ValidationError(f"{name} must be a pair (lower, upper) of length-{n} arrays") from exc
+    lo_v = as_vector(f"{name}[0]", lo, n, allow_scalar=True)
+    hi_v = as_vector(f"{name}[1]", hi, n, allow_scalar=True)
+    if np.any(hi_v < lo_v):
+        raise ValidationError(f"{name}: each lower bound must not exceed the upper bound")
+    lo_v.setflags(write=False)
+    hi_v.setflags(write=False)
+    return lo_v, hi_v
 
 
 def _check_dim(name: str, n: Any, allow_zero: bool = False) -> int:
