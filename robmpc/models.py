@@ -642,8 +642,9 @@ class NonlinearModel:
         """Check the model's Jacobians against central differences at the points ``(X, U)``.
 
         The check of the construction (:func:`robmpc.derivatives.check_jacobians`) at any
-        points, for example sampled in a state set. Points where ``f`` is undefined are
-        skipped. With ``jacobian="finite-difference"`` there is nothing to check.
+        points, for example sampled in a state set. Points whose difference stencil leaves
+        the domain of ``f`` (NaN, inf) are skipped. With ``jacobian="finite-difference"``
+        there is nothing to check.
 
         Returns
         -------
@@ -658,7 +659,8 @@ class NonlinearModel:
         Xa, Ua, _ = _pair(X, U, self.nx, self.nu, "X", "U")
         if self.jacobian_method == "finite-difference":
             return 0
-        _, A, B = self._values_and_jacobians(Xa, Ua)
+        with np.errstate(all="ignore"):
+            _, A, B = self._values_and_jacobians(Xa, Ua)
         return self._check(Xa, Ua, A, B)
 
     def _call_f(self, X: Any, U: Any, what: str = "") -> Any:
@@ -1007,6 +1009,8 @@ class ParameterAffineModel:
         self.name: str = str(name or getattr(f0, "__name__", "f0"))
         x0 = np.zeros(self.nx) if x_test is None else as_vector("x_test", x_test, self.nx)
         u0 = np.zeros(self.nu) if u_test is None else as_vector("u_test", u_test, self.nu)
+        self.x_test: FloatArray = x0
+        self.u_test: FloatArray = u0
         Xt, Ut = np.stack([x0, x0]), np.stack([u0, u0])
         v0 = self._eval(f0, "f0", Xt, Ut, (self.nx,))
         g0 = self._eval(G, "G", Xt, Ut, (self.nx, self.ntheta))
@@ -1097,12 +1101,14 @@ class ParameterAffineModel:
         substeps: int = 1,
         x_test: ArrayLike | None = None,
         u_test: ArrayLike | None = None,
+        jacobian: str | None = None,
     ) -> NonlinearModel:
         r"""The model with fixed :math:`\theta` as a :class:`NonlinearModel`.
 
         Continuous models are integrated by RK4 (not Euler), so this is the model to simulate
         the plant with the true parameter. Complex-step Jacobians work if ``f0`` and ``G`` are
-        complex-safe.
+        complex-safe and analytic (checked at construction); otherwise pass
+        ``jacobian="finite-difference"``. ``x_test`` / ``u_test`` default to this model's.
         """
         th = self.theta_nominal if theta is None else as_vector("theta", theta, self.ntheta)
         return NonlinearModel(
@@ -1115,8 +1121,9 @@ class ParameterAffineModel:
             vectorized=self.vectorized,
             substeps=substeps,
             name=f"{self.name}(theta)",
-            x_test=x_test,
-            u_test=u_test,
+            x_test=self.x_test if x_test is None else x_test,
+            u_test=self.u_test if u_test is None else u_test,
+            jacobian=jacobian,
         )
 
 
