@@ -40,11 +40,12 @@ with the tolerance
 
 where :math:`|D_j(h) - D_j(2h)| \approx \tfrac{h^2}{2}|F'''_j|` estimates the truncation error
 (three times that of :math:`D_j(h)`, far more than that of :math:`R_j`) and
-:math:`\eta_i = 8\epsilon\,(\max |F_i| + \sum_l |\partial F_i/\partial z_l|\,|z_l|)` (the
-maximum over the stencil, and the condition number of evaluating :math:`F_i`: the effect of
-rounding the inputs, and of large intermediate terms that cancel in :math:`F_i`) bounds the
-rounding noise. A Jacobian within :math:`\tau` of :math:`R_j` passes. At a kink of a
-piecewise-smooth ``F`` (for example ``np.maximum(x, 0)`` at 0) the one-sided extrapolations
+:math:`\eta_i = 8\epsilon\,(\max |F_i| + \sum_l |\partial F_i/\partial z_l| \max(|z_l|,
+s_l))` (the maximum over the stencil, and the condition number of evaluating :math:`F_i` at
+inputs of typical size: the effect of rounding them, which also covers intermediate terms of
+that size that cancel in :math:`F_i`, as at an equilibrium) bounds the rounding noise. A
+Jacobian within :math:`\tau` of :math:`R_j` passes. At a kink of a piecewise-smooth ``F``
+(for example ``np.maximum(x, 0)`` at 0) the one-sided extrapolations
 :math:`R^\pm_j = 2 D^\pm_j(h) - D^\pm_j(2h)` differ; every value between them (a Clarke
 generalized derivative) passes too.
 """
@@ -278,9 +279,10 @@ def check_jacobians(
         c1 = (f1 - m1) / (d1 - e1)
         c2 = (f2 - m2) / (d2 - e2)
         rich = c1 + (c1 - c2) / 3.0
-        # rounding noise of one evaluation: |F| and the condition sum_l |dF/dz_l| |z_l| (the
-        # effect of rounding the inputs, and of intermediate terms that cancel in F)
-        cond = np.einsum("kli,kl->ki", np.abs(c1), np.abs(Z))[:, None, :]
+        # rounding noise of one evaluation: |F| and the condition sum_l |dF/dz_l| max(|z_l|,
+        # s_l) (the effect of rounding inputs of typical size, which also covers intermediate
+        # terms of that size that cancel in F, e.g. at an equilibrium)
+        cond = np.einsum("kli,kl->ki", np.abs(c1), np.maximum(np.abs(Z), typical))[:, None, :]
         eta = _NOISE * _EPS * (np.max(np.abs(Fs), axis=0) + cond)
         hmin = np.minimum(np.abs(d1), np.abs(e1))
         tol = _SAFETY * (np.abs(c1 - c2) + 2.0 * eta / hmin)
