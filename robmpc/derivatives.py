@@ -66,6 +66,7 @@ __all__ = [
     "check_jacobians",
     "complex_step_jacobians",
     "finite_difference_steps",
+    "rk4_chain_rule",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -148,6 +149,68 @@ def complex_step_jacobians(
     A = np.swapaxes(J[:, :nx, :], 1, 2) * (1.0 / h)
     B = np.swapaxes(J[:, nx:, :], 1, 2) * (1.0 / h)
     return np.ascontiguousarray(F, dtype=float), A, B
+
+
+def rk4_chain_rule(
+    f: BatchMap,
+    jac: Callable[[Any, Any], tuple[FloatArray, FloatArray]],
+    X: FloatArray,
+    U: FloatArray,
+    h: float,
+    substeps: int,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    r"""Values and Jacobians ``(F, A, B)`` of ``substeps`` RK4 steps of length ``h``.
+
+    ``f(x, u)`` is the vector field and ``jac(x, u) -> (df/dx, df/du)`` its Jacobians, both
+    batched. The sensitivities of state and input together, :math:`S = [\partial x/\partial
+    x_0, \partial x/\partial u]` of shape ``(k, nx, nx + nu)``, follow each RK4 stage by the
+    chain rule, :math:`D_i = A_i (S + c_i h D_{i-1}) + [0, B_i]` with :math:`c = (0, \tfrac12,
+    \tfrac12, 1)`, and :math:`S^+ = S + \tfrac h6 (D_1 + 2 D_2 + 2 D_3 + D_4)`: the exact
+    derivative of the RK4 map (the map is differentiated, not the ODE).
+    """
+    k, nx = X.shape
+    nu = U.shape[1]
+    hh = 0.5 * h
+    h6 = h / 6.0
+    S = np.zeros((k, nx, nx + nu))
+    S[:, np.arange(nx), np.arange(nx)] = 1.0
+    x = X
+    for _ in range(substeps):
+        k1 = f(x, U)
+        A1, B1 = jac(x, U)
+        D1 = A1 @ S
+        D1[:, :, nx:] += B1
+        x2 = x + hh * k1
+        k2 = f(x2, U)
+        A2, B2 = jac(x2, U)
+        D2 = A2 @ (S + hh * D1)
+        D2[:, :, nx:] += B2
+        x3 = x + hh * k2
+        k3 = f(x3, U)
+        A3, B3 = jac(x3, U)
+        D3 = A3 @ (S + hh * D2)
+        D3[:, :, nx:] += B3
+        x4 = x + h * k3
+        k4 = f(x4, U)
+        A4, B4 = jac(x4, U)
+        D4 = A4 @ (S + h * D3)
+        D4[:, :, nx:] += B4
+        k2 += k3
+        k2 *= 2.0
+        k2 += k1
+        k2 += k4
+        x = x + h6 * k2
+        D2 += D3
+        D2 *= 2.0
+        D2 += D1
+        D2 += D4
+        D2 *= h6
+        S = S + D2
+    return (
+        np.asarray(x, dtype=float),
+        np.ascontiguousarray(S[:, :, :nx]),
+        np.ascontiguousarray(S[:, :, nx:]),
+    )
 
 
 def finite_difference_steps(Z: FloatArray, typical: FloatArray) -> FloatArray:

@@ -22,8 +22,12 @@ through that map,
     \qquad h = 10^{-20},
 
 which has no subtractive cancellation, so the result is exact to machine precision for model
-code built from analytic numpy operations. All ``k (nx + nu)`` perturbed points of a horizon are
-evaluated in one batched call of ``f`` (per Runge-Kutta stage).
+code built from analytic numpy operations (Squire & Trapp 1998; Martins et al. 2003), or, with
+``jacobian="finite-difference"``, by central differences (accurate to about 1e-10, for any
+model code). All ``k (nx + nu)`` perturbed points of a horizon are evaluated in one batched
+call of ``f`` (per Runge-Kutta stage). Complex-step and user Jacobians are checked against
+central differences at construction, since non-analytic code (``np.abs``) makes the complex
+step silently wrong (:mod:`robmpc.derivatives`).
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ from robmpc.derivatives import (
     central_difference_jacobians,
     check_jacobians,
     complex_step_jacobians,
+    rk4_chain_rule,
 )
 from robmpc.exceptions import DimensionError, ModelError, OptionError, ValidationError
 
@@ -771,55 +776,13 @@ class NonlinearModel:
         self, X: FloatArray, U: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Values and Jacobians of F from the user Jacobian of f (chain rule through RK4)."""
-        k, nx, nu = X.shape[0], self.nx, self.nu
         if not self.continuous:
             F = np.asarray(self._call_f(X, U), dtype=float)
             A, B = self._call_jacobian(X, U)
             return F, A, B
         assert self.dt is not None
-        h = self.dt / self.substeps
-        hh = 0.5 * h
-        h6 = h / 6.0
-        # sensitivities of state and input together: S = [dx/dx0, dx/du] (k, nx, nx + nu);
-        # each RK4 stage is D_i = A_i (S + c_i D_{i-1}) + [0, B_i]
-        S = np.zeros((k, nx, nx + nu))
-        S[:, np.arange(nx), np.arange(nx)] = 1.0
-        x = X
-        for _ in range(self.substeps):
-            k1 = self._call_f(x, U)
-            A1, B1 = self._call_jacobian(x, U)
-            D1 = A1 @ S
-            D1[:, :, nx:] += B1
-            x2 = x + hh * k1
-            k2 = self._call_f(x2, U)
-            A2, B2 = self._call_jacobian(x2, U)
-            D2 = A2 @ (S + hh * D1)
-            D2[:, :, nx:] += B2
-            x3 = x + hh * k2
-            k3 = self._call_f(x3, U)
-            A3, B3 = self._call_jacobian(x3, U)
-            D3 = A3 @ (S + hh * D2)
-            D3[:, :, nx:] += B3
-            x4 = x + h * k3
-            k4 = self._call_f(x4, U)
-            A4, B4 = self._call_jacobian(x4, U)
-            D4 = A4 @ (S + h * D3)
-            D4[:, :, nx:] += B4
-            k2 += k3
-            k2 *= 2.0
-            k2 += k1
-            k2 += k4
-            x = x + h6 * k2
-            D2 += D3
-            D2 *= 2.0
-            D2 += D1
-            D2 += D4
-            D2 *= h6
-            S = S + D2
-        return (
-            np.asarray(x, dtype=float),
-            np.ascontiguousarray(S[:, :, :nx]),
-            np.ascontiguousarray(S[:, :, nx:]),
+        return rk4_chain_rule(
+            self._call_f, self._call_jacobian, X, U, self.dt / self.substeps, self.substeps
         )
 
     def jacobians(self, X: ArrayLike, U: ArrayLike) -> tuple[FloatArray, FloatArray]:
