@@ -198,3 +198,55 @@ def test_jacobian_option_and_bounds_are_checked():
         m.check_jacobians([0.3, 1.2], [0.0])
     # the remedy of the message works
     robmpc.NonlinearModel(drag_pendulum, 2, 1, DT, continuous=True, jacobian="finite-difference")
+
+
+def test_converged_sqp_on_the_drag_pendulum_equals_an_independent_nlp():
+    """With finite-difference Jacobians the converged SQP is the true optimum.
+
+    With the unchecked complex-step Jacobian the same SQP reports OPTIMAL and converged at a
+    cost 0.25 % above the optimum, inputs off by 0.48 (the defect the check now refuses).
+    The reference is single shooting of the RK4 step written in this file, solved by SLSQP;
+    only the terminal weight P (a number) is shared with robmpc.
+    """
+    from scipy.optimize import minimize
+
+    from robmpc.controllers.nonlinear import NonlinearOCP, SuccessiveLinearizationMPC
+
+    N = 20
+    Q, R = np.eye(2), np.array([[0.1]])
+    m = NonlinearModel(drag_pendulum, 2, 1, DT, continuous=True, jacobian="finite-difference")
+    ocp = NonlinearOCP(
+        m,
+        N,
+        robmpc.QuadraticCost(Q, R),
+        state_set=robmpc.Polytope.box([-10.0, -20.0], [10.0, 20.0]),
+        input_set=robmpc.Polytope.box([-4.0], [4.0]),
+    )
+    P = np.asarray(ocp.cost.P)
+    x0 = np.array([1.0, 2.0])
+    step = SuccessiveLinearizationMPC(ocp, "clarabel", preset="high").step(x0)
+    assert step.status is robmpc.Status.OPTIMAL and step.info["sqp"].converged
+
+    def costs(Ub):  # Ub (b, N): the costs of b input sequences, simulated as one batch
+        x, total = np.tile(x0, (Ub.shape[0], 1)), np.zeros(Ub.shape[0])
+        for k in range(N):
+            total += np.einsum("bi,ij,bj->b", x, Q, x) + R[0, 0] * Ub[:, k] ** 2
+            x = rk4(drag_pendulum, x, Ub[:, k : k + 1], DT)
+        return total + np.einsum("bi,ij,bj->b", x, P, x)
+
+    def gradient(Uv, h=1e-6):  # central differences, all directions in one batch
+        E = h * np.eye(N)
+        J = costs(np.vstack([Uv + E, Uv - E]))
+        return (J[:N] - J[N:]) / (2 * h)
+
+    ref = minimize(
+        lambda Uv: float(costs(Uv[None])[0]),
+        np.zeros(N),
+        jac=gradient,
+        method="SLSQP",
+        bounds=[(-4.0, 4.0)] * N,
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
+    assert ref.success
+    assert abs(step.plan.cost - ref.fun) <= 1e-6 * ref.fun
+    np.testing.assert_allclose(step.plan.inputs[:, 0], ref.x, atol=1e-3)
