@@ -581,11 +581,24 @@ class NonlinearModel:
                 raise ModelError(f"{self.name}: jacobian(x_test, u_test) returned NaN or inf")
 
     def _check_points(self, x0: FloatArray, u0: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``x_test`` and a few points sampled in the bounds (else around ``x_test``)."""
-        rng = np.random.default_rng(0)  # a reproducible check
+        r"""``x_test`` and a few points sampled in the bounds (else around ``x_test``).
+
+        The samples are the first points of the additive recurrence of Roberts (2018) in
+        ``[0, 1)^(nx + nu)`` (a reproducible low-discrepancy set):
+        :math:`r_i = \{(i + \tfrac12)\,\varphi_d^{-(1, \dots, d)}\}`, i = 0, 1, ..., with
+        :math:`\varphi_d^{d+1} = \varphi_d + 1`.
+        """
+        d = self.nx + self.nu
+        phi = 2.0
+        for _ in range(30):  # fixed point of phi = (1 + phi)^(1/(d+1))
+            phi = (1.0 + phi) ** (1.0 / (d + 1))
+        alpha = phi ** -np.arange(1, d + 1)
+        R = np.mod((np.arange(1, _CHECK_SAMPLES + 1)[:, None] - 0.5) * alpha, 1.0)
         cols = []
-        for z0, bnd in ((x0, self.x_bounds), (u0, self.u_bounds)):
-            r = rng.random((_CHECK_SAMPLES, z0.size))
+        for z0, bnd, r in (
+            (x0, self.x_bounds, R[:, : self.nx]),
+            (u0, self.u_bounds, R[:, self.nx :]),
+        ):
             if bnd is None:
                 half = _CHECK_RADIUS * np.maximum(np.abs(z0), 1.0)
                 lo, hi = z0 - half, z0 + half
