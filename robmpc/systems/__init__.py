@@ -1,7 +1,9 @@
 """Ready-made example plants with their constraint sets, weights and horizons.
 
-Each factory returns a frozen :class:`ExampleSystem` bundle: the model plus the sets as plain
-arrays (``H x <= h`` pairs and boxes), so building one needs nothing beyond
+:func:`catalog` lists every plant of the problem zoo (kind, dimensions, stability, reference)
+without building anything; :func:`load` builds one by name. Each factory returns a frozen
+:class:`ExampleSystem` bundle: the model plus the sets as plain arrays (``H x <= h`` pairs
+and boxes), so building one needs nothing beyond
 :mod:`robmpc.models`. :meth:`ExampleSystem.state_set` & co. turn them into
 :class:`robmpc.sets.Polytope` objects on demand.
 
@@ -12,12 +14,17 @@ double_integrator()     Mayne, Seron & Raković (2005) tube-MPC example (THEORY 
 oscillating_masses()    chain of masses and springs (Wang & Boyd 2010 style), ZOH      linear
 cstr()                  exothermic CSTR (Seborg/Henson; THEORY 4.5), scaled, RK4       nonlin.
 cartpole()              pendulum on a cart, upright equilibrium, RK4                   nonlin.
+cstr_physical()         the CSTR in physical units, cold start at its low steady state  nonlin.
+zoo_nonlinear           pendulum with drag, Van der Pol, kinematic car, planar         nonlin.
+                        quadrotor, two tanks, bioreactor
 ======================  ============================================================  =======
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -31,12 +38,22 @@ __all__ = [
     "CSTRParameters",
     "CSTRSystem",
     "CartpoleParameters",
+    "CatalogEntry",
     "ExampleSystem",
+    "bioreactor",
     "box_constraints",
     "cartpole",
+    "catalog",
     "cstr",
+    "cstr_physical",
     "double_integrator",
+    "kinematic_car",
+    "load",
     "oscillating_masses",
+    "pendulum_drag",
+    "planar_quadrotor",
+    "two_tank",
+    "van_der_pol",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -93,7 +110,27 @@ class ExampleSystem:
     x_ref, u_ref : ndarray
         Target equilibrium (``F(x_ref, u_ref) = x_ref``).
     description, reference : str
-        What the plant is and where it comes from.
+        What the plant is and where it comes from (``reference`` is the citation).
+    extra : dict
+        Plant-specific data (continuous-time matrices, parameters).
+    state_names, state_units, input_names, input_units : tuple of str
+        Name and physical unit of each state and input component (``"-"`` if dimensionless).
+    disturbance_meaning : str
+        What W is: the disturbance ``w`` enters the discrete state update as ``E w``
+        (``E = model.E``), with ``|w_i| <= w_bound_i``; this says what ``w`` stands for.
+    initial_states : mapping of str to ndarray
+        Named initial states, all inside X: ``"near"`` (close to the target, inside the feasible
+        region of the robust controllers at ``horizon``), ``"far"`` (far from the target), and
+        one or more cold starts ``"cold..."``: steady states of the plant far from the target,
+        held by the constant input ``steady_inputs[name]``.
+    steady_inputs : mapping of str to ndarray
+        For each cold start, the constant input in U with ``F(x, u) = x``.
+    open_loop_stable : bool or None
+        Whether the discrete model linearized at ``(x_ref, u_ref)`` is asymptotically stable
+        (spectral radius below one); None if not stated.
+    parameter_model : ParameterAffineModel or LinearParameterAffineModel or None
+        A model affine in uncertain parameters (for the adaptive controllers), if the plant has
+        one.
     """
 
     name: str
@@ -115,6 +152,34 @@ class ExampleSystem:
     description: str = ""
     reference: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    state_names: tuple[str, ...] = ()
+    state_units: tuple[str, ...] = ()
+    input_names: tuple[str, ...] = ()
+    input_units: tuple[str, ...] = ()
+    disturbance_meaning: str = ""
+    initial_states: Mapping[str, FloatArray] = field(default_factory=dict)
+    steady_inputs: Mapping[str, FloatArray] = field(default_factory=dict)
+    open_loop_stable: bool | None = None
+    parameter_model: Any = None
+
+    @property
+    def kind(self) -> str:
+        """``"linear"`` or ``"nonlinear"`` (the prediction model's class)."""
+        return "linear" if getattr(self.model, "is_linear", False) else "nonlinear"
+
+    @property
+    def E(self) -> FloatArray:
+        """Disturbance input matrix of the model, ``x+ = F(x, u) + E w``."""
+        return np.asarray(self.model.E)
+
+    @property
+    def cold_starts(self) -> dict[str, tuple[FloatArray, FloatArray]]:
+        """Cold starts as ``{name: (x, u)}`` with ``F(x, u) = x`` and ``u`` in U."""
+        return {
+            k: (v, self.steady_inputs[k])
+            for k, v in self.initial_states.items()
+            if k.startswith("cold")
+        }
 
     @property
     def nx(self) -> int:
@@ -176,9 +241,15 @@ def _make(
     description: str = "",
     reference: str = "",
     cls: type[ExampleSystem] = ExampleSystem,
+    initial_states: Mapping[str, ArrayLike] | None = None,
+    steady_inputs: Mapping[str, ArrayLike] | None = None,
     **more: Any,
 ) -> Any:
-    """Assemble an :class:`ExampleSystem` (or subclass) from bounds; arrays are read-only."""
+    """Assemble an :class:`ExampleSystem` (or subclass) from bounds; arrays are read-only.
+
+    ``initial_states`` and ``steady_inputs`` are checked for shape and frozen; every cold
+    start (a name starting with ``"cold"``) needs its steady input.
+    """
     from robmpc._validation import as_matrix, as_vector, check_pd, check_psd
 
     nx, nu, nw = model.nx, model.nu, model.nw
@@ -202,7 +273,17 @@ def _make(
     xr = np.zeros(nx) if x_ref is None else as_vector("x_ref", x_ref, nx)
     ur = np.zeros(nu) if u_ref is None else as_vector("u_ref", u_ref, nu)
     x0v = as_vector("x0", x0, nx)
+    starts = {
+        k: as_vector(f"initial_states[{k!r}]", v, nx) for k, v in (initial_states or {}).items()
+    }
+    holds = {k: as_vector(f"steady_inputs[{k!r}]", v, nu) for k, v in (steady_inputs or {}).items()}
+    missing = [k for k in starts if k.startswith("cold") and k not in holds]
+    if missing:
+        from robmpc.exceptions import ValidationError
+
+        raise ValidationError(f"steady_inputs needs the input holding each cold start {missing}")
     _frozen(xl, xu, ul, uu, wb, Hx, hx, Hu, hu, Hw, hw, Qm, Rm, xr, ur, x0v)
+    _frozen(*starts.values(), *holds.values())
     return cls(
         name=name,
         model=model,
@@ -222,12 +303,23 @@ def _make(
         u_ref=ur,
         description=description,
         reference=reference,
+        initial_states=MappingProxyType(starts),
+        steady_inputs=MappingProxyType(holds),
         **more,
     )
 
 
 # the factories import ExampleSystem and _make from this module, so they come last
 from robmpc.systems.cartpole import CartpoleParameters, cartpole  # noqa: E402
-from robmpc.systems.cstr import CSTRParameters, CSTRSystem, cstr  # noqa: E402
+from robmpc.systems.catalog import CatalogEntry, catalog, load  # noqa: E402
+from robmpc.systems.cstr import CSTRParameters, CSTRSystem, cstr, cstr_physical  # noqa: E402
 from robmpc.systems.double_integrator import double_integrator  # noqa: E402
 from robmpc.systems.masses import oscillating_masses  # noqa: E402
+from robmpc.systems.zoo_nonlinear import (  # noqa: E402
+    bioreactor,
+    kinematic_car,
+    pendulum_drag,
+    planar_quadrotor,
+    two_tank,
+    van_der_pol,
+)

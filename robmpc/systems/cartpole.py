@@ -122,6 +122,18 @@ def cartpole(
         R=[[0.01]],
         horizon=horizon,
         x0=x0,
+        initial_states={
+            "near": [0.0, 0.1, 0.0, 0.0],
+            "far": [0.6, -0.4, 0.0, 0.0],
+            "cold": [-0.8 * p_max, 0.0, 0.0, 0.0],
+        },
+        steady_inputs={"cold": [0.0]},
+        state_names=("p", "phi", "p_dot", "phi_dot"),
+        state_units=("m", "rad", "m/s", "rad/s"),
+        input_names=("F",),
+        input_units=("N",),
+        disturbance_meaning=f"additive on all four discrete states, E = I, |w_i| <= {w_bound:g}",
+        open_loop_stable=False,
         description=f"cart-pole (M={p.M:g}, m={p.m:g}, l={p.l:g}), upright equilibrium, "
         f"RK4 dt={dt:g} s",
         reference="standard frictionless cart-pole (point-mass pole), derived from the Lagrangian",

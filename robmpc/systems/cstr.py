@@ -71,7 +71,9 @@ __all__ = [
     "CSTRSystem",
     "cstr",
     "cstr_equilibrium",
+    "cstr_physical",
     "cstr_rhs",
+    "cstr_steady_states",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -143,6 +145,40 @@ def cstr_equilibrium(T: float = 350.0, params: CSTRParameters | None = None) -> 
     heat = a * (p.Tf - T) + (-p.dH) / (p.rho * p.cp) * k * CA
     Tc = T - heat / b
     return np.array([CA, T, Tc])
+
+
+def cstr_steady_states(Tc: float, params: CSTRParameters | None = None) -> FloatArray:
+    r"""All steady states :math:`(C_A, T)` at the coolant temperature ``Tc``, sorted by T.
+
+    Along the equilibrium curve :math:`C_A(T) = \frac{q}{V} C_{Af} / (\frac{q}{V} + k(T))`,
+    the coolant temperature that holds :math:`T` is :math:`T_c(T)` of
+    :func:`cstr_equilibrium`; the steady states at ``Tc`` are the roots of
+    :math:`T_c(T) - T_c` on 250..600 K, bracketed on a grid and refined by Brent's method.
+    The classic parameters at :math:`T_c = 300` K give three: the low steady state
+    :math:`(0.877, 324.5)`, the unstable middle one :math:`(0.5, 350)` and a high one.
+
+    Returns
+    -------
+    ndarray, shape (m, 2)
+    """
+    from scipy.optimize import brentq
+
+    p = params or CSTRParameters()
+    a = p.q / p.V
+    b = p.UA / (p.rho * p.cp * p.V)
+
+    def gap(T: Any) -> Any:
+        k = p.rate(T)
+        CA = a * p.CAf / (a + k)
+        return T - (a * (p.Tf - T) + (-p.dH) / (p.rho * p.cp) * k * CA) / b - Tc
+
+    grid = np.linspace(250.0, 600.0, 3501)
+    r = gap(grid)
+    roots = []
+    for i in np.flatnonzero(np.sign(r[:-1]) != np.sign(r[1:])):
+        T = brentq(gap, grid[i], grid[i + 1], xtol=1e-13, rtol=4 * np.finfo(float).eps)
+        roots.append(cstr_equilibrium(T, p)[:2])
+    return np.array(roots).reshape(-1, 2)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -370,6 +406,7 @@ def cstr(
         name="cstr_parameter_affine",
     )
     eq = cstr_equilibrium(350.0, p)
+    low = cstr_steady_states(float(eq[2]), p)[0]
     lo_phys = np.array([CA_bounds[0], T_bounds[0]])
     hi_phys = np.array([CA_bounds[1], T_bounds[1]])
     system: CSTRSystem = _make(
@@ -386,6 +423,20 @@ def cstr(
         x0=(np.asarray(x0_physical, dtype=float) - xo) / xsc,
         x_ref=(eq[:2] - xo) / xsc,
         u_ref=[(eq[2] - uo[0]) / usc[0]],
+        initial_states={
+            "near": (np.array([0.52, 348.0]) - xo) / xsc,
+            "far": (np.array([0.3, 335.0]) - xo) / xsc,
+            "far_rich": (np.array([0.7, 335.0]) - xo) / xsc,
+            "cold": (low - xo) / xsc,
+        },
+        steady_inputs={"cold": [(eq[2] - uo[0]) / usc[0]]},
+        state_names=("C_A_scaled", "T_scaled"),
+        state_units=("0.1 mol/L", "10 K"),
+        input_names=("T_c_scaled",),
+        input_units=("10 K",),
+        disturbance_meaning="additive on the scaled discrete state update, E = I: |w| <= w_bound "
+        "per sample (0.01 = 0.001 mol/L and 0.1 K)",
+        open_loop_stable=False,
         description="exothermic CSTR, scaled states ((C_A-0.5)/0.1, (T-350)/10), input "
         f"(T_c-300)/10, RK4 dt={dt:g} min; unstable equilibrium (0.5, 350, 300)",
         reference="Seborg/Henson CSTR (THEORY.md 4.5); Guay, Adetola, DeHaan, Robust and "
@@ -400,5 +451,134 @@ def cstr(
         u_scale=usc,
         physical_bounds={"C_A": tuple(CA_bounds), "T": tuple(T_bounds), "T_c": tuple(Tc_bounds)},
         vector_field_jacobian=cstr_scaled_jacobian,
+    )
+    return system
+
+
+def cstr_physical(
+    *,
+    dt: float = 0.1,
+    substeps: int = 1,
+    params: CSTRParameters | None = None,
+    CA_bounds: tuple[float, float] = (0.0, 1.0),
+    T_bounds: tuple[float, float] = (300.0, 400.0),
+    Tc_bounds: tuple[float, float] = (290.0, 330.0),
+    w_bound: tuple[float, float] = (1e-3, 0.1),
+    horizon: int = 20,
+) -> ExampleSystem:
+    r"""The CSTR of :func:`cstr` in physical, unscaled units, started from its low steady state.
+
+    States :math:`x = (C_A\ [\mathrm{mol/L}], T\ [\mathrm{K}])`, input the coolant
+    temperature :math:`T_c` [K], time in minutes, RK4 on the vector field :func:`cstr_rhs`
+    (parameters of the module docstring: Seborg, Edgar, Mellichamp; Henson & Seborg). The
+    target is the open-loop unstable middle steady state with :math:`T = 350` K
+    (:func:`cstr_equilibrium`); the cold start ``"cold"`` is the low steady state at the same
+    coolant temperature, :math:`(C_A, T) \approx (0.877, 324.5)` (:func:`cstr_steady_states`).
+
+    The weights are those of :func:`cstr` expressed in physical units,
+    :math:`Q = \mathrm{diag}(1/0.1^2, 1/10^2)`, :math:`R = 0.1/10^2`, so both models pose the
+    same optimal control problem; the entries of Q span four orders of magnitude, which is
+    the point of this entry (a badly scaled, physical-units problem).
+
+    Parameters
+    ----------
+    dt, substeps, params, CA_bounds, T_bounds, Tc_bounds, horizon
+        As in :func:`cstr`.
+    w_bound : (2,)
+        Disturbance per sample on ``(C_A, T)``: ``x+ = F(x, u) + w``, ``E = I``.
+
+    Returns
+    -------
+    ExampleSystem
+        ``parameter_model`` is the forward-Euler :class:`ParameterAffineModel` in physical
+        units with normalized parameters :math:`\vartheta = (k_0, (-\Delta H) k_0 / (\rho c_p))
+        / \text{nominal}` (nominal (1, 1)).
+    """
+    p = params or CSTRParameters()
+    for nm, (lo, hi) in (
+        ("CA_bounds", CA_bounds),
+        ("T_bounds", T_bounds),
+        ("Tc_bounds", Tc_bounds),
+    ):
+        if not lo < hi:
+            raise ValidationError(f"{nm} must satisfy lo < hi, got {(lo, hi)}")
+    th_nom = p.theta_nominal
+
+    def cstr_physical_rhs(x: Any, u: Any) -> Any:
+        return cstr_rhs(x, u, p)
+
+    def f0_phys(x: Any, u: Any) -> Any:
+        return _f0_G(np.asarray(x), np.asarray(u), p)[0]
+
+    def G_phys(x: Any, u: Any) -> Any:
+        _, g, _ = _f0_G(np.asarray(x), np.asarray(u), p)
+        z = np.zeros_like(g)
+        row0 = np.stack([-th_nom[0] * g, z], axis=-1)
+        row1 = np.stack([z, th_nom[1] * g], axis=-1)
+        return np.stack([row0, row1], axis=-2)
+
+    xt, ut = X_OFFSET.copy(), U_OFFSET.copy()
+    model = NonlinearModel(
+        cstr_physical_rhs,
+        2,
+        1,
+        dt,
+        continuous=True,
+        substeps=substeps,
+        name="cstr_physical",
+        x_test=xt,
+        u_test=ut,
+    )
+    pmodel = ParameterAffineModel(
+        f0_phys,
+        G_phys,
+        2,
+        1,
+        2,
+        dt,
+        continuous=True,
+        theta_nominal=np.ones(2),
+        name="cstr_physical_parameter_affine",
+        x_test=xt,
+        u_test=ut,
+    )
+    eq = cstr_equilibrium(350.0, p)
+    low = cstr_steady_states(float(eq[2]), p)[0]
+    system: ExampleSystem = _make(
+        name="cstr_physical",
+        model=model,
+        x_lb=[CA_bounds[0], T_bounds[0]],
+        x_ub=[CA_bounds[1], T_bounds[1]],
+        u_lb=[Tc_bounds[0]],
+        u_ub=[Tc_bounds[1]],
+        w_bound=w_bound,
+        Q=np.diag([1.0 / X_SCALE[0] ** 2, 1.0 / X_SCALE[1] ** 2]),
+        R=[[0.1 / U_SCALE[0] ** 2]],
+        horizon=horizon,
+        x0=low,
+        x_ref=eq[:2],
+        u_ref=eq[2:],
+        initial_states={
+            "near": [0.52, 348.0],
+            "far": [0.3, 335.0],
+            "far_rich": [0.7, 335.0],
+            "cold": low,
+        },
+        steady_inputs={"cold": eq[2:]},
+        state_names=("C_A", "T"),
+        state_units=("mol/L", "K"),
+        input_names=("T_c",),
+        input_units=("K",),
+        disturbance_meaning="additive on the discrete state update, E = I: |w_C_A| <= "
+        f"{w_bound[0]:g} mol/L, |w_T| <= {w_bound[1]:g} K per sample",
+        open_loop_stable=False,
+        parameter_model=pmodel,
+        description="exothermic CSTR in physical units (C_A [mol/L], T [K], T_c [K]), RK4 "
+        f"dt={dt:g} min; target the unstable middle steady state (0.5, 350), cold start the "
+        f"low steady state ({low[0]:.3f}, {low[1]:.1f})",
+        reference="D. E. Seborg, T. F. Edgar, D. A. Mellichamp, Process Dynamics and Control, "
+        "Wiley (exothermic CSTR example); M. A. Henson, D. E. Seborg, Nonlinear Process Control, "
+        "Prentice Hall 1997, ch. 1",
+        extra={"params": p, "steady_states": cstr_steady_states(float(eq[2]), p)},
     )
     return system

@@ -53,6 +53,15 @@ def double_integrator(
         R=[[0.01]],
         horizon=horizon,
         x0=[-5.0, -2.0],
+        initial_states={"near": [-1.0, 0.5], "far": [-5.0, -2.0], "cold": [6.0, 0.0]},
+        steady_inputs={"cold": [0.0]},
+        state_names=("position", "velocity"),
+        state_units=("-", "-"),
+        input_names=("u",),
+        input_units=("-",),
+        disturbance_meaning="additive on both discrete states, E = I, "
+        f"|w|_inf <= {w_bound:g} (the paper's W)",
+        open_loop_stable=False,
         description="double integrator x+ = [[1,1],[0,1]] x + [0.5,1]' u + w; X = {x2 <= 2}"
         + ("" if x1_bound is None else f" plus |x1| <= {xb:g} (added for compactness)")
         + f"; |u| <= 1; |w|_inf <= {w_bound:g}",

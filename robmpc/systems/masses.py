@@ -117,6 +117,11 @@ def oscillating_masses(
     x0 = np.zeros(nx)
     x0[0] = 1.5
     x0[n - 1] = -1.5
+    # cold start: the chain at rest under constant tensions 0.8 u_max, K_s p = T u, v = 0
+    u_cold = 0.8 * u_max * np.ones(len(acts))
+    p_cold = np.linalg.solve(spring * lap, T @ u_cold)
+    near = np.zeros(nx)
+    near[0] = 0.2
     system: ExampleSystem = _make(
         name="oscillating_masses",
         model=model,
@@ -129,6 +134,14 @@ def oscillating_masses(
         R=np.eye(nu),
         horizon=horizon,
         x0=x0,
+        initial_states={"near": near, "far": x0, "cold": np.concatenate([p_cold, np.zeros(n)])},
+        steady_inputs={"cold": u_cold},
+        state_names=tuple(f"p{i + 1}" for i in range(n)) + tuple(f"v{i + 1}" for i in range(n)),
+        state_units=("m",) * n + ("m/s",) * n,
+        input_names=tuple(f"T{j + 1}" for j in range(nu)),
+        input_units=("N",) * nu,
+        disturbance_meaning=f"additive on every discrete state, E = I, |w_i| <= {w_bound:g}",
+        open_loop_stable=bool(damping > 0),
         description=f"{n} masses (m={mass:g}) and {n + 1} springs (k={spring:g}, damping "
         f"{damping:g}) between two walls, {nu} actuators {acts}, ZOH dt={dt:g}",
         reference="Y. Wang, S. Boyd, Fast model predictive control using online optimization, "
