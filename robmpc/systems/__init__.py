@@ -15,6 +15,9 @@ oscillating_masses()    chain of masses and springs (Wang & Boyd 2010 style), ZO
 cstr()                  exothermic CSTR (Seborg/Henson; THEORY 4.5), scaled, RK4       nonlin.
 cartpole()              pendulum on a cart, upright equilibrium, RK4                   nonlin.
 cstr_physical()         the CSTR in physical units, cold start at its low steady state  nonlin.
+zoo_linear              DC motor, aircraft pitch, AFTI-16, quadrotor at hover,         linear
+                        cart-pole and ball-and-beam linearizations
+zoo_linear_process      quadruple tank, paper machine headbox, building RC model       linear
 zoo_nonlinear           pendulum with drag, Van der Pol, kinematic car, planar         nonlin.
                         quadrotor, two tanks, bioreactor
 ======================  ============================================================  =======
@@ -40,18 +43,27 @@ __all__ = [
     "CartpoleParameters",
     "CatalogEntry",
     "ExampleSystem",
+    "afti16",
+    "aircraft_pitch",
+    "ball_and_beam",
     "bioreactor",
     "box_constraints",
+    "building_thermal",
     "cartpole",
+    "cartpole_linear",
     "catalog",
     "cstr",
     "cstr_physical",
+    "dc_motor",
     "double_integrator",
     "kinematic_car",
     "load",
     "oscillating_masses",
+    "paper_machine",
     "pendulum_drag",
     "planar_quadrotor",
+    "quadrotor_hover",
+    "quadruple_tank",
     "two_tank",
     "van_der_pol",
 ]
@@ -315,6 +327,19 @@ from robmpc.systems.catalog import CatalogEntry, catalog, load  # noqa: E402
 from robmpc.systems.cstr import CSTRParameters, CSTRSystem, cstr, cstr_physical  # noqa: E402
 from robmpc.systems.double_integrator import double_integrator  # noqa: E402
 from robmpc.systems.masses import oscillating_masses  # noqa: E402
+from robmpc.systems.zoo_linear import (  # noqa: E402
+    afti16,
+    aircraft_pitch,
+    ball_and_beam,
+    cartpole_linear,
+    dc_motor,
+    quadrotor_hover,
+)
+from robmpc.systems.zoo_linear_process import (  # noqa: E402
+    building_thermal,
+    paper_machine,
+    quadruple_tank,
+)
 from robmpc.systems.zoo_nonlinear import (  # noqa: E402
     bioreactor,
     kinematic_car,

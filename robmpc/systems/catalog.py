@@ -100,6 +100,7 @@ def _e(
 
 _S = "robmpc.systems"
 _LIN = "robmpc.systems.zoo_linear"
+_PROC = "robmpc.systems.zoo_linear_process"
 _NL = "robmpc.systems.zoo_nonlinear"
 
 _ENTRIES: tuple[CatalogEntry, ...] = (
@@ -129,6 +130,71 @@ _ENTRIES: tuple[CatalogEntry, ...] = (
         "Wang, Boyd, IEEE TCST 2010",
         f"{_S}.masses:oscillating_masses",
         n_masses=4,
+    ),
+    _e("dc_motor", "linear", (3, 1, 1), False, "CTMS, DC Motor Position", f"{_LIN}:dc_motor"),
+    _e(
+        "aircraft_pitch",
+        "linear",
+        (3, 1, 1),
+        False,
+        "CTMS, Aircraft Pitch",
+        f"{_LIN}:aircraft_pitch",
+    ),
+    _e(
+        "afti16",
+        "linear",
+        (4, 2, 4),
+        False,
+        "Kapasouris, Athans, Stein 1990; Bemporad et al. 1997",
+        f"{_LIN}:afti16",
+    ),
+    _e(
+        "quadrotor_hover",
+        "linear",
+        (12, 4, 3),
+        False,
+        "Luukkonen 2011",
+        f"{_LIN}:quadrotor_hover",
+    ),
+    _e(
+        "cartpole_linear",
+        "linear",
+        (4, 1, 1),
+        False,
+        "cart-pole linearized upright; Astrom, Murray 2008",
+        f"{_LIN}:cartpole_linear",
+    ),
+    _e(
+        "ball_and_beam",
+        "linear",
+        (4, 1, 1),
+        False,
+        "CTMS, Ball & Beam",
+        f"{_LIN}:ball_and_beam",
+    ),
+    _e(
+        "quadruple_tank",
+        "linear",
+        (4, 2, 4),
+        True,
+        "Johansson, IEEE TCST 2000",
+        f"{_PROC}:quadruple_tank",
+    ),
+    _e(
+        "paper_machine",
+        "linear",
+        (4, 2, 1),
+        True,
+        "Ying, Rao, Sun 1992",
+        f"{_PROC}:paper_machine",
+    ),
+    _e(
+        "building_thermal",
+        "linear",
+        (4, 2, 1),
+        True,
+        "RC network; Oldewurtel et al. 2012",
+        f"{_PROC}:building_thermal",
     ),
     # ---- nonlinear ------------------------------------------------------------------------
     _e(
