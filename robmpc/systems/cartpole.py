@@ -123,7 +123,7 @@ def cartpole(
         horizon=horizon,
         x0=x0,
         initial_states={
-            "near": [0.0, 0.1, 0.0, 0.0],
+            "near": [0.0, 0.05, 0.0, 0.0],
             "far": [0.6, -0.4, 0.0, 0.0],
             "cold": [-0.8 * p_max, 0.0, 0.0, 0.0],
         },

@@ -121,6 +121,7 @@ _ENTRIES: tuple[CatalogEntry, ...] = (
         "Wang, Boyd, IEEE TCST 2010",
         f"{_S}.masses:oscillating_masses",
         n_masses=2,
+        actuators=((0, None),),
     ),
     _e(
         "oscillating_masses_4",

@@ -62,6 +62,8 @@ def double_integrator(
         disturbance_meaning="additive on both discrete states, E = I, "
         f"|w|_inf <= {w_bound:g} (the paper's W)",
         open_loop_stable=False,
+        # the paper's (A, B) is the exact zero-order hold of this continuous pair at dt = 1
+        extra={"Ac": np.array([[0.0, 1.0], [0.0, 0.0]]), "Bc": np.array([[0.0], [1.0]])},
         description="double integrator x+ = [[1,1],[0,1]] x + [0.5,1]' u + w; X = {x2 <= 2}"
         + ("" if x1_bound is None else f" plus |x1| <= {xb:g} (added for compactness)")
         + f"; |u| <= 1; |w|_inf <= {w_bound:g}",

@@ -121,7 +121,7 @@ def oscillating_masses(
     u_cold = 0.8 * u_max * np.ones(len(acts))
     p_cold = np.linalg.solve(spring * lap, T @ u_cold)
     near = np.zeros(nx)
-    near[0] = 0.2
+    near[0] = 0.05
     system: ExampleSystem = _make(
         name="oscillating_masses",
         model=model,

@@ -439,7 +439,7 @@ def cartpole_linear(
         R=[[0.01]],
         horizon=horizon,
         initial_states={
-            "near": [0.0, 0.1, 0.0, 0.0],
+            "near": [0.0, 0.05, 0.0, 0.0],
             "far": [0.6, -0.3, 0.0, 0.0],
             "cold": [-0.8, 0.0, 0.0, 0.0],
         },
