@@ -429,3 +429,19 @@ def test_oscillating_masses_cold_start_is_the_static_deflection():
     p = s.initial_states["cold"][:n]
     np.testing.assert_allclose(lap @ p, T @ s.steady_inputs["cold"], atol=1e-14)
     np.testing.assert_array_equal(s.x0, s.initial_states["far"])  # x0 kept as before
+
+
+def test_readme_plants_table_lists_the_catalog():
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text.split("## Plants", 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for line in section.splitlines():
+        if line.startswith("| `"):
+            cells = [c.strip() for c in line.strip("|").split(" | ")]
+            rows[cells[0].strip("`")] = cells[1:6]
+    assert set(rows) == set(NAMES)
+    for e in ENTRIES:
+        stable = "yes" if e.open_loop_stable else "no"
+        assert rows[e.name] == [e.kind, str(e.nx), str(e.nu), str(e.nw), stable], e.name

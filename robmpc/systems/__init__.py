@@ -131,8 +131,9 @@ class ExampleSystem:
         What W is: the disturbance ``w`` enters the discrete state update as ``E w``
         (``E = model.E``), with ``|w_i| <= w_bound_i``; this says what ``w`` stands for.
     initial_states : mapping of str to ndarray
-        Named initial states, all inside X: ``"near"`` (close to the target, inside the feasible
-        region of the robust controllers at ``horizon``), ``"far"`` (far from the target), and
+        Named initial states, all inside X: ``"near"`` (close to the target; for the linear
+        plants inside the feasible region of :class:`robmpc.ConstraintTighteningMPC` at
+        ``horizon``), ``"far"`` (far from the target, not necessarily robustly feasible), and
         one or more cold starts ``"cold..."``: steady states of the plant far from the target,
         held by the constant input ``steady_inputs[name]``.
     steady_inputs : mapping of str to ndarray
