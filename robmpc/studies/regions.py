@@ -50,7 +50,14 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linprog
 
 from robmpc._validation import as_matrix, as_vector
-from robmpc.exceptions import DimensionError, OptionError, SetError, ValidationError
+from robmpc.exceptions import (
+    DimensionError,
+    OptionError,
+    RobMPCError,
+    SetError,
+    SolveError,
+    ValidationError,
+)
 
 __all__ = [
     "FeasibilitySet",
@@ -298,8 +305,10 @@ class FeasibleRegion:
     origin : (nx,) ndarray
     basis : (nx, 2) ndarray
     info : dict
-        Method details: ``"rays"``, ``"center"``, ``"uncertain"`` (solves with a status that
-        was neither success nor infeasibility), ``"solver"``.
+        Method details: ``"rays"``, ``"center"``, ``"uncertain"`` (tests that gave no
+        answer: a status that was neither success nor infeasibility, or a solve or controller
+        step that raised; each counts as infeasible), ``"failures"`` (the first few of those
+        that raised, as ``(x, message)``), ``"solver"``.
     """
 
     vertices: FloatArray
@@ -517,9 +526,51 @@ class _SupportOracle:
         return self._linprog(c)  # ambiguous status: ask linprog (fresh solve)
 
 
+def _halfplane_polygon(normals: FloatArray, values: FloatArray) -> FloatArray:
+    """Vertices of ``{y : n_i^T y <= v_i}`` (counter-clockwise) by clipping a bounding box.
+
+    Sutherland-Hodgman clipping, one half-plane at a time; it never needs a vertex enumeration,
+    so a strip of zero width or a single point comes out as a polygon of (near) zero area
+    instead of an error. The box is the one of the directions ``±e1, ±e2``, which are among
+    the first support directions of :func:`_project`.
+    """
+    box = []
+    for ax, sign in ((0, 1.0), (1, 1.0), (0, -1.0), (1, -1.0)):
+        d = np.zeros(2)
+        d[ax] = sign
+        hits = np.flatnonzero(np.all(np.abs(normals - d) <= 1e-12, axis=1))
+        box.append(sign * float(np.min(values[hits])))
+    x1, y1, x0, y0 = box
+    poly = [np.array(v, dtype=float) for v in ((x0, y0), (x1, y0), (x1, y1), (x0, y1))]
+    for n, v in zip(normals, values):
+        if not poly:
+            break
+        out: list[FloatArray] = []
+        k = len(poly)
+        for i in range(k):
+            p, q = poly[i], poly[(i + 1) % k]
+            fp, fq = float(n @ p) - v, float(n @ q) - v
+            if fp <= 0:
+                out.append(p)
+            if fp * fq < 0:  # the edge crosses the line n^T y = v
+                out.append(p + (fp / (fp - fq)) * (q - p))
+        poly = out
+    return np.array(poly).reshape(-1, 2)
+
+
 def _project(
     oracle: _SupportOracle, tol: float, max_lps: int
 ) -> tuple[FloatArray, tuple[float, float], int]:
+    """Convex-hull projection: vertices, ``(inner, outer)`` areas, number of LPs.
+
+    Every edge of the hull of the support points found so far is proved (or refuted) by one LP
+    in its outward normal. A hull of two points is a segment with two edges, ``a -> b`` and
+    ``b -> a``, whose normals are opposite: a region is reported flat only after the LPs in
+    both normal directions found no point off the segment. (Eight support points that fall on
+    the same two vertices of a long thin region say nothing about its width.) A hull of one
+    point is proved by the first eight directions themselves: they span the plane positively,
+    so their half-planes meet in that point.
+    """
     angles = np.linspace(0.0, 2 * np.pi, 8, endpoint=False)
     pts: list[FloatArray] = []
     normals: list[FloatArray] = []
@@ -544,8 +595,8 @@ def _project(
     confirmed: set[tuple[int, int]] = set()
     while True:
         hull = _hull_ccw(P, tol * scale * scale * 1e-3)
-        if hull.size < 3:  # a segment or a point: zero area
-            return P[hull], (0.0, 0.0), oracle.count
+        if hull.size < 2:  # one point, proved by the positively spanning first directions
+            break
         new_any = False
         for i in range(hull.size):
             a, b = int(hull[i]), int(hull[(i + 1) % hull.size])
@@ -576,16 +627,8 @@ def _project(
     hull = _hull_ccw(P, tol * scale * scale * 1e-3)
     V = P[hull]
     inner = polygon_area(V)
-    from robmpc.sets import Polytope
-
-    try:
-        outer_V = Polytope(np.array(normals), np.array(values)).vertices()
-        c = outer_V.mean(axis=0)
-        outer_V = outer_V[np.argsort(np.arctan2(outer_V[:, 1] - c[1], outer_V[:, 0] - c[0]))]
-        outer = max(polygon_area(outer_V), inner)
-    except Exception:  # pragma: no cover - degenerate outer polygon
-        outer = inner
-    return V, (inner, outer), oracle.count
+    outer = polygon_area(_halfplane_polygon(np.array(normals), np.array(values)))
+    return V, (inner, max(outer, inner)), oracle.count
 
 
 # ---------------------------------------------------------------------------------------------
@@ -606,16 +649,29 @@ class _FeasibilityOracle:
         self.name = solver
         self.count = 0
         self.uncertain = 0
+        self.failures: list[tuple[FloatArray, str]] = []
 
     def __call__(self, x: FloatArray) -> bool:
-        q, l, u = self.tr.vectors(x, check=False)
         self.count += 1
-        sol = self.solver.solve(q=q, l=l, u=u, warm_start=False)
+        try:
+            q, l, u = self.tr.vectors(x, check=False)
+            sol = self.solver.solve(q=q, l=l, u=u, warm_start=False)
+        except _STEP_FAILURES as exc:  # a backend that raised: not a proof of infeasibility
+            _record_failure(self, x, exc)
+            return False
         if sol.status.is_success:
             return True
         if not sol.status.is_infeasible:
             self.uncertain += 1
         return False
+
+
+def _center_message(c: FloatArray, feas: Any) -> str:
+    """Why the ray center was rejected (with the failure, when the test raised)."""
+    msg = f"the ray center {c} is not feasible; pass center= inside the region"
+    if feas.failures:
+        msg += f" (the feasibility test at the center failed: {feas.failures[-1][1]})"
+    return msg
 
 
 def _ray_boundary(
@@ -662,7 +718,9 @@ def _ray_region(
 ) -> FeasibleRegion:
     """The ray-method :class:`FeasibleRegion` around ``c`` (see :func:`_rays`)."""
     V, (lo, hi), info = _rays(feas, c, to_x, extra, int(rays), int(max_rays), rtol, scale, ray_tol)
-    info.update({"center": c, "uncertain": feas.uncertain, "solver": solver})
+    info.update(
+        {"center": c, "uncertain": feas.uncertain, "failures": feas.failures, "solver": solver}
+    )
     return FeasibleRegion(
         vertices=V,
         area=lo,
@@ -872,7 +930,7 @@ def feasible_region(
         return np.asarray(origin + basis @ y, dtype=float)
 
     if not feas(to_x(c)):
-        raise SetError(f"the ray center {c} is not feasible; pass center= inside the region")
+        raise SetError(_center_message(c, feas))
     return _ray_region(
         feas, c, to_x, extra, rays, max_rays, rtol, scale, ray_tol, origin, basis, solver
     )
@@ -887,25 +945,43 @@ def _has_qp(obj: Any) -> bool:
     )
 
 
+_STEP_FAILURES = (RobMPCError, ArithmeticError, np.linalg.LinAlgError)
+"""Exceptions a feasibility test counts as "no answer" (robmpc's own and numerical ones)."""
+
+
+def _record_failure(oracle: Any, x: FloatArray, exc: BaseException) -> None:
+    """Count a test that gave no answer; keep the first few as ``(x, message)``."""
+    oracle.uncertain += 1
+    if len(oracle.failures) < 5:
+        oracle.failures.append((np.array(x, dtype=float), f"{type(exc).__name__}: {exc}"))
+
+
 class _StepFeasibility:
-    """``x -> controller.step(x).success`` after a reset (counts calls and odd statuses)."""
+    """``x -> controller.step(x).success`` after a reset (counts calls and odd statuses).
+
+    A step that raises (a robmpc error or a numerical one, for example from a diverging
+    initial-guess simulation) proves nothing about the state: it is treated as infeasible and
+    counted in ``uncertain``, with the first messages kept in ``failures``.
+    """
 
     def __init__(self, controller: Any) -> None:
         self.controller = controller
         self.nx = int(controller.nx)
         self.count = 0
         self.uncertain = 0
+        self.failures: list[tuple[FloatArray, str]] = []
 
     def __call__(self, x: FloatArray) -> bool:
-        from robmpc.exceptions import SolveError
-
         self.count += 1
-        self.controller.reset()
         try:
+            self.controller.reset()
             step = self.controller.step(x)
         except SolveError as exc:  # on_failure="raise"
             if not getattr(getattr(exc, "status", None), "is_infeasible", False):
-                self.uncertain += 1
+                _record_failure(self, x, exc)
+            return False
+        except _STEP_FAILURES as exc:  # the step itself failed (e.g. a diverging guess)
+            _record_failure(self, x, exc)
             return False
         if step.success:
             return True
@@ -915,11 +991,27 @@ class _StepFeasibility:
 
 
 class _CallableFeasibility:
+    """A user's ``feasible(x) -> bool``; a :func:`controller_feasibility` test reports its own
+    ``uncertain`` count and ``failures``."""
+
     def __init__(self, func: Any, nx: int) -> None:
-        self.func, self.nx, self.count, self.uncertain = func, nx, 0, 0
+        self.func, self.nx, self._count = func, nx, 0
+        self._own: list[tuple[FloatArray, str]] = []
+
+    @property
+    def count(self) -> int:
+        return int(getattr(self.func, "count", self._count))
+
+    @property
+    def uncertain(self) -> int:
+        return int(getattr(self.func, "uncertain", 0))
+
+    @property
+    def failures(self) -> list[tuple[FloatArray, str]]:
+        return list(getattr(self.func, "failures", self._own))
 
     def __call__(self, x: FloatArray) -> bool:
-        self.count += 1
+        self._count += 1
         return bool(self.func(x))
 
 
@@ -929,7 +1021,8 @@ def controller_feasibility(controller: Any) -> Any:
     ``f(x)`` resets the controller and returns ``controller.step(x).success`` (a success
     status, no fallback). For nonlinear controllers this runs their SQP / RTI iteration from
     their default initial guess. ``f.count`` counts the calls; ``f.uncertain`` the failures
-    whose status was not an infeasibility (iteration limits, numerical errors).
+    whose status was not an infeasibility (iteration limits, numerical errors) and the steps
+    that raised (counted as infeasible); ``f.failures`` keeps the first few messages.
     """
     if not hasattr(controller, "step") or not hasattr(controller, "nx"):
         raise ValidationError(
@@ -978,7 +1071,7 @@ def _region_by_steps(
         return np.asarray(origin + basis @ y, dtype=float)
 
     if not feas(to_x(c)):
-        raise SetError(f"the ray center {c} is not feasible; pass center= inside the region")
+        raise SetError(_center_message(c, feas))
     assert extra is not None
     Hy, hy = extra
     # size scale: distance from the center to the bounds along the axes
