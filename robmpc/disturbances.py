@@ -69,11 +69,30 @@ class DisturbanceSampler(ABC):
 
 
 class ZeroDisturbance(DisturbanceSampler):
-    """``w = 0`` (nominal simulation)."""
+    """``w = 0`` (nominal simulation).
 
-    def __init__(self, dim: int) -> None:
-        if int(dim) != dim or dim < 0:
-            raise DimensionError(f"dim must be a nonnegative integer, got {dim!r}")
+    Parameters
+    ----------
+    dim : int or set
+        The disturbance dimension ``nw``, or a disturbance set ``W`` (a Polytope, Ellipsoid,
+        ...; its ``dim`` is used), as :class:`UniformDisturbance` and
+        :class:`VertexDisturbance` take it.
+    """
+
+    def __init__(self, dim: Any) -> None:
+        if hasattr(dim, "dim") and hasattr(dim, "support"):  # a set W
+            dim = dim.dim
+        integral = isinstance(dim, (int, np.integer)) or (
+            isinstance(dim, (float, np.floating)) and float(dim).is_integer()
+        )
+        if isinstance(dim, (bool, np.bool_)) or not integral:
+            raise DimensionError(
+                "ZeroDisturbance(dim): dim must be the disturbance dimension nw (a nonnegative "
+                f"integer, e.g. ZeroDisturbance(model.nw)) or a disturbance set W, got "
+                f"{type(dim).__name__} {dim!r}"
+            )
+        if dim < 0:
+            raise DimensionError(f"ZeroDisturbance(dim): dim must be >= 0, got {dim}")
         self.dim = int(dim)
 
     def sample(self, rng: np.random.Generator | None, shape: int | tuple[int, ...]) -> FloatArray:

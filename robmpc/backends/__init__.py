@@ -181,6 +181,8 @@ def _lookup(name: str) -> Callable[[], Backend]:
     if name.startswith("qpsolvers:"):
         sub = name.split(":", 1)[1]
         if sub not in _qpsolvers_names():
+            if sub.lower() in _qpsolvers_names():
+                raise _misspelled(name, f"qpsolvers:{sub.lower()}", "lower case")
             import qpsolvers
 
             known = sub in _PIP or hasattr(getattr(qpsolvers, "solvers", None), f"{sub}_solve_qp")
@@ -194,7 +196,7 @@ def _lookup(name: str) -> Callable[[], Backend]:
         if sub not in _cvxpy_names():
             upper = sub.upper()
             if upper in _cvxpy_names():
-                raise _not_found(name, f"is spelled {('cvxpy:' + upper)!r} (upper case)", None)
+                raise _misspelled(name, f"cvxpy:{upper}", "upper case, as cvxpy spells them")
             cpip = _PIP.get(sub.lower())
             raise _not_found(
                 name, "is not installed for cvxpy" if cpip else "is not a known cvxpy solver", cpip
@@ -202,13 +204,25 @@ def _lookup(name: str) -> Callable[[], Backend]:
         from robmpc.backends.cvxpy_ import CvxpyBackend
 
         return lambda: CvxpyBackend(sub)
-    lower = name.lower()
-    hint = ""
-    if lower in _NATIVE and lower != name:
-        hint = f" (did you mean {lower!r}?)"
-    elif lower in _qpsolvers_names():
-        hint = f" (did you mean 'qpsolvers:{lower}'?)"
-    raise _not_found(name + hint if hint else name, "is unknown", _PIP.get(lower))
+    lower = name.strip().lower()
+    if lower in _NATIVE:
+        if _native_installed(lower):
+            rule = "lower case" if name == name.strip() else "lower case, without spaces"
+            raise _misspelled(name, lower, rule)
+        raise _not_found(lower, f"(given as {name!r}) is not installed", _NATIVE[lower][3])
+    if lower in _qpsolvers_names():
+        raise _misspelled(name, f"qpsolvers:{lower}", "through qpsolvers: 'qpsolvers:<name>'")
+    close = difflib.get_close_matches(lower, list(_NATIVE) + list(_qpsolvers_names()), n=1)
+    why = "is unknown" + (f" (a close name is {close[0]!r})" if close else "")
+    raise _not_found(name, why, _PIP.get(lower))
+
+
+def _misspelled(name: str, valid: str, rule: str) -> BackendNotFound:
+    """The error for an installed solver under a wrong spelling: it names the valid one."""
+    return BackendNotFound(
+        f"solver {name!r} is not a valid solver name; did you mean {valid!r}? That solver is "
+        f"installed, and its name is spelled {valid!r} ({rule}): pass solver={valid!r}"
+    )
 
 
 def backend_capabilities(solver: str) -> BackendCapabilities:
