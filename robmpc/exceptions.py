@@ -19,8 +19,10 @@ __all__ = [
     "ModelError",
     "OptionError",
     "RobMPCError",
+    "RobMPCWarning",
     "SetError",
     "SolveError",
+    "SolverFailureWarning",
     "TighteningError",
     "ValidationError",
 ]
@@ -86,3 +88,15 @@ class SolveError(RobMPCError, RuntimeError):
 
 class InfeasibleError(SolveError):
     """The problem was reported (primal) infeasible and the caller asked for an error."""
+
+
+class RobMPCWarning(UserWarning):
+    """Base class of every warning robmpc issues."""
+
+
+class SolverFailureWarning(RobMPCWarning):
+    """A controller's solves keep failing and it keeps applying its fallback.
+
+    Issued once per controller; the message names the solver, the last status and how to
+    change the solver or its preset.
+    """

@@ -23,6 +23,7 @@ from robmpc._validation import as_matrix, as_vector
 from robmpc.disturbances import as_disturbance
 from robmpc.exceptions import DimensionError, OptionError, ValidationError
 from robmpc.ocp import constraint_rows
+from robmpc.solution import CONSTRAINT_TOL
 from robmpc.status import Status
 
 __all__ = ["MonteCarloResult", "Trajectory", "Violations", "monte_carlo", "simulate"]
@@ -46,7 +47,8 @@ class Violations:
     state : ndarray (T+1,) or (runs, T+1), or None
     input : ndarray (T,) or (runs, T), or None
     tol : float
-        Violations ``<= tol`` are not counted.
+        Violations ``<= tol`` are not counted (default of the callers:
+        :data:`robmpc.solution.CONSTRAINT_TOL`).
     """
 
     state: FloatArray | None
@@ -113,6 +115,9 @@ class Trajectory:
     cost : QuadraticCost or None
         The controller's cost (default weights of :meth:`closed_loop_cost`).
     dt : float or None
+    projected : (T,) bool ndarray or None
+        Steps whose input the controller projected onto its input set by more than solver
+        accuracy (``ControlStep.projected``); None for a plain feedback law.
     """
 
     states: FloatArray
@@ -128,6 +133,7 @@ class Trajectory:
     cost: Any = None
     dt: float | None = None
     info: dict[str, Any] = field(default_factory=dict)
+    projected: NDArray[np.bool_] | None = None
 
     @property
     def steps(self) -> int:
@@ -149,9 +155,14 @@ class Trajectory:
         return all(s.is_success for s in self.statuses)
 
     def violations(
-        self, state_set: Any = None, input_set: Any = None, tol: float = 1e-9
+        self, state_set: Any = None, input_set: Any = None, tol: float = CONSTRAINT_TOL
     ) -> Violations:
-        """Violations of ``state_set`` (by ``states``) and ``input_set`` (by ``inputs``)."""
+        """Violations of ``state_set`` (by ``states``) and ``input_set`` (by ``inputs``).
+
+        A step counts when a constraint is exceeded by more than ``tol`` (default
+        :data:`robmpc.solution.CONSTRAINT_TOL`, 1e-6, the solvers' default tolerance: smaller
+        excesses are solver accuracy).
+        """
         return _violations(self.states, self.inputs, state_set, input_set, tol)
 
     def closed_loop_cost(self, Q: ArrayLike | None = None, R: ArrayLike | None = None) -> float:
@@ -324,6 +335,7 @@ def simulate(
     ts = np.full(T, np.nan)
     tw = np.full(T, np.nan)
     fb = np.zeros(T, dtype=bool)
+    proj = np.zeros(T, dtype=bool)
     soft = np.zeros(T)
     plans: list[Any] | None = [] if keep_plans else None
     X[0] = x
@@ -342,6 +354,7 @@ def simulate(
             ts[t] = res.solve_time
             tw[t] = res.wall_time
             fb[t] = res.fallback
+            proj[t] = bool(getattr(res, "projected", False))
             soft[t] = res.softening
             if res.plan is not None:
                 Z0[t] = res.plan.states[0]
@@ -369,6 +382,7 @@ def simulate(
         plans=plans,
         cost=cost,
         dt=getattr(plant, "dt", None),
+        projected=proj if is_ctrl else None,
     )
 
 
@@ -413,9 +427,10 @@ class MonteCarloResult:
         return np.asarray(np.all(self.success, axis=1))
 
     def violations(
-        self, state_set: Any = None, input_set: Any = None, tol: float = 1e-9
+        self, state_set: Any = None, input_set: Any = None, tol: float = CONSTRAINT_TOL
     ) -> Violations:
-        """Violations with arrays ``(runs, T+1)`` / ``(runs, T)``."""
+        """Violations with arrays ``(runs, T+1)`` / ``(runs, T)`` (``tol`` as for
+        :meth:`Trajectory.violations`)."""
         return _violations(self.states, self.inputs, state_set, input_set, tol)
 
     def trajectory(self, i: int) -> Trajectory:

@@ -28,9 +28,15 @@ from robmpc.exceptions import InfeasibleError, SolveError
 from robmpc.programs import QP
 from robmpc.status import Status
 
-__all__ = ["Solution"]
+__all__ = ["CONSTRAINT_TOL", "Solution"]
 
 FloatArray = NDArray[np.float64]
+
+#: Constraint excess that is solver accuracy, not a violation: the absolute tolerance of the
+#: backends' default preset (``eps_abs = 1e-6``). :meth:`robmpc.Trajectory.violations`,
+#: :func:`robmpc.studies.closed_loop_cost` and a controller's input projection
+#: (``ControlStep.projected``) all count an excess ``max_j (H_j z - h_j)`` only above it.
+CONSTRAINT_TOL = 1e-6
 
 
 class Solution:

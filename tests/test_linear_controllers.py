@@ -183,7 +183,9 @@ def test_fallback_shifted_plan_with_tube_feedback() -> None:
     sb = ctrl.step(xb)
     assert sb.fallback and sb.info["fallback"] == "shifted_plan"
     z1, v1 = sa.plan.states[1], sa.plan.inputs[1]
-    np.testing.assert_allclose(sb.u, v1 - ctrl.K @ (xb - z1), atol=1e-12)
+    # the tube law of the shifted plan, projected onto U = [-1, 1] (it asks for 3.96)
+    np.testing.assert_allclose(sb.u, np.clip(v1 - ctrl.K @ (xb - z1), -1, 1), atol=1e-12)
+    assert sb.projected
     assert sb.plan.shifted == 1
     np.testing.assert_allclose(sb.plan.states[:-1], sa.plan.states[1:])
     # terminal extension z_{N+1} = A_K z_N, v_N = -K z_N

@@ -1062,8 +1062,6 @@ class _AdaptiveBase(Controller):
         self.theta_box = (self.prior_center - half, self.prior_center + half)
 
     def _finish_setup(self, P_terminal: ArrayLike | None) -> None:
-        from robmpc.backends import Solver
-
         d = self.design
         self.K = d.K
         self.S = _sqrtm_psd(d.P)
@@ -1090,8 +1088,17 @@ class _AdaptiveBase(Controller):
             self.u_r,
             trust=self.settings.certified,
         )
-        self.solver = Solver(self.socp.program, self.options.solver, **self.options.solver_kwargs())
+        self._rebuild_solvers()
         self.reset()
+
+    def _rebuild_solvers(self) -> None:
+        """Set up the SOCP solver from :attr:`options` (clarabel gets its default options)."""
+        from robmpc.backends import Solver
+
+        opts = self.options
+        kwargs = opts.solver_kwargs()
+        kwargs["options"] = _solver_options(opts.solver, opts.solver_options)
+        self.solver = Solver(self.socp.program, opts.solver, **kwargs)
 
     def _default_terminal_weight(self) -> FloatArray:
         from robmpc.lqr import dlqr
@@ -1311,22 +1318,9 @@ class _AdaptiveBase(Controller):
     def _nominal_successor(self, z: FloatArray, v: FloatArray) -> FloatArray:  # pragma: no cover
         raise NotImplementedError
 
-    def project_input(self, u: FloatArray) -> FloatArray:
-        """Clip to the input rows when they form a box (used by the no-plan fallback)."""
-        G, g = self.Gu, self.gu
-        if G.shape[0] == 0 or np.all(G @ u <= g + 1e-12):
-            return u
-        lo = np.full(self.nu, -np.inf)
-        hi = np.full(self.nu, np.inf)
-        for row, b in zip(G, g):
-            nz = np.flatnonzero(row)
-            if nz.size == 1:
-                i = int(nz[0])
-                if row[i] > 0:
-                    hi[i] = min(hi[i], b / row[i])
-                else:
-                    lo[i] = max(lo[i], b / row[i])
-        return np.clip(u, lo, hi)
+    def _input_rows(self) -> tuple[FloatArray, FloatArray] | None:
+        """``U = {u : Gu u <= gu}`` (the ``input_set`` given at construction)."""
+        return (self.Gu, self.gu) if self.Gu.shape[0] else None
 
     # -- analysis ------------------------------------------------------------------------------
     def is_feasible(self, x: ArrayLike) -> bool:
@@ -2044,6 +2038,14 @@ class AdaptiveSLMPC(_AdaptiveBase):
         return StageModel(A=A0, B=B0, a=a0, Ai=Ai, Bi=Bi, di=di)
 
     def _guess(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        r"""Linearization trajectory: the shifted plan, else a rollout of the terminal law.
+
+        The rollout :math:`z_{k+1} = f(z_k, \operatorname{proj}_U(u_r - K (z_k - x_r)),
+        \hat\theta)` from ``x`` is abandoned as soon as it runs away (leaves
+        :math:`|z - x| \le 10 (1 + |x|)`, overflows, or the model fails there; an Euler
+        model can diverge within the horizon far from the target), and the guess is then the
+        measured state held with the input reference.
+        """
         N = self.N
         if self._last_plan is not None:
             plan = self.shift_plan(self._last_plan)
@@ -2052,13 +2054,23 @@ class AdaptiveSLMPC(_AdaptiveBase):
         V = np.empty((N, self.nu))
         z = x.copy()
         c = self._set_center
+        bound = 10.0 * (1.0 + np.abs(x))
+        ran_away = False
         with np.errstate(all="ignore"):
             for k in range(N):
+                if not (np.all(np.isfinite(z)) and np.all(np.abs(z - x) <= bound)):
+                    ran_away = True
+                    break
                 v = self.project_input(self.u_r - self.design.K @ (z - self.x_r))
                 Z[k], V[k] = z, v
-                z = self.model.step(z, v, c)
-        if not (np.all(np.isfinite(Z)) and np.all(np.abs(Z - x) <= 10.0 * (1.0 + np.abs(x)))):
-            Z[:] = x  # the terminal-law rollout ran away: linearize at the measured state
+                if k + 1 < N:
+                    try:
+                        z = np.asarray(self.model.step(z, v, c), dtype=float)
+                    except ModelError:
+                        ran_away = True
+                        break
+        if ran_away:
+            Z[:] = x
             V[:] = self.u_r
         return Z, V
 

@@ -20,10 +20,17 @@ with the terminal law ``kappa_f`` of the subclass (``-K z`` for the linear contr
 ``u = v^+_0 - K (x - z^+_0)``. For the robust controllers this is exactly the feasible
 candidate of the recursive-feasibility proofs (Chisci et al. 2001; Mayne et al. 2005), so the
 constraints stay satisfied when the failure is numerical. Consecutive failures keep shifting.
-With no previous plan the fallback is the terminal law at the measured state projected
-onto the input set, ``u = proj_U(kappa_f(x))``. ``ControlStep.fallback`` records that a
-fallback was used and ``info["fallback"]`` which one. ``on_failure="raise"`` raises
-:class:`robmpc.SolveError` (:class:`robmpc.InfeasibleError` for infeasibility) instead.
+With no previous plan the fallback is the terminal law at the measured state,
+``u = kappa_f(x)``. ``ControlStep.fallback`` records that a fallback was used and
+``info["fallback"]`` which one. ``on_failure="raise"`` raises :class:`robmpc.SolveError`
+(:class:`robmpc.InfeasibleError` for infeasibility) instead. A controller whose solves keep
+failing warns once (:class:`robmpc.exceptions.SolverFailureWarning`, naming the solver and
+the status).
+
+Inputs always lie in ``U``. Whatever path produced it (solved plan, shifted plan with tube
+feedback, terminal law), the applied input is ``u = proj_U(u_raw)``, the Euclidean projection
+onto the input set (:class:`InputProjection`: a clip for boxes, an exact small QP otherwise).
+``ControlStep.projected`` says when that moved the input by more than solver accuracy.
 
 Subclasses implement :meth:`Controller._solve` (and :meth:`Controller._terminal_step` for the
 shift); timing, statuses, fallback and bookkeeping live here, so nonlinear and adaptive
@@ -32,7 +39,9 @@ controllers share them.
 
 from __future__ import annotations
 
+import copy
 import time
+import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -43,13 +52,26 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_vector
-from robmpc.exceptions import BackendError, InfeasibleError, OptionError, SolveError
+from robmpc.backends import solve
+from robmpc.exceptions import (
+    BackendError,
+    InfeasibleError,
+    ModelError,
+    OptionError,
+    SolveError,
+    SolverFailureWarning,
+)
+from robmpc.programs import QP
+from robmpc.solution import CONSTRAINT_TOL
 from robmpc.status import Status
 
-__all__ = ["ControlStep", "Controller", "ControllerOptions", "Plan"]
+__all__ = ["ControlStep", "Controller", "ControllerOptions", "InputProjection", "Plan"]
 
 FloatArray = NDArray[np.float64]
 OnFailure = Literal["fallback", "raise"]
+
+#: Number of failed solves (fallbacks) after which a controller warns, once.
+FAILURE_WARNING_AFTER = 3
 
 
 @dataclass(frozen=True)
@@ -234,7 +256,11 @@ class ControlStep:
         True when the solve failed and the fallback policy produced ``u``.
     info : dict
         Extras: ``"iterations"``, ``"fallback"`` ("shifted_plan" / "terminal_law"), ``"error"``,
-        ``"softening"``.
+        ``"softening"``, ``"projection_distance"`` (when ``u`` was projected onto ``U``).
+    projected : bool
+        True when the input the plan or the fallback produced violated the input set by more
+        than :data:`robmpc.solution.CONSTRAINT_TOL` and ``u`` is its projection onto ``U``
+        (``u`` always lies in ``U``; see :meth:`Controller.step`).
     """
 
     u: FloatArray
@@ -244,6 +270,7 @@ class ControlStep:
     wall_time: float
     fallback: bool
     info: dict[str, Any] = field(default_factory=dict)
+    projected: bool = False
 
     @property
     def softening(self) -> float:
@@ -254,6 +281,87 @@ class ControlStep:
     def success(self) -> bool:
         """True when the solve succeeded (no fallback)."""
         return self.status.is_success and not self.fallback
+
+
+class InputProjection:
+    r"""Euclidean projection onto the input set :math:`U = \{u : G u \le g\}`.
+
+    .. math:: \operatorname{proj}_U(v) = \arg\min_{u} \|u - v\|_2^2
+        \quad\text{s.t.}\quad G u \le g .
+
+    When every row of ``G`` has a single nonzero entry ``U`` is a box and the projection is
+    a clip. Otherwise the small QP is solved by clarabel (high-accuracy preset), and the
+    answer is then made exact on its active set ``A``: the projection onto the affine set
+    :math:`\{u : G_A u = g_A\}` is :math:`u = v - G_A^\top \lambda` with
+    :math:`G_A G_A^\top \lambda = G_A v - g_A`, accepted when it is feasible and
+    :math:`\lambda \ge 0` (the KKT conditions of the QP); else clarabel's answer is kept.
+
+    Parameters
+    ----------
+    nu : int
+        Input dimension.
+    rows : (G, g) or None
+        Rows of ``U`` (None: no input set, the projection is the identity).
+    """
+
+    def __init__(self, nu: int, rows: tuple[FloatArray, FloatArray] | None) -> None:
+        self.nu = int(nu)
+        self._rows = rows
+        self.G: FloatArray | None = None
+        self.g: FloatArray | None = None
+        self.box: tuple[FloatArray, FloatArray] | None = None
+        if rows is None or rows[0].shape[0] == 0:
+            return
+        G, g = rows
+        self.G, self.g = G, g
+        nonzero = np.abs(G) > 0
+        if np.all(nonzero.sum(axis=1) == 1):
+            lo = np.full(self.nu, -np.inf)
+            hi = np.full(self.nu, np.inf)
+            for row, b in zip(G, g):
+                i = int(np.flatnonzero(row)[0])
+                if row[i] > 0:
+                    hi[i] = min(hi[i], b / row[i])
+                else:
+                    lo[i] = max(lo[i], b / row[i])
+            self.box = (lo, hi)
+
+    def has_rows(self, rows: tuple[FloatArray, FloatArray] | None) -> bool:
+        """Whether this projection was built from exactly these row arrays."""
+        if rows is None or self._rows is None:
+            return rows is None and self._rows is None
+        return rows[0] is self._rows[0] and rows[1] is self._rows[1]
+
+    def violation(self, u: FloatArray) -> float:
+        r"""Largest constraint excess :math:`\max_j (G_j u - g_j)_+` (0 inside ``U``)."""
+        if self.G is None or self.g is None:
+            return 0.0
+        return float(max(np.max(self.G @ u - self.g), 0.0))
+
+    def __call__(self, v: FloatArray) -> FloatArray:
+        """The point of ``U`` nearest to ``v``; ``v`` itself (a copy) when it lies in ``U``."""
+        v = np.array(v, dtype=float)
+        if self.G is None or self.g is None or not np.all(np.isfinite(v)):
+            return v
+        if self.box is not None:
+            return np.clip(v, *self.box)
+        if np.all(self.G @ v <= self.g):
+            return v
+        return self._project_polytope(v, self.G, self.g)
+
+    def _project_polytope(self, v: FloatArray, G: FloatArray, g: FloatArray) -> FloatArray:
+        sol = solve(QP(np.eye(self.nu), -v, G, None, g), "clarabel", preset="high")
+        if sol.x is None:
+            return v
+        u = np.asarray(sol.x, dtype=float)
+        active = G @ u >= g - 1e-7 * (1.0 + np.abs(g))
+        if np.any(active):
+            GA = G[active]
+            lam, *_ = np.linalg.lstsq(GA @ GA.T, GA @ v - g[active], rcond=None)
+            exact = v - GA.T @ lam
+            if np.all(lam >= -1e-12) and np.all(G @ exact <= g + 1e-12 * (1.0 + np.abs(g))):
+                return np.asarray(exact, dtype=float)
+        return u
 
 
 @dataclass
@@ -286,6 +394,7 @@ class Controller(ABC):
         self.n_steps = 0
         self.n_fallbacks = 0
         self.n_failures_in_a_row = 0
+        self._failure_warned = False
 
     # -- to implement -------------------------------------------------------------------------
     @abstractmethod
@@ -318,14 +427,33 @@ class Controller(ABC):
             plan = self.shift_plan(self._last_plan)
             return self.tube_input(x, plan.states[0], plan.inputs[0]), plan, "shifted_plan"
         v, _ = self._terminal_step(x)
-        return self.project_input(np.asarray(v, dtype=float)), None, "terminal_law"
+        return np.asarray(v, dtype=float), None, "terminal_law"
+
+    def _input_rows(self) -> tuple[FloatArray, FloatArray] | None:
+        """Rows ``(G, g)`` of the input set ``U = {u : G u <= g}`` (None: no input set).
+
+        The default reads the untightened rows of ``self.ocp`` (every OCP keeps ``G, g``
+        and puts the tube margins apart); controllers whose ``U`` lives elsewhere override it.
+        """
+        ocp = getattr(self, "ocp", None)
+        G, g = getattr(ocp, "G", None), getattr(ocp, "g", None)
+        if G is None or g is None:
+            return None
+        return np.asarray(G, dtype=float), np.asarray(g, dtype=float)
+
+    @property
+    def input_projection(self) -> InputProjection:
+        """The Euclidean projection onto ``U`` that every applied input goes through."""
+        rows = self._input_rows()
+        cached = self.__dict__.get("_input_projection")
+        if cached is None or not cached.has_rows(rows):
+            cached = InputProjection(self.nu, rows)
+            self.__dict__["_input_projection"] = cached
+        return cached
 
     def project_input(self, u: FloatArray) -> FloatArray:
-        """Euclidean projection of ``u`` onto the input constraints (identity here).
-
-        Used by the fallback without a previous plan; subclasses with input sets override it.
-        """
-        return u
+        """Euclidean projection of ``u`` onto the input set ``U`` (:class:`InputProjection`)."""
+        return self.input_projection(np.asarray(u, dtype=float))
 
     def step(
         self,
@@ -352,7 +480,9 @@ class Controller(ABC):
         xv = as_vector("x", x, self.nx)
         try:
             out = self._solve(xv, state_reference, input_reference)
-        except BackendError as exc:
+        except (BackendError, ModelError) as exc:
+            # a solver exception, or the model failing (NaN, overflow) somewhere along the
+            # prediction: a numerical failure of this step, handled like any other
             out = _Outcome(Status.NUMERICAL_ERROR, None, float("nan"), {"error": str(exc)})
         self.n_steps += 1
         info = dict(out.info)
@@ -382,6 +512,8 @@ class Controller(ABC):
             self.n_failures_in_a_row += 1
             fallback = True
             info["fallback"] = kind
+            self._monitor_failure(out.status, info)
+        u, projected = self._apply_input_set(u, info)
         wall = time.perf_counter() - t0
         return ControlStep(
             u=u,
@@ -391,6 +523,59 @@ class Controller(ABC):
             wall_time=wall,
             fallback=fallback,
             info=info,
+            projected=projected,
+        )
+
+    def _apply_input_set(self, u: FloatArray, info: dict[str, Any]) -> tuple[FloatArray, bool]:
+        r"""``proj_U(u)`` and whether the projection moved ``u`` by more than solver accuracy.
+
+        Every applied input is projected: the solved plan's ``v_0`` can lie outside ``U`` by
+        the solver's tolerance, the tube law ``v_0 - K (x - z_0)`` of a shifted plan can lie
+        far outside it when ``x - z_0`` has left the tube, and the terminal law is not
+        constrained at all. The step counts as *projected* when ``u`` violated a row of ``U``
+        by more than :data:`robmpc.solution.CONSTRAINT_TOL` (the tolerance under which
+        :meth:`robmpc.Trajectory.violations` counts nothing); ``info["projection_distance"]``
+        is :math:`\|u - \operatorname{proj}_U(u)\|_2` in either case.
+        """
+        proj = self.input_projection
+        excess = proj.violation(u)
+        if excess == 0.0:
+            return u, False
+        pu = proj(u)
+        info["projection_distance"] = float(np.linalg.norm(pu - u))
+        return pu, bool(excess > CONSTRAINT_TOL)
+
+    def _monitor_failure(self, status: Status, info: dict[str, Any]) -> None:
+        """Warn once (:class:`robmpc.exceptions.SolverFailureWarning`) when solves keep failing.
+
+        A fallback keeps the loop running, so repeated failures are otherwise silent; the
+        warning is issued when :attr:`n_fallbacks` reaches :data:`FAILURE_WARNING_AFTER` and
+        then never again for this controller.
+        """
+        if self._failure_warned or self.n_fallbacks < FAILURE_WARNING_AFTER:
+            return
+        self._failure_warned = True
+        opts = self.options
+        if status.is_infeasible:
+            cause = (
+                "the problem is infeasible at the measured states (outside the controller's "
+                "feasible region, or a disturbance larger than the design's); a longer "
+                "horizon or softened state constraints (soft_state=) enlarge the region"
+            )
+        else:
+            cause = (
+                "the solver does not reach its tolerance on this problem; pass another "
+                "solver= (clarabel is robust on every problem class), a looser preset= "
+                "('low'), or a larger max_iter="
+            )
+        detail = f" ({info['error']})" if "error" in info else ""
+        warnings.warn(
+            f"{type(self).__name__}: {self.n_fallbacks} of {self.n_steps} solves failed and "
+            f"fell back; solver {opts.solver!r} (preset {opts.preset or 'default'!r}) last "
+            f"ended with status {status.value}{detail}: {cause}. This warning is shown once "
+            "per controller.",
+            SolverFailureWarning,
+            stacklevel=3,
         )
 
     def __call__(self, x: ArrayLike) -> FloatArray:
@@ -409,6 +594,42 @@ class Controller(ABC):
         """The plan of the previous step (solved or shifted)."""
         return self._last_plan
 
-    def with_options(self, **changes: Any) -> ControllerOptions:
-        """A copy of the options with some fields changed (for building a sibling)."""
-        return replace(self.options, **changes)
+    def with_options(self, **changes: Any) -> Controller:
+        """A new controller like this one with some :class:`ControllerOptions` changed.
+
+        The offline design (tube, tightening, terminal set, metric) is shared, the solvers are
+        set up again with the new options, and the copy starts without a previous plan.
+
+        Parameters
+        ----------
+        **changes
+            :class:`ControllerOptions` fields, e.g. ``solver="daqp"``, ``preset="high"``,
+            ``max_iter=20000``, ``on_failure="raise"``.
+
+        Returns
+        -------
+        Controller
+            Of the same class as ``self``.
+
+        Raises
+        ------
+        OptionError
+            A name that is not a :class:`ControllerOptions` field, or a bad value.
+        """
+        names = set(ControllerOptions.__dataclass_fields__)
+        bad = sorted(set(changes) - names)
+        if bad:
+            raise OptionError(f"with_options: unknown option(s) {bad}; valid: {sorted(names)}")
+        if "solver_options" in changes and changes["solver_options"] is not None:
+            changes["solver_options"] = dict(changes["solver_options"])
+        options = replace(self.options, **changes)
+        new = copy.copy(self)
+        new.options = options
+        new._rebuild_solvers()
+        new.reset()
+        return new
+
+    def _rebuild_solvers(self) -> None:
+        """Set up this controller's solver(s) again from :attr:`options` (for
+        :meth:`with_options`)."""
+        raise OptionError(f"{type(self).__name__} does not support with_options")

@@ -12,8 +12,6 @@ Disturbances enter as ``x+ = A x + B u + E w + c`` with ``w in W``; the tubes us
 
 from __future__ import annotations
 
-import copy
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -179,38 +177,18 @@ class LinearMPCBase(Controller):
         v = ur[-1] - self.K @ (z - xr[-1])
         return v, self.ocp.A @ z + self.ocp.B @ v + self.ocp.c
 
-    def project_input(self, u: FloatArray) -> FloatArray:
-        """Projection onto ``U = {u : G u <= g}`` (clipping for boxes, else a small QP)."""
-        G, g = self.ocp.G, self.ocp.g
-        if G is None or g is None or np.all(G @ u <= g + 1e-12):
-            return u
-        nz = np.abs(G) > 0
-        if np.all(nz.sum(axis=1) == 1):  # axis-aligned rows: a box, clip
-            lo = np.full(self.nu, -np.inf)
-            hi = np.full(self.nu, np.inf)
-            for row, b in zip(G, g):
-                i = int(np.flatnonzero(row)[0])
-                if row[i] > 0:
-                    hi[i] = min(hi[i], b / row[i])
-                else:
-                    lo[i] = max(lo[i], b / row[i])
-            return np.clip(u, lo, hi)
-        from robmpc.backends import solve
-        from robmpc.programs import QP
-
-        sol = solve(QP(np.eye(self.nu), -u, G, None, g), "clarabel")
-        return u if sol.x is None else np.asarray(sol.x, dtype=float)
-
     def with_solver(self, solver: str, form: str | None = None, **options: Any) -> Any:
         """A copy of this controller with another backend (sets and tightening are reused).
 
         ``options`` are :class:`ControllerOptions` fields (``eps_abs``, ``preset``, ...);
-        the copy starts without a previous plan.
+        the copy starts without a previous plan (:meth:`Controller.with_options`).
         """
-        new = copy.copy(self)
-        opts = replace(self.options, solver=solver, form=form or self.options.form, **options)
-        new._setup(self.ocp, self.K, opts)  # type: ignore[arg-type]
-        return new
+        return self.with_options(solver=solver, form=form or self.options.form, **options)
+
+    def _rebuild_solvers(self) -> None:
+        """Transcribe again (the form may have changed) and set up the solver."""
+        assert self.K is not None
+        self._setup(self.ocp, self.K, self.options)
 
     def to_cvxpy(self) -> Any:
         """cvxpy export of the problem this controller solves (:meth:`OCP.to_cvxpy`)."""

@@ -591,6 +591,10 @@ class SuccessiveLinearizationMPC(Controller):
         Controller.reset(self)
         self._reset_state()
 
+    def _rebuild_solvers(self) -> None:
+        """Build the linearized QP and its solver again from :attr:`options`."""
+        self._build(self.ocp)
+
     # -- helpers -------------------------------------------------------------------------------
     def _references(self, sref: Any, iref: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
         if sref is None and iref is None:
@@ -3031,6 +3035,19 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
             return ocp.trajectory_cost(p.states, p.inputs, xr, ur)
 
         return _Outcome(statuses[-1], Plan(Z, V, solution=sol, cost_fn=cost_fn), tm.solve, info)
+
+    def _rebuild_solvers(self) -> None:
+        """The initial SQP's QP solver and the SOCP solver again from :attr:`options`.
+
+        The SOCP keeps its backend unless ``solver`` was changed to another SOC solver.
+        """
+        from robmpc.backends import Solver, backend_capabilities
+
+        SuccessiveLinearizationMPC._rebuild_solvers(self)
+        name = self.options.solver
+        if not backend_capabilities(name).soc:
+            name = self.socp_solver.name
+        self.socp_solver = Solver(self.socp, name, **self.options.solver_kwargs())
 
     def step(
         self,

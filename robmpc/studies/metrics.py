@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_vector
 from robmpc.exceptions import ValidationError
+from robmpc.solution import CONSTRAINT_TOL
 
 __all__ = [
     "ClosedLoopCost",
@@ -196,7 +197,7 @@ def closed_loop_cost(
     R: ArrayLike | None = None,
     state_set: Any = None,
     input_set: Any = None,
-    tol: float = 1e-6,
+    tol: float = CONSTRAINT_TOL,
     state_reference: ArrayLike | None = None,
     input_reference: ArrayLike | None = None,
 ) -> ClosedLoopCost:
@@ -213,7 +214,8 @@ def closed_loop_cost(
         Sets whose violations are counted.
     tol : float
         A violation is counted when a constraint is exceeded by more than ``tol`` (default
-        1e-6, the solvers' default tolerance: smaller excesses are solver accuracy).
+        :data:`robmpc.solution.CONSTRAINT_TOL`, 1e-6, the solvers' default tolerance: smaller
+        excesses are solver accuracy; the same default as :meth:`robmpc.Trajectory.violations`).
     state_reference, input_reference : (nx,), (nu,) array_like, optional
         Constant set point: the cost is then of ``x - x_ref`` and ``u - u_ref``.
     """
