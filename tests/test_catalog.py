@@ -22,7 +22,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 import robmpc
-from robmpc.exceptions import ValidationError
+from robmpc.exceptions import ModelError, ValidationError
 from robmpc.systems import catalog, load
 
 ENTRIES = catalog()
@@ -381,6 +381,17 @@ def test_pendulum_drag_needs_its_analytic_jacobian():
     Ad, Bd = s.model.jacobians(x, u)
     np.testing.assert_allclose(np.hstack([Ad[0], Bd[0]]), J, rtol=1e-8, atol=1e-10)
     assert s.E.shape == (2, 1)
+    # without it, the construction check of the complex-step Jacobian refuses the model
+    with pytest.raises(ModelError):
+        robmpc.NonlinearModel(
+            s.model.f,
+            2,
+            1,
+            s.model.dt,
+            continuous=True,
+            x_bounds=(s.x_lb, s.x_ub),
+            u_bounds=(s.u_lb, s.u_ub),
+        )
 
 
 def test_van_der_pol_linearization_khalil():

@@ -528,6 +528,8 @@ def cstr_physical(
         name="cstr_physical",
         x_test=xt,
         u_test=ut,
+        x_bounds=([CA_bounds[0], T_bounds[0]], [CA_bounds[1], T_bounds[1]]),
+        u_bounds=([Tc_bounds[0]], [Tc_bounds[1]]),
     )
     pmodel = ParameterAffineModel(
         f0_phys,

@@ -105,6 +105,10 @@ def pendulum_drag(
         B[..., 1, 0] = inv_ml2
         return A, B
 
+    x_lb = np.array([-0.5 * np.pi, -omega_max], dtype=float)
+    x_ub = np.array([1.5 * np.pi, omega_max], dtype=float)
+    u_lb = np.array([-u_max], dtype=float)
+    u_ub = np.array([u_max], dtype=float)
     model = NonlinearModel(
         pendulum_drag_rhs,
         2,
@@ -115,14 +119,16 @@ def pendulum_drag(
         E=[[0.0], [1.0]],
         substeps=substeps,
         name="pendulum_drag",
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
     )
     system: ExampleSystem = _make(
         name="pendulum_drag",
         model=model,
-        x_lb=[-0.5 * np.pi, -omega_max],
-        x_ub=[1.5 * np.pi, omega_max],
-        u_lb=[-u_max],
-        u_ub=[u_max],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.diag([10.0, 1.0]),
         R=[[0.01]],
@@ -186,16 +192,28 @@ def van_der_pol(
         x1, x2 = x[..., 0], x[..., 1]
         return np.stack([x2, m * (1.0 - x1 * x1) * x2 - x1 + u[..., 0]], axis=-1)
 
+    x_lb = np.array([-3.0, -4.0], dtype=float)
+    x_ub = np.array([3.0, 4.0], dtype=float)
+    u_lb = np.array([-u_max], dtype=float)
+    u_ub = np.array([u_max], dtype=float)
     model = NonlinearModel(
-        van_der_pol_rhs, 2, 1, dt, continuous=True, substeps=substeps, name="van_der_pol"
+        van_der_pol_rhs,
+        2,
+        1,
+        dt,
+        continuous=True,
+        substeps=substeps,
+        name="van_der_pol",
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
     )
     system: ExampleSystem = _make(
         name="van_der_pol",
         model=model,
-        x_lb=[-3.0, -4.0],
-        x_ub=[3.0, 4.0],
-        u_lb=[-u_max],
-        u_ub=[u_max],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.eye(2),
         R=[[0.1]],
@@ -257,16 +275,28 @@ def kinematic_car(
         ep, v = x[..., 1], x[..., 2]
         return np.stack([v * np.sin(ep), v / L * np.tan(u[..., 1]), u[..., 0]], axis=-1)
 
+    x_lb = np.array([-3.0, -0.8, -1.0], dtype=float)
+    x_ub = np.array([3.0, 0.8, 15.0], dtype=float)
+    u_lb = np.array([-4.0, -0.5], dtype=float)
+    u_ub = np.array([2.0, 0.5], dtype=float)
     model = NonlinearModel(
-        kinematic_car_rhs, 3, 2, dt, continuous=True, substeps=substeps, name="kinematic_car"
+        kinematic_car_rhs,
+        3,
+        2,
+        dt,
+        continuous=True,
+        substeps=substeps,
+        name="kinematic_car",
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
     )
     system: ExampleSystem = _make(
         name="kinematic_car",
         model=model,
-        x_lb=[-3.0, -0.8, -1.0],
-        x_ub=[3.0, 0.8, 15.0],
-        u_lb=[-4.0, -0.5],
-        u_ub=[2.0, 0.5],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.diag([1.0, 1.0, 0.1]),
         R=np.diag([0.1, 1.0]),
@@ -347,6 +377,10 @@ def planar_quadrotor(
             axis=-1,
         )
 
+    x_lb = np.array([-5.0, -5.0, -np.pi / 3, -3.0, -3.0, -4.0], dtype=float)
+    x_ub = np.array([5.0, 5.0, np.pi / 3, 3.0, 3.0, 4.0], dtype=float)
+    u_lb = np.array([0.0, 0.0], dtype=float)
+    u_ub = np.array([2.0 * hover, 2.0 * hover], dtype=float)
     model = NonlinearModel(
         planar_quadrotor_rhs,
         6,
@@ -357,14 +391,16 @@ def planar_quadrotor(
         substeps=substeps,
         name="planar_quadrotor",
         u_test=[hover, hover],
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
     )
     system: ExampleSystem = _make(
         name="planar_quadrotor",
         model=model,
-        x_lb=[-5.0, -5.0, -np.pi / 3, -3.0, -3.0, -4.0],
-        x_ub=[5.0, 5.0, np.pi / 3, 3.0, 3.0, 4.0],
-        u_lb=[0.0, 0.0],
-        u_ub=[2.0 * hover, 2.0 * hover],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.diag([1.0, 1.0, 1.0, 0.1, 0.1, 0.1]),
         R=0.1 * np.eye(2),
@@ -438,6 +474,10 @@ def two_tank(
         return (k * v / a1) ** 2 / (2.0 * g)
 
     href, hcold = level(u_ref), level(u_cold)
+    x_lb = np.array([1.0, 1.0], dtype=float)
+    x_ub = np.array([20.0, 20.0], dtype=float)
+    u_lb = np.array([0.0], dtype=float)
+    u_ub = np.array([6.0], dtype=float)
     model = NonlinearModel(
         two_tank_rhs,
         2,
@@ -448,14 +488,16 @@ def two_tank(
         name="two_tank",
         x_test=[href, href],
         u_test=[u_ref],
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
     )
     system: ExampleSystem = _make(
         name="two_tank",
         model=model,
-        x_lb=[1.0, 1.0],
-        x_ub=[20.0, 20.0],
-        u_lb=[0.0],
-        u_ub=[6.0],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.eye(2),
         R=[[1.0]],
@@ -548,6 +590,10 @@ def bioreactor(
     steady = np.array([[Y * (x2f - s), s] for s in roots])  # [stable, unstable]
     target, cold = steady[1], steady[0]
     near = target + np.array([0.05, -0.1])
+    x_lb = np.array([0.0, 0.0], dtype=float)
+    x_ub = np.array([2.0, 4.0], dtype=float)
+    u_lb = np.array([0.0], dtype=float)
+    u_ub = np.array([0.6], dtype=float)
     model = NonlinearModel(
         bioreactor_rhs,
         2,
@@ -558,6 +604,8 @@ def bioreactor(
         name="bioreactor",
         x_test=target,
         u_test=[D_ref],
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
     )
     pmodel = ParameterAffineModel(
         f0,
@@ -575,10 +623,10 @@ def bioreactor(
     system: ExampleSystem = _make(
         name="bioreactor",
         model=model,
-        x_lb=[0.0, 0.0],
-        x_ub=[2.0, 4.0],
-        u_lb=[0.0],
-        u_ub=[0.6],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.eye(2),
         R=[[1.0]],
