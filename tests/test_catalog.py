@@ -183,6 +183,25 @@ def test_nonlinear_rk4_matches_an_independent_integration(name):
     np.testing.assert_allclose(s.model.step(x, u) / scale, sol.y[:, -1] / scale, atol=2e-4)
 
 
+@pytest.mark.parametrize("name", [e.name for e in ENTRIES if e.parameter_affine])
+def test_parameter_model_at_nominal_is_the_plant(name):
+    """Linear: the same discrete map; nonlinear: the forward-Euler step of the same field."""
+    s = built(name)
+    pm = s.parameter_model
+    assert (pm.nx, pm.nu) == (s.nx, s.nu)
+    th = pm.theta_nominal
+    for x in (s.initial_states["near"], s.initial_states["far"]):
+        u = s.u_ref + 0.1 * (s.u_ub - s.u_lb) * np.linspace(-1, 1, s.nu) / 2
+        if s.kind == "linear":
+            np.testing.assert_allclose(pm.step(x, u, theta=th), s.model.step(x, u), rtol=1e-12)
+        else:
+            euler = x + s.model.dt * np.asarray(s.model.f(x[None], u[None]))[0]
+            np.testing.assert_allclose(pm.step(x, u, theta=th), euler, rtol=1e-12, atol=1e-14)
+    # a perturbed parameter changes the map (the parameter is identifiable from some step)
+    x = s.initial_states["far"]
+    assert not np.allclose(pm.step(x, u, theta=1.2 * th), pm.step(x, u, theta=th))
+
+
 @pytest.mark.parametrize("name", LINEAR)
 def test_linear_zoh_matches_cont2discrete(name):
     s = built(name)

@@ -180,6 +180,7 @@ _ENTRIES: tuple[CatalogEntry, ...] = (
         True,
         "Johansson, IEEE TCST 2000",
         f"{_PROC}:quadruple_tank",
+        parameter_affine=True,
     ),
     _e(
         "paper_machine",
@@ -239,6 +240,7 @@ _ENTRIES: tuple[CatalogEntry, ...] = (
         False,
         "van der Pol 1926; Khalil 2002",
         f"{_NL}:van_der_pol",
+        parameter_affine=True,
     ),
     _e(
         "kinematic_car",
@@ -263,6 +265,7 @@ _ENTRIES: tuple[CatalogEntry, ...] = (
         True,
         "Johansson, IEEE TCST 2000 (tank data)",
         f"{_NL}:two_tank",
+        parameter_affine=True,
     ),
     _e(
         "bioreactor",

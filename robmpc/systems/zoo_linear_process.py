@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robmpc.models import LinearModel
+from robmpc.models import LinearModel, LinearParameterAffineModel
 from robmpc.systems import ExampleSystem
 from robmpc.systems.zoo_linear import _linear, steady_state, zoh
 
@@ -59,6 +59,11 @@ def quadruple_tank(
     levels in [0.5, 20] cm, U the voltages in [0, 6] V. The disturbance is additive on the
     discrete levels, ``E = I`` [cm per sample]. The cold start is the steady state with both
     pumps 0.7 V below :math:`v^0` (drained tanks).
+
+    Parameter-affine model (:class:`~robmpc.models.LinearParameterAffineModel`): the pump
+    constants relative to nominal, :math:`\vartheta_j = k_j / k_j^0` (nominal (1, 1)), scale the
+    columns of :math:`B_c` and therefore exactly those of the zero-order-hold B:
+    :math:`B(\vartheta) = \vartheta_1 b_1 e_1^T + \vartheta_2 b_2 e_2^T`.
     """
     Ar = np.array([28.0, 32.0, 28.0, 32.0])
     a = np.array([0.071, 0.057, 0.071, 0.057])
@@ -81,6 +86,16 @@ def quadruple_tank(
     u_cold = np.array([-0.7, -0.7])
     A, B, _ = zoh(Ac, Bc, np.zeros((4, 0)), dt)
     x_cold = steady_state(LinearModel(A, B), u_cold)
+    # pump constants k_j scale column j of Bc, hence of the ZOH B (linear in Bc)
+    pmodel = LinearParameterAffineModel(
+        A,
+        np.zeros_like(B),
+        [np.zeros_like(A), np.zeros_like(A)],
+        [np.outer(B[:, 0], [1.0, 0.0]), np.outer(B[:, 1], [0.0, 1.0])],
+        E=np.eye(4),
+        dt=dt,
+        theta_nominal=[1.0, 1.0],
+    )
     return _linear(
         name="quadruple_tank",
         Ac=Ac,
@@ -101,6 +116,7 @@ def quadruple_tank(
             "cold": x_cold,
         },
         steady_inputs={"cold": u_cold},
+        parameter_model=pmodel,
         state_names=("h1", "h2", "h3", "h4"),
         state_units=("cm",) * 4,
         input_names=("v1", "v2"),

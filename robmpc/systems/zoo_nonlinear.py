@@ -185,6 +185,10 @@ def van_der_pol(
     :math:`(a, 0)`, asymptotically stable for :math:`|a| > 1`; the cold start is
     :math:`(-1.5, 0)` held by :math:`u = -1.5`. The disturbance is additive on both states,
     ``E = I``.
+
+    Parameter-affine model: the damping :math:`\mu` enters affinely,
+    :math:`\dot x = (x_2, -x_1 + u) + (0, \mu_0 (1 - x_1^2) x_2)^T \vartheta` with
+    :math:`\vartheta = \mu / \mu_0` (nominal 1), Euler-discretized.
     """
     m = float(mu)
 
@@ -206,6 +210,27 @@ def van_der_pol(
         name="van_der_pol",
         x_bounds=(x_lb, x_ub),
         u_bounds=(u_lb, u_ub),
+    )
+
+    def vdp_f0(x: Any, u: Any) -> Any:
+        x = np.asarray(x)
+        return np.stack([x[..., 1], -x[..., 0] + np.asarray(u)[..., 0]], axis=-1)
+
+    def vdp_G(x: Any, u: Any) -> Any:
+        x = np.asarray(x)
+        g = m * (1.0 - x[..., 0] ** 2) * x[..., 1]
+        return np.stack([np.zeros_like(g), g], axis=-1)[..., None]
+
+    pmodel = ParameterAffineModel(
+        vdp_f0,
+        vdp_G,
+        2,
+        1,
+        1,
+        dt,
+        continuous=True,
+        theta_nominal=[1.0],
+        name="van_der_pol_parameter_affine",
     )
     system: ExampleSystem = _make(
         name="van_der_pol",
@@ -231,6 +256,7 @@ def van_der_pol(
         input_units=("-",),
         disturbance_meaning=f"additive on both discrete states, E = I, |w_i| <= {w_bound:g}",
         open_loop_stable=False,
+        parameter_model=pmodel,
         description=f"forced Van der Pol oscillator, mu={m:g}, target the unstable origin, "
         f"RK4 dt={dt:g}",
         reference="B. van der Pol, On relaxation-oscillations, Philosophical Magazine 2(11):"
@@ -459,6 +485,11 @@ def two_tank(
     the cold start the one at ``u_cold`` (asymptotically stable, like every steady state here).
     The square root makes the model stiff near empty tanks, so X keeps :math:`h_i \ge 1` cm.
     The disturbance is additive on both levels, ``E = I`` [cm per sample].
+
+    Parameter-affine model: the orifice areas enter affinely, with
+    :math:`\vartheta_i = a_i / 0.071` (nominal (1, 1)) and
+    :math:`G(h) = \begin{bmatrix} -0.071\sqrt{2 g h_1}/A_1 & 0 \\
+    0.071\sqrt{2 g h_1}/A_2 & -0.071\sqrt{2 g h_2}/A_2 \end{bmatrix}`, Euler-discretized.
     """
     A1 = A2 = 28.0
     a1 = a2 = 0.071
@@ -491,6 +522,34 @@ def two_tank(
         x_bounds=(x_lb, x_ub),
         u_bounds=(u_lb, u_ub),
     )
+
+    def tank_f0(x: Any, u: Any) -> Any:
+        x = np.asarray(x)
+        inflow = k * np.asarray(u)[..., 0] / A1
+        return np.stack([inflow, np.zeros_like(inflow * x[..., 1])], axis=-1)
+
+    def tank_G(x: Any, u: Any) -> Any:
+        x = np.asarray(x)
+        q1 = a1 * np.sqrt(2.0 * g * x[..., 0])
+        q2 = a2 * np.sqrt(2.0 * g * x[..., 1])
+        z = np.zeros_like(q1)
+        return np.stack(
+            [np.stack([-q1 / A1, z], axis=-1), np.stack([q1 / A2, -q2 / A2], axis=-1)], axis=-2
+        )
+
+    pmodel = ParameterAffineModel(
+        tank_f0,
+        tank_G,
+        2,
+        1,
+        2,
+        dt,
+        continuous=True,
+        theta_nominal=[1.0, 1.0],
+        name="two_tank_parameter_affine",
+        x_test=[href, href],
+        u_test=[u_ref],
+    )
     system: ExampleSystem = _make(
         name="two_tank",
         model=model,
@@ -518,6 +577,7 @@ def two_tank(
         disturbance_meaning="additive on both levels per sample, E = I, |w| <= "
         f"{tuple(w_bound)} cm",
         open_loop_stable=True,
+        parameter_model=pmodel,
         description=f"two cascaded tanks with sqrt outflow, target levels {href:.2f} cm at "
         f"{u_ref:g} V, cold start {hcold:.2f} cm at {u_cold:g} V, RK4 dt={dt:g} s",
         reference="K. H. Johansson, The quadruple-tank process: a multivariable laboratory "
