@@ -24,7 +24,13 @@ For every preset of ``--presets`` (``robmpc.PRESETS``), solver and problem, the 
   ``f * (eps_abs + eps_rel * scale)`` for the primal residual, dual residual and duality gap
   (:mod:`robmpc.benchmarking`; ``f = --tolerance-factor``, default 1 here: *within the
   preset's tolerances*; ``robmpc bench`` uses 10). ``native`` (solver defaults) is judged at
-  the ``default`` tolerances (1e-6);
+  the ``default`` tolerances (1e-6). With ``--criterion qpbenchmark`` the presets are
+  qpbenchmark's settings (``default``, ``low_accuracy``, ``mid_accuracy``,
+  ``high_accuracy``), every solver is configured as qpbenchmark configures it
+  (:func:`robmpc.benchmarking.qpbenchmark_options`: absolute tolerances, relative ones 0,
+  gap tolerances where the solver has them) and success is qpbenchmark's test: absolute,
+  unscaled residuals strictly below 1, 1e-3, 1e-6, 1e-9, so the success rates compare with
+  its published tables;
 * **accuracy**: primal residual, duality gap, and ``|J - J*| / (1 + |J*|)`` with ``J`` the
   true cost ``1/2 x'Px + q'x`` and ``J*`` from Clarabel at the ``high`` preset;
 * **time**: shifted geometric mean (shift ``--shift``) over the problems of the solver's own
@@ -53,6 +59,7 @@ import numpy as np
 import robmpc
 from robmpc.backends import PRESETS
 from robmpc.benchmarking import (
+    QPBENCHMARK_TOLERANCES,
     BenchmarkProblem,
     compare_solvers,
     load_npz_problems,
@@ -69,6 +76,9 @@ __all__ = [
     "run_comparison",
     "summarize",
 ]
+
+#: The presets run by default with ``--criterion robmpc``.
+_ROBMPC_PRESETS = "low,default,high,native"
 
 #: Solvers that have a native robmpc backend; their qpsolvers / cvxpy routes are duplicates.
 NATIVE = ("clarabel", "osqp", "daqp", "piqp", "proxqp")
@@ -154,8 +164,13 @@ def run_comparison(
     tolerance_factor: float = 1.0,
     time_limit: float | None = 10.0,
     verbose: bool = True,
+    criterion: str = "robmpc",
 ) -> list[dict[str, Any]]:
-    """Solve every problem with every solver and preset; one result row per triple."""
+    """Solve every problem with every solver and preset; one result row per triple.
+
+    ``criterion="qpbenchmark"``: ``presets`` are qpbenchmark's settings and success is its
+    test (:func:`robmpc.benchmarking.compare_solvers`).
+    """
     if problems:  # warm-up (imports, first-call costs) outside the measurements
         for solver in solvers:
             with warnings.catch_warnings():
@@ -177,6 +192,7 @@ def run_comparison(
                 time_limit=time_limit,
                 tolerance_factor=tolerance_factor,
                 repeats=repeats,
+                criterion=criterion,
             )
         for rec in df.to_dict("records"):
             inf = info.get(rec["problem"], {})
@@ -383,7 +399,17 @@ def build_parser() -> argparse.ArgumentParser:
         "other solvers) or 'all' (every route incl. cvxpy)",
     )
     p.add_argument(
-        "--presets", default="low,default,high,native", help="tolerance presets (%(default)s)"
+        "--presets",
+        default=None,
+        help="tolerance presets (default: low,default,high,native; with --criterion "
+        "qpbenchmark: default,low_accuracy,mid_accuracy,high_accuracy)",
+    )
+    p.add_argument(
+        "--criterion",
+        choices=("robmpc", "qpbenchmark"),
+        default="robmpc",
+        help="success test: robmpc's presets and scaled tolerances, or qpbenchmark's settings "
+        "and absolute tolerances (compare with its published tables)",
     )
     p.add_argument("--repeats", type=int, default=3, help="solves per pair (fastest kept)")
     p.add_argument(
@@ -416,10 +442,17 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         ``{"rows": per-run rows, "summary": per (preset, solver) rows, "files": paths}``.
     """
     args = build_parser().parse_args(argv)
-    presets = _strs(args.presets)
+    known = QPBENCHMARK_TOLERANCES if args.criterion == "qpbenchmark" else PRESETS
+    if args.presets is None:
+        presets = list(known) if args.criterion == "qpbenchmark" else _strs(_ROBMPC_PRESETS)
+    else:
+        presets = _strs(args.presets)
     for pr in presets:
-        if pr not in PRESETS:
-            raise SystemExit(f"unknown preset {pr!r}; choose from {sorted(PRESETS)}")
+        if pr not in known:
+            raise SystemExit(
+                f"unknown preset {pr!r} for --criterion {args.criterion}; choose from "
+                f"{sorted(known)}"
+            )
     solvers = (
         default_solvers(args.solvers) if args.solvers in ("default", "all") else _strs(args.solvers)
     )
@@ -445,6 +478,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         tolerance_factor=args.tolerance_factor,
         time_limit=args.time_limit,
         verbose=not args.quiet,
+        criterion=args.criterion,
     )
     summary = summarize(rows, args.shift, args.penalty)
     out = Path(args.out)
@@ -458,11 +492,21 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     write_csv(files["summary_csv"], summary)
     table = markdown_table(SUMMARY_HEADER, summary_rows(summary))
     n_npz = sum("path" in p.info for p in problems)
+    if args.criterion == "qpbenchmark":
+        test = (
+            "qpbenchmark's settings and test: absolute primal/dual residuals and duality gap "
+            "strictly below the setting's tolerance (default 1, low_accuracy 1e-3, "
+            "mid_accuracy 1e-6, high_accuracy 1e-9)"
+        )
+    else:
+        test = (
+            f"robmpc's primal/dual residuals and duality gap within {args.tolerance_factor:g} x "
+            "the preset's tolerances ('native' judged at 1e-6)"
+        )
     intro = (
         f"Solver comparison: {len(problems)} problems ({len(problems) - n_npz} generated, "
         f"{n_npz} from .npz), fastest of {args.repeats} repeats. Success: success status and "
-        f"robmpc's primal/dual residuals and duality gap within {args.tolerance_factor:g} x "
-        "the preset's tolerances ('native' judged at 1e-6). Shifted geometric means (shift "
+        f"{test}. Shifted geometric means (shift "
         f"{1e3 * args.shift:g} ms) of the solver's time and of robmpc's wall time (setup + "
         f"solve), failures at {args.penalty:g}x the slowest success; rel. = to the best. "
         "Cost error |J - J*| / (1 + |J*|), J* by Clarabel at 1e-9."

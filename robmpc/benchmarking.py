@@ -23,6 +23,15 @@ Shared by ``robmpc bench``, notebook 02 and ``benchmarks/`` scripts:
   ``(eps_a, eps_r)`` of the preset (``robmpc.backends.PRESETS``); accuracy is measured
   against a high-accuracy reference solve (``|J - J_ref| / (1 + |J_ref|)`` and
   ``||x - x_ref||_inf``);
+* ``criterion="qpbenchmark"``: qpbenchmark's own test instead, to compare verdicts with its
+  published tables: the settings are qpbenchmark's (:data:`QPBENCHMARK_TOLERANCES`, each
+  solver configured as qpbenchmark configures it, :func:`qpbenchmark_options`) and a
+  solution passes when all three of its residuals, *absolute and unscaled*
+  (:func:`qpbenchmark_residuals`), are strictly below the setting's tolerance:
+
+  .. math::
+
+     r_p < t,\\quad r_d < t,\\quad r_g < t ;
 * :func:`summarize`: per solver, success rate and the shifted geometric mean of the solve
   time (failures counted at a penalty time, as qpbenchmark does), relative to the best;
 * :func:`parametric_overhead`: the MPC loop ``x0 -> (q, l, u) -> warm re-solve`` with a
@@ -44,6 +53,8 @@ import numpy as np
 from robmpc.exceptions import OptionError, RobMPCError, ValidationError
 
 __all__ = [
+    "QPBENCHMARK_TIME_LIMIT",
+    "QPBENCHMARK_TOLERANCES",
     "BenchmarkProblem",
     "compare_solvers",
     "load_npz_problems",
@@ -51,9 +62,23 @@ __all__ = [
     "mpc_problem",
     "mpc_problems",
     "parametric_overhead",
+    "qpbenchmark_options",
+    "qpbenchmark_residuals",
     "success_tolerances",
     "summarize",
 ]
+
+#: qpbenchmark's settings and the tolerance each validates the primal residual, dual residual
+#: and duality gap at (absolute); ``"default"`` runs every solver with its own defaults.
+QPBENCHMARK_TOLERANCES: dict[str, float] = {
+    "default": 1.0,
+    "low_accuracy": 1e-3,
+    "mid_accuracy": 1e-6,
+    "high_accuracy": 1e-9,
+}
+
+#: qpbenchmark's time limit (seconds), passed to the solvers that have one.
+QPBENCHMARK_TIME_LIMIT = 10.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -181,6 +206,101 @@ def success_tolerances(preset: str | None) -> tuple[float, float]:
     return float(ea), float(er)
 
 
+def qpbenchmark_options(solver: str, settings: str) -> dict[str, Any]:
+    """Native options that configure ``solver`` as qpbenchmark's ``settings`` do.
+
+    qpbenchmark asks every solver for an *absolute* tolerance ``t`` with the relative ones
+    set to 0 (its settings table): Clarabel ``tol_feas = tol_gap_abs = t``,
+    ``tol_gap_rel = 0``; OSQP and SCS ``eps_abs = t``, ``eps_rel = 0``; PIQP and ProxQP
+    ``eps_abs = eps_duality_gap_abs = t``, the relative ones 0, ``check_duality_gap``; DAQP
+    ``primal_tol = dual_tol = t``; HiGHS ``primal_feasibility_tolerance =
+    dual_feasibility_tolerance = t``; CVXOPT and ECOS ``feastol = t``; quadprog nothing. Its
+    ``"default"`` sets only the time limits (OSQP, SCS, HiGHS). Pass the result as
+    ``robmpc.solve(qp, solver, preset="native", options=...)``.
+
+    Parameters
+    ----------
+    solver : str
+        A native backend (``"clarabel"``, ``"osqp"``, ``"daqp"``, ``"piqp"``, ``"proxqp"``)
+        or a ``"qpsolvers:<name>"`` route.
+    settings : str
+        A key of :data:`QPBENCHMARK_TOLERANCES`.
+
+    Raises
+    ------
+    OptionError
+        Unknown settings, or a solver qpbenchmark has no configuration for.
+    """
+    if settings not in QPBENCHMARK_TOLERANCES:
+        raise OptionError(
+            f"unknown qpbenchmark settings {settings!r}; choose one of "
+            f"{sorted(QPBENCHMARK_TOLERANCES)}"
+        )
+    name = solver.split(":", 1)[1] if solver.startswith("qpsolvers:") else solver
+    t = QPBENCHMARK_TOLERANCES[settings]
+    tl = QPBENCHMARK_TIME_LIMIT
+    gap = {"check_duality_gap": True, "eps_duality_gap_abs": t, "eps_duality_gap_rel": 0.0}
+    table: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
+        # solver: (options of "default", options of the accuracy settings)
+        "clarabel": ({}, {"tol_feas": t, "tol_gap_abs": t, "tol_gap_rel": 0.0}),
+        "osqp": ({"time_limit": tl}, {"eps_abs": t, "eps_rel": 0.0, "time_limit": tl}),
+        "daqp": ({}, {"primal_tol": t, "dual_tol": t}),
+        "piqp": ({}, {"eps_abs": t, "eps_rel": 0.0, **gap}),
+        "proxqp": ({}, {"eps_abs": t, "eps_rel": 0.0, **gap}),
+        "highs": (
+            {"time_limit": tl},
+            {"primal_feasibility_tolerance": t, "dual_feasibility_tolerance": t, "time_limit": tl},
+        ),
+        "scs": ({"time_limit_secs": tl}, {"eps_abs": t, "eps_rel": 0.0, "time_limit_secs": tl}),
+        "cvxopt": ({}, {"feastol": t}),
+        "ecos": ({}, {"feastol": t}),
+        "quadprog": ({}, {}),
+    }
+    if name not in table or (":" in solver and not solver.startswith("qpsolvers:")):
+        raise OptionError(
+            f"qpbenchmark has no settings for solver {solver!r} here; use one of "
+            f"{sorted(table)} (native backends or 'qpsolvers:<name>')"
+        )
+    return dict(table[name][0 if settings == "default" else 1])
+
+
+def qpbenchmark_residuals(sol: Any) -> tuple[float, float, float]:
+    """Primal residual, dual residual and duality gap as qpbenchmark measures them.
+
+    qpbenchmark takes them from :class:`qpsolvers.Solution` on the problem
+    ``min 1/2 x'Px + q'x, G x <= h, A x = b, lb <= x <= ub``, absolute and unscaled, in the
+    inf-norm: ``r_p = max(0, [G x - h]^+, |A x - b|, [lb - x]^+, [x - ub]^+)``,
+    ``r_d = ||P x + q + G'z + A'y + z_box||``, and
+    ``r_g = |x'Px + q'x + h'z + b'y + lb'z_box^- + ub'z_box^+|``. robmpc's rows
+    ``l <= a'x <= u`` hold the same data: a one-sided row is a row of ``G`` (``z = y`` for
+    ``a'x <= u``, ``z = -y`` for ``-a'x <= -l``), an equality a row of ``A``, and a two-sided
+    row a box (``z_box = y``). So ``r_p`` and ``r_d`` are robmpc's
+    :meth:`~robmpc.Solution.primal_residual` / :meth:`~robmpc.Solution.dual_residual`; the
+    gap differs from :meth:`~robmpc.Solution.duality_gap` only on one-sided rows whose
+    multiplier has the wrong sign (a first-order solver's round-off), which qpbenchmark counts
+    as ``h'z`` with ``z < 0`` and robmpc leaves out.
+    """
+    prog = sol.program
+    x = sol.x
+    rp = sol.primal_residual()
+    if sol.y is None and prog.m:
+        return rp, math.inf, math.inf
+    rd = sol.dual_residual()
+    g = float(x @ (prog.P @ x)) + float(prog.q @ x)
+    if prog.m:
+        y = sol.y
+        fl, fu = np.isfinite(prog.l), np.isfinite(prog.u)
+        one_up = fu & ~fl  # G row a'x <= u, z = y
+        one_lo = fl & ~fu  # G row -a'x <= -l, z = -y
+        two = fl & fu  # equality (z = y) or box (z_box = y)
+        eq = two & (prog.l == prog.u)
+        box = two & ~eq
+        g += float(prog.u[one_up] @ y[one_up]) + float(prog.l[one_lo] @ y[one_lo])
+        g += float(prog.u[eq] @ y[eq])
+        g += float(prog.u[box] @ np.maximum(y[box], 0.0) + prog.l[box] @ np.minimum(y[box], 0.0))
+    return rp, rd, abs(g)
+
+
 def _finite_inf(*vs: Any) -> float:
     out = 0.0
     for v in vs:
@@ -215,11 +335,32 @@ def _judge(sol: Any, eps_abs: float, eps_rel: float, factor: float) -> dict[str,
     }
 
 
-def _solve_limited(qp: Any, solver: str, preset: str | None, time_limit: float | None) -> Any:
+def _judge_qpbenchmark(sol: Any, tol: float) -> dict[str, Any]:
+    rp, rd, gap = qpbenchmark_residuals(sol)
+    x = sol.x
+    obj = 0.5 * float(x @ (sol.program.P @ x)) + float(sol.program.q @ x)
+    return {
+        "primal_residual": rp,
+        "dual_residual": rd,
+        "duality_gap": gap,
+        "objective": obj,
+        "within_tolerance": bool(rp < tol and rd < tol and gap < tol),
+    }
+
+
+def _solve_limited(
+    qp: Any,
+    solver: str,
+    preset: str | None,
+    time_limit: float | None,
+    options: dict[str, Any] | None = None,
+) -> Any:
     """``robmpc.solve`` with a time limit where the backend has one (some have none)."""
     from robmpc.backends import solve
     from robmpc.exceptions import OptionError as _OptionError
 
+    if options is not None:  # qpbenchmark's configuration: native options, time limits in them
+        return solve(qp, solver, preset="native", options=options)
     if time_limit is not None:
         try:
             return solve(qp, solver, preset=preset, time_limit=time_limit)
@@ -239,6 +380,7 @@ def compare_solvers(
     reference: str | None = "clarabel",
     repeats: int = 1,
     progress: bool = False,
+    criterion: str = "robmpc",
 ) -> Any:
     """Solve every problem with every solver; one DataFrame row per (problem, solver).
 
@@ -249,7 +391,10 @@ def compare_solvers(
         Backend names (:func:`robmpc.available_solvers`); unknown names raise
         :class:`robmpc.BackendNotFound` before anything runs.
     preset : str
-        Tolerance preset passed to every solver and used to judge success.
+        Tolerance preset passed to every solver and used to judge success. With
+        ``criterion="qpbenchmark"``: one of qpbenchmark's settings
+        (:data:`QPBENCHMARK_TOLERANCES`: ``"default"``, ``"low_accuracy"``,
+        ``"mid_accuracy"``, ``"high_accuracy"``).
     time_limit : float or None
         Seconds per solve, for the backends that have a time limit (piqp, proxqp, quadprog
         and a few others have none and run without).
@@ -262,6 +407,11 @@ def compare_solvers(
         Solve each pair this many times (fresh setup each) and keep the fastest.
     progress : bool
         tqdm progress bar.
+    criterion : {"robmpc", "qpbenchmark"}
+        ``"robmpc"``: robmpc's presets and its scaled success test (module docstring);
+        ``"qpbenchmark"``: qpbenchmark's solver configuration (:func:`qpbenchmark_options`,
+        its time limit instead of ``time_limit``) and its absolute test
+        (``tolerance_factor`` is not used).
 
     Returns
     -------
@@ -277,7 +427,14 @@ def compare_solvers(
 
     for s in solvers:
         _lookup(s)  # BackendNotFound with the list of installed solvers, before any work
-    eps_abs, eps_rel = success_tolerances(preset)
+    if criterion not in ("robmpc", "qpbenchmark"):
+        raise OptionError(f"criterion must be 'robmpc' or 'qpbenchmark', got {criterion!r}")
+    native: dict[str, dict[str, Any] | None] = {s: None for s in solvers}
+    if criterion == "qpbenchmark":
+        native = {s: qpbenchmark_options(s, preset) for s in solvers}
+        tol_qpb = QPBENCHMARK_TOLERANCES[preset]
+    else:
+        eps_abs, eps_rel = success_tolerances(preset)
     refs: dict[str, Any] = {}
     if reference is not None:
         for pb in problems:
@@ -299,7 +456,7 @@ def compare_solvers(
         err = ""
         for _ in range(max(1, int(repeats))):
             try:
-                sol = _solve_limited(pb.qp, s, preset, time_limit)
+                sol = _solve_limited(pb.qp, s, preset, time_limit, native[s])
             except RobMPCError as exc:
                 err = f"{type(exc).__name__}: {exc}"
                 continue
@@ -324,7 +481,11 @@ def compare_solvers(
             error="",
         )
         if best.status.is_success and best.x is not None:
-            judged = _judge(best, eps_abs, eps_rel, tolerance_factor)
+            judged = (
+                _judge_qpbenchmark(best, tol_qpb)
+                if criterion == "qpbenchmark"
+                else _judge(best, eps_abs, eps_rel, tolerance_factor)
+            )
             row["success"] = judged.pop("within_tolerance")
             row.update(judged)
             ref = refs.get(pb.name)

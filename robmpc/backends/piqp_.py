@@ -45,14 +45,26 @@ STATUS_MAP: dict[Any, Status] = {
 
 
 def _apply_settings(solver: Any, settings: Settings) -> None:
+    """Map robmpc's tolerances to PIQP's three termination tests.
+
+    PIQP stops when the primal residual, the dual residual *and* (``check_duality_gap``,
+    on by default) the duality gap are each below ``eps_abs + eps_rel * scale``, with separate
+    gap tolerances ``eps_duality_gap_abs`` / ``eps_duality_gap_rel`` (defaults 1e-8 / 1e-9).
+    ``eps_abs`` / ``eps_rel`` therefore set both pairs: the residual pair alone would leave
+    the gap test at PIQP's default 1e-8, looser than ``preset="high"`` (1e-9) asks.
+    """
     settings.check_supported("piqp", {"eps_abs", "eps_rel", "max_iter"})
     st = solver.settings
     st.verbose = settings.verbose
     st.compute_timings = True
+    if settings.eps_abs is not None or settings.eps_rel is not None:
+        st.check_duality_gap = True
     if settings.eps_abs is not None:
         st.eps_abs = settings.eps_abs
+        st.eps_duality_gap_abs = settings.eps_abs
     if settings.eps_rel is not None:
         st.eps_rel = settings.eps_rel
+        st.eps_duality_gap_rel = settings.eps_rel
     if settings.max_iter is not None:
         st.max_iter = settings.max_iter
     set_native_options(st, settings.options, "piqp", "piqp.Settings")

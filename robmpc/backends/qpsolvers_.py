@@ -49,7 +49,11 @@ _OPTION_NAMES: dict[str, dict[str, tuple[str, ...]]] = {
         "time_limit": ("time_limit",),
     },
     "proxqp": {"eps_abs": ("eps_abs",), "eps_rel": ("eps_rel",), "max_iter": ("max_iter",)},
-    "piqp": {"eps_abs": ("eps_abs",), "eps_rel": ("eps_rel",), "max_iter": ("max_iter",)},
+    "piqp": {
+        "eps_abs": ("eps_abs", "eps_duality_gap_abs"),
+        "eps_rel": ("eps_rel", "eps_duality_gap_rel"),
+        "max_iter": ("max_iter",),
+    },
     "clarabel": {
         "eps_abs": ("tol_gap_abs", "tol_feas"),
         "eps_rel": ("tol_gap_rel",),
