@@ -176,6 +176,16 @@ class LinearizedQP:
         :math:`\sigma \ge 0`, :math:`F x_k - \sigma_k \le f - m^x_k`, penalized by
         :math:`\rho_1 \mathbf 1^\top\sigma + \rho_2\|\sigma\|^2` (exact l1 penalty,
         Kerrigan & Maciejowski 2000). The slacks are the last block of the decision vector.
+    x_scale, u_scale : (nx,), (nu,) ndarray, optional
+        Variable scaling (:mod:`robmpc.scaling`): the program's variables are
+        :math:`\tilde x_k = x_k / s_x`, :math:`\tilde u_k = u_k / s_u` (slacks unscaled) and
+        the dynamics rows are divided by :math:`s_x`, so the program data are
+        :math:`\tilde H = D H D`, :math:`\tilde q = D q`,
+        :math:`\tilde A_k = D_x^{-1} A_k D_x`, :math:`\tilde B_k = D_x^{-1} B_k D_u`,
+        :math:`\tilde c_k = D_x^{-1} c_k`, :math:`F D_x`, :math:`G D_u` (the inequality rows
+        keep their units, so margins and bounds are unchanged). :meth:`pack` and
+        :meth:`unpack` convert between the program's vector and physical ``(X, U)``; the
+        other methods take and return the program's (scaled) vectors. Default: no scaling.
 
     Attributes
     ----------
@@ -203,10 +213,19 @@ class LinearizedQP:
         input_margins: FloatArray | None = None,
         regularization: float = 0.0,
         soft: Any = None,
+        x_scale: FloatArray | None = None,
+        u_scale: FloatArray | None = None,
     ) -> None:
         N = int(horizon)
         self.nx, self.nu, self.horizon = nx, nu, N
         nX, nU = (N + 1) * nx, N * nu
+        sx = np.ones(nx) if x_scale is None else np.asarray(x_scale, dtype=float).reshape(nx)
+        su = np.ones(nu) if u_scale is None else np.asarray(u_scale, dtype=float).reshape(nu)
+        self.x_scale, self.u_scale = sx, su
+        self.scaled = not (np.all(sx == 1.0) and np.all(su == 1.0))
+        # dynamics blocks: A~ = A * _sA (elementwise), B~ = B * _sB
+        self._sA = sx[None, :] / sx[:, None]
+        self._sB = su[None, :] / sx[:, None]
         mx = 0 if F is None else F.shape[0]
         mf = 0 if Hf is None else Hf.shape[0]
         self.soft = soft
@@ -230,6 +249,10 @@ class LinearizedQP:
             H = sp.block_diag([Hx, Hu], format="csc")
         if ns:
             H = sp.block_diag([H, 2.0 * soft.quadratic_weight * sp.eye(ns)], format="csc")
+        self.y_scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), np.ones(ns)])
+        if self.scaled:
+            Dy = sp.diags(self.y_scale)
+            H = Dy @ H @ Dy
         if regularization > 0:
             H = H + regularization * sp.eye(n, format="csc")
         self.H = sp.csc_matrix(H)
@@ -251,17 +274,17 @@ class LinearizedQP:
         r_state = b.add_rows(N * mx)
         for k in range(N):
             if F is not None and mx:
-                b.const(r_state + k * mx, (k + 1) * nx, F)
+                b.const(r_state + k * mx, (k + 1) * nx, F * sx[None, :])
                 if n_sx:
                     b.const(r_state + k * mx, nX + nU + k * mx, -np.eye(mx))
         mu = 0 if G is None else G.shape[0]
         r_inp = b.add_rows(N * mu)
         for k in range(N):
             if G is not None and mu:
-                b.const(r_inp + k * mu, nX + k * nu, G)
+                b.const(r_inp + k * mu, nX + k * nu, G * su[None, :])
         r_term = b.add_rows(mf)
         if Hf is not None and mf:
-            b.const(r_term, N * nx, Hf)
+            b.const(r_term, N * nx, Hf * sx[None, :])
             if n_sf:
                 b.const(r_term, nX + nU + n_sx, -np.eye(mf))
         r_slack = b.add_rows(ns)
@@ -311,8 +334,24 @@ class LinearizedQP:
         self._ineq_has_u = bool(np.any(np.isfinite(self._u_ineq)))
 
     # -- per-iteration data ---------------------------------------------------------------------
+    def scale_dynamics(
+        self, A_stack: FloatArray, B_stack: FloatArray, c: FloatArray | None = None
+    ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+        """Physical ``A (N,nx,nx)``, ``B (N,nx,nu)``, ``c (N,nx)`` in the program's scaling."""
+        if not self.scaled:
+            return A_stack, B_stack, c
+        return (
+            A_stack * self._sA,
+            B_stack * self._sB,
+            None if c is None else c / self.x_scale,
+        )
+
     def constraint_values(self, A_stack: FloatArray, B_stack: FloatArray) -> FloatArray:
-        """CSC data of the constraint matrix for Jacobians ``A (N,nx,nx)``, ``B (N,nx,nu)``."""
+        """CSC data of the constraint matrix for Jacobians ``A (N,nx,nx)``, ``B (N,nx,nu)``.
+
+        ``A, B`` are the physical Jacobians (scaled here, see ``x_scale``).
+        """
+        A_stack, B_stack, _ = self.scale_dynamics(A_stack, B_stack)
         d = self._dyn
         d[: self._nA] = -A_stack.reshape(-1)
         d[self._nA :] = -B_stack.reshape(-1)
@@ -328,12 +367,16 @@ class LinearizedQP:
             qx[:N] -= 2.0 * ur @ self.S.T
             qu -= 2.0 * xr[:N] @ self.S
         qs = np.full(self.n_slack, 0.0 if self.soft is None else float(self.soft.weight))
-        return np.concatenate([qx.reshape(-1), qu.reshape(-1), qs])
+        q = np.concatenate([qx.reshape(-1), qu.reshape(-1), qs])
+        return q * self.y_scale if self.scaled else q
 
     def bounds(self, x0: FloatArray, c: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(l, u)`` for the measured state ``x0`` and affine terms ``c (N, nx)``."""
+        """``(l, u)`` for the measured state ``x0`` and affine terms ``c (N, nx)`` (physical)."""
         lo = self._l0.copy()
         up = self._u0.copy()
+        if self.scaled:
+            x0 = x0 / self.x_scale
+            c = c / self.x_scale
         lo[self.rows.init] = up[self.rows.init] = x0
         cc = c.reshape(-1)
         lo[self.rows.dyn] = cc
@@ -342,6 +385,9 @@ class LinearizedQP:
 
     def pack(self, X: FloatArray, U: FloatArray) -> FloatArray:
         """Decision vector from ``X (N+1, nx)``, ``U (N, nu)`` (smallest feasible slacks)."""
+        if self.scaled:
+            X = X / self.x_scale
+            U = U / self.u_scale
         y = np.concatenate([X.reshape(-1), U.reshape(-1), np.zeros(self.n_slack)])
         if self.n_slack:
             A = self.qp.A
@@ -364,11 +410,39 @@ class LinearizedQP:
         return out
 
     def unpack(self, y: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(X (N+1, nx), U (N, nu))`` from a decision vector."""
-        return (
-            y[self._xs].reshape(self.horizon + 1, self.nx),
-            y[self._us].reshape(self.horizon, self.nu),
-        )
+        """``(X (N+1, nx), U (N, nu))`` (physical) from a decision vector.
+
+        Views into ``y`` without scaling, new arrays with it.
+        """
+        X = y[self._xs].reshape(self.horizon + 1, self.nx)
+        U = y[self._us].reshape(self.horizon, self.nu)
+        if self.scaled:
+            return X * self.x_scale, U * self.u_scale
+        return X, U
+
+    def violations(self, y: FloatArray, x0: FloatArray, Fv: FloatArray) -> FloatArray:
+        r"""Violation of every row at ``y``, in the program's row units, shape ``(m,)``.
+
+        Rows in the order of the program: ``|x_0 - \hat x| / s_x``,
+        ``|F(x_k, u_k) - x_{k+1}| / s_x`` (``Fv`` the values ``F(x_k, u_k)``, physical),
+        then the inequality rows' excess over their bounds (0 where satisfied).
+        """
+        X, _ = self.unpack(y)
+        init = np.abs(X[0] - x0)
+        dyn = np.abs(Fv - X[1:])
+        if self.scaled:
+            init /= self.x_scale
+            dyn /= self.x_scale
+        parts = [init, dyn.reshape(-1)]
+        if self._A_ineq is not None:
+            r = self._A_ineq @ y
+            v = np.zeros(r.size)
+            if self._ineq_has_u:
+                v += np.maximum(r - self._u_ineq, 0.0)
+            if self._ineq_has_l:
+                v += np.maximum(self._l_ineq - r, 0.0)
+            parts.append(v)
+        return np.concatenate(parts)
 
     def inequality_violation(self, y: FloatArray) -> float:
         """l1 violation of the (linear, constant) inequality rows at ``y``."""
@@ -539,6 +613,9 @@ class CondensedLinearizedQP:
         pattern); :meth:`vectors` gives the bounds for a measured state.
         """
         nx, nU, nw = self._nx, self._nU, self.nw
+        A_stack, B_stack, c_s = self.lqp.scale_dynamics(A_stack, B_stack, c)
+        assert c_s is not None
+        c = c_s
         rhs = self._rhs.copy()
         rhs[self._Br, self._Bc] = B_stack.reshape(-1)
         rhs[:nx, nU : nU + nx] = A_stack[0]
@@ -587,6 +664,8 @@ class CondensedLinearizedQP:
         """
         s = self._state
         assert s is not None, "condense() first"
+        if self.lqp.scaled:
+            x0 = x0 / self.lqp.x_scale
         qz = s["qz0"] + s["Qz"] @ x0
         if w_bar is None:
             zbar = -qz
@@ -610,6 +689,8 @@ class CondensedLinearizedQP:
         s = self._state
         assert s is not None
         nx, nU, nX, N = self._nx, self._nU, self._nX, self._N
+        if self.lqp.scaled:
+            x0 = x0 / self.lqp.x_scale
         w = s["Li"].T @ (z + s["zbar"])
         Z = s["Z"]
         lqp = self.lqp

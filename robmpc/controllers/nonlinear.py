@@ -85,6 +85,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_matrix, as_vector
 from robmpc.controllers.base import Controller, ControllerOptions, ControlStep, Plan, _Outcome
+from robmpc.controllers.sqp_globalization import elastic_weight, update_penalties
 from robmpc.cost import QuadraticCost
 from robmpc.exceptions import (
     BackendError,
@@ -103,6 +104,7 @@ from robmpc.ocp import (
     soft_constraints,
     stage_reference,
 )
+from robmpc.scaling import VariableScaling, variable_scaling
 from robmpc.sl_transcribe import CondensedLinearizedQP, LinearizedQP, PatternBuilder
 from robmpc.status import Status
 
@@ -290,9 +292,10 @@ class SQPSettings:
     feasibility_tol : float
         l1 violation of the nonlinear equality and the inequality constraints.
     globalization : {"line_search", "none"}
-        Backtracking Armijo line search on the l1 exact penalty merit
-        ``phi = J + nu (||x_0 - x||_1 + sum ||F(x_k,u_k) - x_{k+1}||_1 + ineq. violation)``,
-        ``nu >= penalty_factor * ||lambda||_inf`` (QP multipliers), or full steps.
+        Backtracking Armijo line search on the l1 exact penalty merit with one penalty per
+        QP row, ``phi = J + sum_i nu_i v_i`` (``v_i`` the violation of the initial-state,
+        dynamics and inequality rows, in the scaled units), ``nu_i >= penalty_factor *
+        |lambda_i|`` (QP multipliers; see ``penalty_update``), or full steps.
     armijo : float
         Sufficient-decrease constant ``eta`` in ``phi(y + t d) <= phi(y) + eta t D``.
     backtrack : float
@@ -300,7 +303,7 @@ class SQPSettings:
     min_step : float
         Smallest step ``t`` before the line search gives up (status NUMERICAL_ERROR).
     penalty_factor : float
-        Safety factor (> 1) of the penalty over the largest multiplier.
+        Safety factor (> 1) of each row's penalty over its multiplier.
     regularization : float
         Added to the diagonal of the Gauss-Newton Hessian (0: exact GN model).
     rti_initialization : {"sqp", "none"}
@@ -329,6 +332,25 @@ class SQPSettings:
         dense BLAS-3 calls on small matrices suffer from multithreaded BLAS on a loaded
         machine (10-50 ms per SQP step measured on 2 shared cores, against about 1 ms with
         ``OPENBLAS_NUM_THREADS=1``): set that variable for small condensed problems.
+    scaling : "auto", "none" or (x_scale, u_scale)
+        Variable scaling of the QP (:mod:`robmpc.scaling`): the QPs are solved in
+        ``x / x_scale``, ``u / u_scale``, and ``step_tol`` and ``feasibility_tol`` are measured
+        in those units (the dynamics defects divided by ``x_scale``). ``"auto"`` takes the
+        scales from the half-widths of the constraint sets' bounding boxes (the references'
+        magnitudes, else 1, for unbounded components), so that a model written in other
+        units (K instead of a scaled deviation) gives the same iterates and iteration
+        counts. ``(x_scale, u_scale)``: typical magnitudes given by the user; ``"none"``: the
+        model's units as they are.
+    penalty_update : {"powell", "monotone"}
+        Update of the per-row penalties of the l1 merit function
+        (:mod:`robmpc.controllers.sqp_globalization`): Powell's (1978) average
+        ``max(k|lambda_i|, (nu_i + k|lambda_i|)/2)``, which lets a penalty decrease with its
+        multiplier, or the monotone ``max(nu_i, k|lambda_i|)``.
+    elastic_weight : float
+        Smallest l1 weight of the slacks of the elastic QP, solved in place of a QP that is
+        infeasible at the current linearization (Fletcher's Sl1QP, SNOPT's elastic mode; see
+        :mod:`robmpc.controllers.sqp_globalization`). The report counts those iterations
+        (:attr:`SQPReport.elastic_iterations`).
     """
 
     mode: str = "sqp"
@@ -344,8 +366,32 @@ class SQPSettings:
     rti_initialization: str = "sqp"
     contraction_stop: bool = True
     form: str = "auto"
+    scaling: Any = "auto"
+    penalty_update: str = "powell"
+    elastic_weight: float = 1e4
 
     def __post_init__(self) -> None:
+        if self.penalty_update not in ("powell", "monotone"):
+            raise OptionError(
+                "SQPSettings.penalty_update must be 'powell' or 'monotone', got "
+                f"{self.penalty_update!r}"
+            )
+        if not (isinstance(self.scaling, str) and self.scaling in ("auto", "none")):
+            sc = self.scaling
+            if not (isinstance(sc, tuple | list) and len(sc) == 2):
+                raise OptionError(
+                    f"SQPSettings.scaling must be 'auto', 'none' or (x_scale, u_scale), got {sc!r}"
+                )
+            try:
+                frozen = tuple(
+                    tuple(float(v) for v in np.asarray(part, dtype=float).reshape(-1))
+                    for part in sc
+                )
+            except (TypeError, ValueError):
+                raise OptionError(
+                    f"SQPSettings.scaling: (x_scale, u_scale) must hold numbers, got {sc!r}"
+                ) from None
+            object.__setattr__(self, "scaling", frozen)
         if not isinstance(self.contraction_stop, bool):
             raise OptionError(
                 f"SQPSettings.contraction_stop must be True or False, got {self.contraction_stop!r}"
@@ -368,7 +414,7 @@ class SQPSettings:
             )
         if isinstance(self.max_iterations, bool) or int(self.max_iterations) < 1:
             raise OptionError(f"max_iterations must be >= 1, got {self.max_iterations!r}")
-        for name in ("step_tol", "feasibility_tol", "armijo", "min_step"):
+        for name in ("step_tol", "feasibility_tol", "armijo", "min_step", "elastic_weight"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise OptionError(f"SQPSettings.{name} must be positive, got {v!r}")
@@ -409,6 +455,10 @@ class SQPReport:
         Seconds in Jacobian evaluation, data updates (building and loading ``Ax, q, l, u``),
         the solver (wall time of ``Solver.solve`` minus its update), and everything else.
     message : str
+        How the iteration ended; it also says when the elastic mode was used.
+    elastic_iterations : int
+        Iterations whose QP was infeasible and whose step came from the l1-elastic QP
+        (:mod:`robmpc.controllers.sqp_globalization`); 0 when every QP was feasible.
     """
 
     mode: str
@@ -426,6 +476,7 @@ class SQPReport:
     time_solve: float
     time_glue: float
     message: str = ""
+    elastic_iterations: int = 0
 
 
 class _Timer:
@@ -542,6 +593,8 @@ class SuccessiveLinearizationMPC(Controller):
             self.K = None
         c = ocp.cost
         assert c.P is not None
+        self.scaling: VariableScaling = variable_scaling(ocp, self.settings.scaling)
+        self._elastic: tuple[LinearizedQP, Any] | None = None
         self.lqp = LinearizedQP(
             ocp.nx,
             ocp.nu,
@@ -560,6 +613,8 @@ class SuccessiveLinearizationMPC(Controller):
             ocp.input_margins,
             self.settings.regularization,
             ocp.soft_state,
+            self.scaling.x_scale,
+            self.scaling.u_scale,
         )
         self.cqp: CondensedLinearizedQP | None = None
         form = self.settings.form
@@ -569,11 +624,38 @@ class SuccessiveLinearizationMPC(Controller):
             self.cqp = CondensedLinearizedQP(self.lqp)
         self.form = form
         program = self.lqp.qp if self.cqp is None else self.cqp.qp
+        if self.cqp is None:
+            program = self._representative(program)
         # a backend without native matrix updates still works (robmpc.Solver sets it up
         # again), it is just not the fast path
         self.solver = Solver(program, self.options.solver, **self.options.solver_kwargs())
         self._refs = (ocp.state_reference, ocp.input_reference)
         self._q_refs = self.lqp.cost_vector(*self._refs)
+
+    def _representative(self, program: Any) -> Any:
+        """``program`` with the Jacobians at the terminal reference in place of zeros.
+
+        Solvers that equilibrate the data at setup and keep that scaling through in-place
+        updates (Clarabel, OSQP) then equilibrate a linearization of the model instead of a
+        program without dynamics coupling (on the soft CSTR the latter left Clarabel at its
+        iteration limit on QPs it solves in 15 iterations from a fresh setup).
+        """
+        from robmpc.programs import QP
+
+        ocp = self.ocp
+        try:
+            lin = ocp.model.linearize(ocp.state_reference[-1], ocp.input_reference[-1])
+            N = self.horizon
+            A = np.broadcast_to(np.asarray(lin.A, dtype=float), (N, self.nx, self.nx))
+            B = np.broadcast_to(np.asarray(lin.B, dtype=float), (N, self.nx, self.nu))
+            Ax = self.lqp.constraint_values(A, B)
+        except (ModelError, ValidationError, DimensionError):
+            return program
+        if not np.all(np.isfinite(Ax)):
+            return program
+        Am = program.A.copy()
+        Am.data = Ax
+        return QP(program.P, program.q, Am, program.l, program.u)
 
     def _reset_state(self) -> None:
         self._guess: tuple[FloatArray, FloatArray] | None = None
@@ -669,29 +751,30 @@ class SuccessiveLinearizationMPC(Controller):
         y: FloatArray,
         x0: FloatArray,
         q: FloatArray,
-        nu: float,
+        nu: FloatArray | float,
         Fv: FloatArray | None = None,
         want_objective: bool = True,
-    ) -> tuple[float, float]:
-        """``(phi_nu(y), h(y))``: l1 merit and l1 constraint violation (inf if F fails).
+    ) -> tuple[float, float, FloatArray | None]:
+        """``(phi_nu(y), h(y), v(y))``: merit, l1 violation and the violation per QP row.
 
-        With ``nu == 0`` and ``want_objective=False`` only ``h`` is computed (phi is nan).
+        ``phi = J + sum_i nu_i v_i`` (:mod:`robmpc.controllers.sqp_globalization`), the rows
+        in the program's (scaled) units. ``(inf, inf, None)`` if ``F`` fails; with
+        ``want_objective=False`` phi is nan.
         """
-        X, U = self.lqp.unpack(y)
         if Fv is None:
+            X, U = self.lqp.unpack(y)
             try:
                 Fv = np.asarray(self.model.step(X[:-1], U), dtype=float)
             except ModelError:
-                return math.inf, math.inf
-        h = (
-            float(np.abs(X[0] - x0).sum())
-            + float(np.abs(Fv - X[1:]).sum())
-            + self.lqp.inequality_violation(y)
-        )
-        if nu == 0.0 and not want_objective:
-            return math.nan, h
+                return math.inf, math.inf, None
+        v = self.lqp.violations(y, x0, Fv)
+        h = float(v.sum())
+        if not math.isfinite(h):
+            return math.inf, math.inf, None
+        if not want_objective:
+            return math.nan, h, v
         J = self.lqp.objective(y, q)[0]
-        return J + nu * h, h
+        return J + float(np.dot(nu, v)) if np.ndim(nu) else J + float(nu) * h, h, v
 
     def _qp(
         self,
@@ -767,7 +850,8 @@ class SuccessiveLinearizationMPC(Controller):
         tm = _Timer()
         lqp = self.lqp
         y = lqp.pack(X, U)
-        nu = self._penalty
+        nu = np.zeros(lqp.m) + self._penalty  # one penalty per QP row
+        monotone = st.penalty_update == "monotone"
         norms: list[float] = []
         sizes: list[float] = []
         stats: list[Status] = []
@@ -777,9 +861,10 @@ class SuccessiveLinearizationMPC(Controller):
         message = f"iteration limit {st.max_iterations} reached"
         converged = False
         h = math.nan
+        n_elastic = 0
         cache: _Linearization | None = lin0
-        # (h, J, grad J) at the current y when known (the accepted line-search trial point)
-        at_y: tuple[float, float, FloatArray] | None = None
+        # (v, J, grad J) at the current y when known (the accepted line-search trial point)
+        at_y: tuple[FloatArray, float, FloatArray] | None = None
         shift_lin: tuple[FloatArray, _Linearization] | None = None
         # the rate stop can hand the next step its first linearization (see the docstring)
         shift_ok = st.contraction_stop and self._lazy_shift()
@@ -804,7 +889,14 @@ class SuccessiveLinearizationMPC(Controller):
                 y = lqp.pack(X, U)
             stats.append(sol.status)
             its.append(int(sol.iterations))
-            if not sol.status.is_success or ys is None:
+            sigma: FloatArray | None = None  # linearized violation left by an elastic step
+            if (not sol.status.is_success or ys is None) and self._elastic_possible():
+                # infeasible linearization: the l1-elastic QP (sqp_globalization, Sl1QP)
+                el = self._elastic_qp(Xc, Uc, x0, q, tm, cache, Fv, nu)
+                if el is not None:
+                    ys, lam_qp, sigma = el
+                    n_elastic += 1
+            if ys is None:
                 status = sol.status
                 message = f"QP {len(stats)} ended with status {sol.status.value}"
                 break
@@ -816,7 +908,7 @@ class SuccessiveLinearizationMPC(Controller):
                 # converged: the full step is below tolerance; feasibility is judged at the
                 # linearization point (F(y) is known there), the step changes it by O(dn)
                 if at_y is not None:
-                    h = at_y[0]
+                    h = float(at_y[0].sum())
                 else:
                     h = self._merit(y, x0, q, 0.0, Fv, want_objective=False)[1]
                 y = y + d
@@ -834,18 +926,31 @@ class SuccessiveLinearizationMPC(Controller):
                     converged = True
                     status, message = Status.OPTIMAL, "converged (feasible after the step)"
                     break
+                if sigma is not None:
+                    # a stationary point of the l1 penalty that violates the constraints
+                    status = Status.INFEASIBLE
+                    message = (
+                        f"elastic mode: the iteration stalled at a point with constraint "
+                        f"violation {h:.3g} (the problem looks locally infeasible)"
+                    )
+                    break
                 cache = None  # y moved: the next QP linearizes at the new point
                 continue
             if st.globalization == "line_search":
-                lam = 0.0 if lam_qp is None or not lam_qp.size else float(np.abs(lam_qp).max())
-                nu = max(nu, st.penalty_factor * lam)
+                nu = update_penalties(nu, lam_qp, st.penalty_factor, monotone)
                 if at_y is not None:
-                    h0, J0, grad = at_y
+                    v0, J0, grad = at_y
                 else:
-                    h0 = self._merit(y, x0, q, 0.0, Fv, want_objective=False)[1]
+                    v0 = self._merit(y, x0, q, 0.0, Fv, want_objective=False)[2]
                     J0, grad = lqp.objective(y, q)
-                phi0 = J0 + nu * h0
-                D = float(grad @ d) - nu * h0
+                assert v0 is not None
+                pen0 = float(nu @ v0)
+                phi0 = J0 + pen0
+                # directional derivative bound (sqp_globalization); an elastic step leaves
+                # the linearized violation sigma on the relaxed rows
+                D = float(grad @ d) - pen0
+                if sigma is not None:
+                    D += float(nu @ sigma)
                 ok = False
                 # merit values below this change are rounding noise (QP tolerance)
                 noise = 1e-10 * (1.0 + abs(phi0))
@@ -857,6 +962,7 @@ class SuccessiveLinearizationMPC(Controller):
                 if st.contraction_stop and len(norms) >= 2 and norms[-2] > 0:
                     th = dn / norms[-2]
                     expect_stop = th < 0.5 and th / (1.0 - th) * dn <= st.step_tol
+                v_t: FloatArray | None = None
                 while t >= st.min_step:
                     yt = y + t * d
                     Ft = None
@@ -889,9 +995,9 @@ class SuccessiveLinearizationMPC(Controller):
                         if cache is None:
                             t *= st.backtrack
                             continue
-                    h_t = self._merit(yt, x0, q, 0.0, Ft, want_objective=False)[1]
+                    _, h_t, v_t = self._merit(yt, x0, q, 0.0, Ft, want_objective=False)
                     J_t, g_t = lqp.objective(yt, q)
-                    phi_t = J_t + nu * h_t if math.isfinite(h_t) else math.inf
+                    phi_t = J_t + float(nu @ v_t) if v_t is not None else math.inf
                     if phi_t <= phi0 + st.armijo * t * min(D, 0.0) + noise:
                         ok = True
                         break
@@ -907,7 +1013,7 @@ class SuccessiveLinearizationMPC(Controller):
                 merits.append(phi_t)
                 h = h_t
                 y = yt
-                at_y = (h_t, J_t, g_t) if math.isfinite(h_t) else None
+                at_y = (v_t, J_t, g_t) if v_t is not None else None
             else:
                 merits.append(math.nan)
                 cache = None
@@ -917,6 +1023,7 @@ class SuccessiveLinearizationMPC(Controller):
             if (
                 st.contraction_stop
                 and t == 1.0
+                and sigma is None
                 and len(norms) >= 2
                 and st.globalization == "line_search"
                 and norms[-2] > 0
@@ -933,6 +1040,8 @@ class SuccessiveLinearizationMPC(Controller):
         self._last_slacks = lqp.slacks(y)
         if math.isnan(h):
             h = self._merit(y, x0, q, 0.0, want_objective=False)[1]
+        if n_elastic:
+            message += f"; elastic mode (l1-relaxed state/terminal rows) in {n_elastic} QP(s)"
         Xf, Uf = lqp.unpack(y)
         total = tm.total()
         rep = SQPReport(
@@ -945,14 +1054,97 @@ class SuccessiveLinearizationMPC(Controller):
             qp_iterations=tuple(its),
             merit=tuple(merits),
             violation=float(h),
-            penalty=float(nu),
+            penalty=float(np.max(nu)) if nu.size else 0.0,
             time_linearize=tm.lin,
             time_update=tm.upd,
             time_solve=tm.solve,
             time_glue=max(total - tm.lin - tm.upd - tm.solve, 0.0),
             message=message,
+            elastic_iterations=n_elastic,
         )
         return status, Xf.copy(), Uf.copy(), rep
+
+    def _elastic_possible(self) -> bool:
+        """Whether an infeasible QP can be relaxed (hard state or terminal rows exist)."""
+        ocp = self.ocp
+        if ocp.soft_state is not None:
+            return False
+        return (ocp.F is not None and ocp.F.shape[0] > 0) or (
+            ocp.Hf is not None and ocp.Hf.shape[0] > 0
+        )
+
+    def _elastic_qp(
+        self,
+        X: FloatArray,
+        U: FloatArray,
+        x0: FloatArray,
+        q: FloatArray,
+        tm: _Timer,
+        lin: _Linearization | None,
+        Fv: FloatArray,
+        nu: FloatArray,
+    ) -> tuple[FloatArray, FloatArray | None, FloatArray] | None:
+        """Solve the l1-elastic QP at ``(X, U)`` (:mod:`~robmpc.controllers.sqp_globalization`).
+
+        Returns ``(y, lambda, sigma)`` in the variables and rows of the plain QP (``sigma``
+        the slacks placed on the relaxed rows, zero elsewhere), or None if it fails too.
+        """
+        from robmpc.backends import Solver
+        from robmpc.ocp import SoftConstraints
+
+        lqp = self.lqp
+        if self._elastic is None:
+            ocp = self.ocp
+            c = ocp.cost
+            el = LinearizedQP(
+                ocp.nx,
+                ocp.nu,
+                ocp.horizon,
+                np.asarray(c.Q),
+                np.asarray(c.R),
+                np.asarray(c.P),
+                None if c.S is None else np.asarray(c.S),
+                ocp.F,
+                ocp.f,
+                ocp.G,
+                ocp.g,
+                ocp.Hf,
+                ocp.hf,
+                ocp.state_margins,
+                ocp.input_margins,
+                self.settings.regularization,
+                SoftConstraints(weight=1.0, quadratic_weight=0.0, terminal=True),
+                lqp.x_scale,
+                lqp.u_scale,
+            )
+            solver = Solver(el.qp, self.options.solver, **self.options.solver_kwargs())
+            self._elastic = (el, solver)
+        el, solver = self._elastic
+        t0 = time.perf_counter()
+        A, B, c, _ = self._linearize_values(X, U) if lin is None else lin
+        rho = elastic_weight(nu, self.settings.elastic_weight)
+        qe = np.concatenate([q, np.full(el.n_slack, rho)])
+        Ax = el.constraint_values(A, B)
+        lo, up = el.bounds(x0, c)
+        t1 = time.perf_counter()
+        sol = solver.solve(q=qe, l=lo, u=up, Ax=Ax, warm_start=False)
+        tm.upd += t1 - t0
+        tm.solve += time.perf_counter() - t1
+        if not sol.status.is_success or sol.x is None:
+            return None
+        ye = np.asarray(sol.x)
+        n = lqp.n
+        y = ye[:n]
+        lam = None if sol.y is None else np.asarray(sol.y)[: lqp.m]
+        # the linearized violation of each plain row at the step: the slacks of the relaxed
+        # (state, terminal) rows, zero elsewhere
+        sigma = np.zeros(lqp.m)
+        sl = ye[n:]
+        rs, rt = lqp.rows.state, lqp.rows.term
+        ns_x = rs.stop - rs.start
+        sigma[rs] = sl[:ns_x]
+        sigma[rt] = sl[ns_x:]
+        return y, lam, np.maximum(sigma, 0.0)
 
     # -- real-time iteration -------------------------------------------------------------------
     def prepare(
@@ -1037,8 +1229,9 @@ class SuccessiveLinearizationMPC(Controller):
         if cqp is None:
             lo, up = prep["lo"], prep["up"]
             rows = self.lqp.rows.init
-            lo[rows] = x0
-            up[rows] = x0
+            x0s = x0 / self.lqp.x_scale if self.lqp.scaled else x0
+            lo[rows] = x0s
+            up[rows] = x0s
             ts = time.perf_counter()
             sol = self.solver.solve(l=lo, u=up, warm_start=self.options.warm_start)
         else:
