@@ -102,3 +102,52 @@ def test_parametric_loop_tiny(tmp_path: Path) -> None:
     assert all(np.isfinite(r["robmpc_over_native"]) for r in ratios)
     with open(tmp_path / "parametric_loop.csv") as fh:
         assert len(list(csv.DictReader(fh))) == len(rows)
+
+
+def test_zoo_quick_as_a_user_runs_it() -> None:
+    """``python -m benchmarks.zoo --quick`` on two plants: one parseable row per controller."""
+    import re
+    import subprocess
+    import sys
+
+    pytest.importorskip("casadi")
+    root = Path(__file__).resolve().parents[1]
+    cmd = [
+        sys.executable,
+        "-m",
+        "benchmarks.zoo",
+        "--quick",
+        "--plants=double_integrator,cstr",
+        "--controllers=MPC,TubeMPC,SQP,RTI",
+        "--runs=2",
+        "--steps=3",
+        "--units-steps=3",
+    ]
+    out = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=600, check=True)
+    table = [ln for ln in out.stdout.splitlines() if ln.startswith("| ") and "---" not in ln]
+    rows = {}
+    for ln in table:
+        cells = [c.strip() for c in ln.strip("|").split("|")]
+        if cells[0] in ("plant", "CSTR"):
+            continue
+        rows[tuple(cells[:3]) if len(cells) == 11 else (cells[0],)] = cells
+    expected = {
+        ("double_integrator", "2", "MPC"),
+        ("double_integrator", "2", "TubeMPC"),
+        ("cstr", "2", "SQP"),
+        ("cstr", "2", "RTI"),
+        ("scaled",),
+        ("physical",),
+    }
+    assert set(rows) == expected, out.stdout
+    for key, cells in rows.items():
+        if len(key) == 3:
+            build, step, runs, fallbacks, violations = cells[3:8]
+            assert float(build) > 0 and float(step) > 0, cells
+            assert int(runs) >= 1 and int(fallbacks) >= 0 and int(violations) >= 0, cells
+        else:
+            assert float(cells[1]) >= 1 and int(cells[2]) >= 1 and float(cells[3]) > 0, cells
+    # the converged SQP and IPOPT reach the same optimum of the same discretized OCP
+    gap = rows[("cstr", "2", "SQP")][9]
+    assert re.fullmatch(r"-?\d\.\de[-+]\d+", gap) and abs(float(gap)) < 1e-5, gap
+    assert rows[("double_integrator", "2", "MPC")][9] == "n/a"
