@@ -250,3 +250,29 @@ def test_converged_sqp_on_the_drag_pendulum_equals_an_independent_nlp():
     assert ref.success
     assert abs(step.plan.cost - ref.fun) <= 1e-6 * ref.fun
     np.testing.assert_allclose(step.plan.inputs[:, 0], ref.x, atol=1e-3)
+
+
+def test_parameter_model_to_nonlinear_keeps_its_test_point_and_takes_the_jacobian_option():
+    from robmpc.models import ParameterAffineModel
+
+    def f0(x, u):  # undefined at the default test point x = 0
+        return np.stack([np.log(x[..., 0]) + u[..., 0]], axis=-1)
+
+    def G(x, u):
+        return (x[..., 0] * np.abs(x[..., 0]))[..., None, None]  # quadratic drag-like term
+
+    pam = ParameterAffineModel(f0, G, 1, 1, 1, 0.1, continuous=True, x_test=[2.0])
+    with pytest.raises(ModelError, match="finite-difference"):
+        pam.to_nonlinear([1.0])  # checked at x_test = 2, where the complex step is wrong
+    m = pam.to_nonlinear([1.0], jacobian="finite-difference")
+    x, u = np.array([2.0]), np.array([0.3])
+
+    def field(xv, uv):
+        return np.log(xv) + uv + xv * np.abs(xv)
+
+    J, err = richardson_jacobian(
+        lambda z: rk4(field, z[:1], z[1:], 0.1), np.concatenate([x, u]), 1, h0=1e-3, levels=4
+    )
+    assert np.max(err) < 1e-9
+    A, B = m.jacobians(x, u)
+    np.testing.assert_allclose(np.hstack([A[0], B[0]]), J, rtol=0, atol=1e-8)
