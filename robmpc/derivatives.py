@@ -225,20 +225,21 @@ def finite_difference_steps(Z: FloatArray, typical: FloatArray) -> FloatArray:
 
 def _stencil(
     fmap: BatchMap, Z: FloatArray, nx: int, H: FloatArray, offsets: tuple[float, ...]
-) -> tuple[FloatArray, FloatArray]:
-    """``F`` at ``z_i + t h_ij e_j`` for each offset ``t``: shape ``(len(offsets), k, nz, nx)``.
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``F`` at ``z_i + t h_ij e_j`` for each offset ``t`` and at the points ``z_i``, one call.
 
-    Also returns the realized offsets ``(z + t h) - z``, shape ``(len(offsets), k, nz)``.
+    Returns the values ``(len(offsets), k, nz, nx)``, the values at the points ``(k, nx)`` and
+    the realized offsets ``(z + t h) - z``, shape ``(len(offsets), k, nz)``.
     """
     k, nz = Z.shape
     T = np.asarray(offsets, dtype=float)
     eye = np.eye(nz)
-    # rows ordered (offset, point, direction)
+    # rows ordered (offset, point, direction), then the k points themselves
     P = Z[None, :, None, :] + T[:, None, None, None] * H[None, :, :, None] * eye[None, None]
     D = np.einsum("tkjj->tkj", P) - Z[None, :, :]
-    rows = P.reshape(-1, nz)
+    rows = np.vstack([P.reshape(-1, nz), Z])
     out = np.asarray(fmap(rows[:, :nx], rows[:, nx:]), dtype=float)
-    return out.reshape(T.size, k, nz, -1), D
+    return out[:-k].reshape(T.size, k, nz, -1), out[-k:], D
 
 
 def central_difference_jacobians(
@@ -329,11 +330,11 @@ def check_jacobians(
     if nz == 0 or k == 0:
         return 0
     H = finite_difference_steps(Z, typical)
-    Fs, D = _stencil(fmap, Z, nx, H, (1.0, -1.0, 2.0, -2.0, 0.0))
+    Fs, Fz, D = _stencil(fmap, Z, nx, H, (1.0, -1.0, 2.0, -2.0))
     f1, m1, f2, m2 = Fs[0], Fs[1], Fs[2], Fs[3]
-    f0 = Fs[4][:, :1, :]  # the point itself (the zero offset, once per point)
+    f0 = Fz[:, None, :]
     d1, e1, d2, e2 = (D[i][:, :, None] for i in range(4))
-    ok = np.isfinite(Fs).all(axis=(0, 2, 3))
+    ok = np.isfinite(Fs).all(axis=(0, 2, 3)) & np.isfinite(Fz).all(axis=1)
     if not ok.any():
         return 0
     J = np.concatenate([A, B], axis=2)  # (k, nx, nz)
@@ -346,7 +347,7 @@ def check_jacobians(
         # s_l) (the effect of rounding inputs of typical size, which also covers intermediate
         # terms of that size that cancel in F, e.g. at an equilibrium)
         cond = np.einsum("kli,kl->ki", np.abs(c1), np.maximum(np.abs(Z), typical))[:, None, :]
-        eta = _NOISE * _EPS * (np.max(np.abs(Fs), axis=0) + cond)
+        eta = _NOISE * _EPS * (np.maximum(np.max(np.abs(Fs), axis=0), np.abs(f0)) + cond)
         hmin = np.minimum(np.abs(d1), np.abs(e1))
         tol = _SAFETY * (np.abs(c1 - c2) + 2.0 * eta / hmin)
         bad = np.abs(J - rich) > tol + 4.0 * _EPS * np.abs(J)
