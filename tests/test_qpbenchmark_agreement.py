@@ -173,3 +173,29 @@ def test_qpbenchmark_settings_errors():
         qpbenchmark_options("cvxpy:OSQP", "mid_accuracy")
     with pytest.raises(robmpc.OptionError, match="criterion"):
         compare_solvers([], ["osqp"], "default", criterion="nope")
+
+
+def _singular_qp(trial: int = 8):
+    """A QP with a rank-6 Hessian (n = 20), 8 equalities and |x| <= 1: DAQP's proximal mode."""
+    rng = np.random.default_rng(0)
+    for _ in range(trial + 1):
+        n, me = 20, 8
+        M = rng.normal(size=(n, 6))
+        q = 1e-3 * rng.normal(size=n)
+        P = 1e-3 * (M @ M.T)
+        Ae = rng.normal(size=(me, n))
+        b = Ae @ rng.uniform(-1, 1, n)
+    A = np.vstack([Ae, np.eye(n)])
+    return robmpc.QP(P, q, A, np.concatenate([b, -np.ones(n)]), np.concatenate([b, np.ones(n)]))
+
+
+def test_daqp_high_preset_meets_the_dual_tolerance():
+    # DAQP's termination has a primal and a dual tolerance; the preset sets both, as
+    # qpbenchmark does (with primal_tol alone the dual residual here stayed at 1e-6)
+    qp = _singular_qp()
+    sol = robmpc.solve(qp, "daqp", preset="high")
+    ref = robmpc.solve(qp, "clarabel", preset="high")
+    assert sol.status.is_success and ref.status.is_success
+    scale = max(np.abs(qp.P @ sol.x).max(), np.abs(qp.A.T @ sol.y).max(), np.abs(qp.q).max())
+    assert sol.dual_residual() <= 1e-9 * (1.0 + scale)
+    assert qp.objective(sol.x) == pytest.approx(qp.objective(ref.x), abs=1e-11)

@@ -116,13 +116,19 @@ _LOWER = 2
 def daqp_settings(settings: Settings) -> dict[str, Any]:
     """Map robmpc settings to DAQP settings.
 
-    ``eps_abs`` is DAQP's ``primal_tol`` (DAQP is an exact active-set method; ``eps_rel`` has
-    no equivalent and only applies when set explicitly, as an error).
+    ``eps_abs`` is DAQP's ``primal_tol`` (constraint violation) and ``dual_tol`` (how negative
+    a multiplier of the working set may be at termination), DAQP's two termination tests, as
+    qpbenchmark configures it. DAQP is an exact active-set method; ``eps_rel`` has no
+    equivalent and only applies when set explicitly, as an error. Left at DAQP's own
+    ``dual_tol``, the stationarity residual does not follow the preset (on qpbenchmark's
+    QUADCMPC problems it stays at 5e-7 for every ``primal_tol``); with ``dual_tol = eps_abs``
+    it shrinks with the tolerance.
     """
     settings.check_supported("daqp", {"eps_abs", "max_iter", "time_limit"})
     kw: dict[str, Any] = {}
     if settings.eps_abs is not None:
         kw["primal_tol"] = settings.eps_abs
+        kw["dual_tol"] = settings.eps_abs
     if settings.max_iter is not None:
         kw["iter_limit"] = settings.max_iter
     if settings.time_limit is not None:
