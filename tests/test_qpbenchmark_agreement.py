@@ -199,3 +199,19 @@ def test_daqp_high_preset_meets_the_dual_tolerance():
     scale = max(np.abs(qp.P @ sol.x).max(), np.abs(qp.A.T @ sol.y).max(), np.abs(qp.q).max())
     assert sol.dual_residual() <= 1e-9 * (1.0 + scale)
     assert qp.objective(sol.x) == pytest.approx(qp.objective(ref.x), abs=1e-11)
+
+
+def test_benchmark_script_runs_qpbenchmark_settings(tmp_path, published):
+    from benchmarks import solver_comparison
+
+    args = ["--npz-dir", str(DATA), "--npz-only", "--solvers", "clarabel,piqp,osqp"]
+    args += ["--repeats", "1", "--out", str(tmp_path), "--quiet", "--criterion", "qpbenchmark"]
+    res = solver_comparison.main(args)
+    rows = res["rows"]
+    assert {r["preset"] for r in rows} == set(QPBENCHMARK_TOLERANCES)
+    assert len(rows) == 2 * 3 * len(QPBENCHMARK_TOLERANCES)
+    for r in rows:
+        assert r["success"] == published[(r["problem"], r["solver"], r["preset"])]
+    assert "qpbenchmark's settings and test" in (tmp_path / "solver_comparison.md").read_text()
+    with pytest.raises(SystemExit, match="for --criterion qpbenchmark"):
+        solver_comparison.main([*args, "--presets", "high"])
