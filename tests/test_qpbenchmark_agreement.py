@@ -64,15 +64,19 @@ def published():
     return out
 
 
+@pytest.mark.parametrize("route", ["piqp", "qpsolvers:piqp", "cvxpy:PIQP"])
 @pytest.mark.parametrize("name", ["LIPMWALK7", "LIPMWALK21"])
-def test_piqp_high_preset_meets_the_high_tolerances(problems, name):
+def test_piqp_high_preset_meets_the_high_tolerances(problems, name, route):
     pb = next(p for p in problems if p.name == name)
-    sol = robmpc.solve(pb.qp, "piqp", preset="high")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sol = robmpc.solve(pb.qp, route, preset="high")
     assert sol.status.is_success
     J = sol.program.objective(sol.x)
     assert sol.duality_gap() <= 1e-9 * (1.0 + abs(J))
-    df = compare_solvers([pb], ["piqp"], "high", tolerance_factor=1.0, reference=None)
-    assert bool(df["success"].iloc[0])
+    if route == "piqp":
+        df = compare_solvers([pb], ["piqp"], "high", tolerance_factor=1.0, reference=None)
+        assert bool(df["success"].iloc[0])
     exact = robmpc.solve(pb.qp, "daqp", preset="high")  # active set: exact up to round-off
     assert J == pytest.approx(exact.program.objective(exact.x), rel=1e-9, abs=1e-12)
 

@@ -95,9 +95,14 @@ _OPTION_NAMES: dict[str, dict[str, tuple[str, ...]]] = {
         "eps_rel": ("reltol",),
         "max_iter": ("max_iters",),
     },
-    "PIQP": {"eps_abs": ("eps_abs",), "eps_rel": ("eps_rel",), "max_iter": ("max_iter",)},
+    # PIQP and DAQP: every termination tolerance follows the preset, as in the native backends
+    "PIQP": {
+        "eps_abs": ("eps_abs", "eps_duality_gap_abs"),
+        "eps_rel": ("eps_rel", "eps_duality_gap_rel"),
+        "max_iter": ("max_iter",),
+    },
     "PROXQP": {"eps_abs": ("eps_abs",), "eps_rel": ("eps_rel",), "max_iter": ("max_iter",)},
-    "DAQP": {"eps_abs": ("primal_tol",), "max_iter": ("iter_limit",)},
+    "DAQP": {"eps_abs": ("primal_tol", "dual_tol"), "max_iter": ("iter_limit",)},
     "HIGHS": {"time_limit": ("time_limit",)},
 }
 

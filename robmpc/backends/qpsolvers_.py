@@ -40,7 +40,8 @@ STATUS_MAP: dict[bool | None, Status] = {
     None: Status.NOT_SOLVED,
 }
 
-#: robmpc setting -> the keyword of each solver behind qpsolvers (None: no equivalent)
+#: robmpc setting -> the keyword of each solver behind qpsolvers (None: no equivalent);
+#: PIQP and DAQP: every termination tolerance follows the preset, as in the native backends
 _OPTION_NAMES: dict[str, dict[str, tuple[str, ...]]] = {
     "osqp": {
         "eps_abs": ("eps_abs",),
@@ -77,7 +78,7 @@ _OPTION_NAMES: dict[str, dict[str, tuple[str, ...]]] = {
         "time_limit": ("time_limit",),
     },
     "daqp": {
-        "eps_abs": ("primal_tol",),
+        "eps_abs": ("primal_tol", "dual_tol"),
         "max_iter": ("iter_limit",),
         "time_limit": ("time_limit",),
     },
