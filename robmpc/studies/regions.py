@@ -634,6 +634,17 @@ def _project(
 # ---------------------------------------------------------------------------------------------
 # ray bisection with backend feasibility problems
 # ---------------------------------------------------------------------------------------------
+_STEP_FAILURES = (RobMPCError, ArithmeticError, np.linalg.LinAlgError)
+"""Exceptions a feasibility test counts as "no answer" (robmpc's own and numerical ones)."""
+
+
+def _record_failure(oracle: Any, x: FloatArray, exc: BaseException) -> None:
+    """Count a test that gave no answer; keep the first few as ``(x, message)``."""
+    oracle.uncertain += 1
+    if len(oracle.failures) < 5:
+        oracle.failures.append((np.array(x, dtype=float), f"{type(exc).__name__}: {exc}"))
+
+
 class _FeasibilityOracle:
     """Feasibility of ``x`` by solving the controller's QP with a robmpc backend."""
 
@@ -943,17 +954,6 @@ def _has_qp(obj: Any) -> bool:
     return isinstance(obj, (Transcription, OCP)) or isinstance(
         getattr(obj, "transcription", None), Transcription
     )
-
-
-_STEP_FAILURES = (RobMPCError, ArithmeticError, np.linalg.LinAlgError)
-"""Exceptions a feasibility test counts as "no answer" (robmpc's own and numerical ones)."""
-
-
-def _record_failure(oracle: Any, x: FloatArray, exc: BaseException) -> None:
-    """Count a test that gave no answer; keep the first few as ``(x, message)``."""
-    oracle.uncertain += 1
-    if len(oracle.failures) < 5:
-        oracle.failures.append((np.array(x, dtype=float), f"{type(exc).__name__}: {exc}"))
 
 
 class _StepFeasibility:
