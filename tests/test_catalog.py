@@ -234,6 +234,24 @@ def test_constraint_tightening_feasible_at_near(name):
     assert in_U(s, step.u, tol=1e-6)
 
 
+@pytest.mark.parametrize("name", LINEAR)
+def test_nominal_mpc_feasible_from_every_initial_state(name):
+    """Every listed start, far and cold ones included, is feasible for nominal MPC at the
+    listed horizon (the zoo's starts are usable by every controller's nominal problem)."""
+    s = built(name)
+    ocp = robmpc.OCP(
+        s.model,
+        s.horizon,
+        robmpc.QuadraticCost(s.Q, s.R),
+        state_set=s.state_set(),
+        input_set=s.input_set(),
+    )
+    ctrl = robmpc.MPC(ocp, solver="clarabel")
+    for k, x in s.initial_states.items():
+        step = ctrl.step(x)
+        assert step.status.is_success and not step.fallback, k
+
+
 # ------------------------------------------------------------------------------------------
 # published numbers
 # ------------------------------------------------------------------------------------------
