@@ -338,7 +338,9 @@ def test_afti16_bemporad_data_and_instability():
     Ac = s.extra["Ac"]
     assert Ac[0, 1] == -60.5651 and Ac[2, 1] == 43.2541 and s.extra["Bc"][2, 0] == -17.251
     ev = np.linalg.eigvals(Ac)
-    assert ev.real.max() > 1.0  # the unstable short-period pole
+    # the open-loop poles of the MPC Toolbox example: -7.6636, 5.4530, -0.0075 +- 0.0556i
+    np.testing.assert_allclose(np.sort(ev.real), [-7.6636, -0.0075, -0.0075, 5.4530], atol=1e-4)
+    np.testing.assert_allclose(np.sort(np.abs(ev.imag)), [0, 0, 0.0556, 0.0556], atol=1e-4)
     np.testing.assert_array_equal(s.u_ub, [25.0, 25.0])
     assert s.x_ub[1] == 0.5  # |alpha| <= 0.5 deg
     np.testing.assert_allclose(

@@ -14,7 +14,7 @@ double_integrator()     Mayne, Seron & Raković (2005) tube-MPC example (THEORY 
 oscillating_masses()    chain of masses and springs (Wang & Boyd 2010 style), ZOH      linear
 cstr()                  exothermic CSTR (Seborg/Henson; THEORY 4.5), scaled, RK4       nonlin.
 cartpole()              pendulum on a cart, upright equilibrium, RK4                   nonlin.
-cstr_physical()         the CSTR in physical units, cold start at its low steady state  nonlin.
+cstr_physical()         CSTR in physical units, cold start at the low steady state     nonlin.
 zoo_linear              DC motor, aircraft pitch, AFTI-16, quadrotor at hover,         linear
                         cart-pole and ball-and-beam linearizations
 zoo_linear_process      quadruple tank, paper machine headbox, building RC model       linear
