@@ -31,6 +31,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from robmpc.backends.base import PRESETS
+from robmpc.benchmarking import QPBENCHMARK_TOLERANCES
+
 __all__ = ["build_parser", "main"]
 
 _DEMO_HORIZONS = (1, 2, 4, 8, 12, 16)
@@ -369,6 +372,7 @@ def _bench(
     out: Path,
     prefix: str = "bench_",
     figures: bool = True,
+    criterion: str = "robmpc",
 ) -> tuple[str, list[Path]]:
     from robmpc.benchmarking import (
         compare_solvers,
@@ -382,15 +386,20 @@ def _bench(
     problems = mpc_problems(sizes, forms, seeds)
     if npz_dir:
         problems += load_npz_problems(npz_dir)
-    res = compare_solvers(problems, solvers, preset, time_limit=time_limit)
+    res = compare_solvers(problems, solvers, preset, time_limit=time_limit, criterion=criterion)
     summ = summarize(res)
     written: list[Path] = []
     res.to_csv(out / f"{prefix}results.csv", index=False)
     summ.to_csv(out / f"{prefix}summary.csv")
     written += [out / f"{prefix}results.csv", out / f"{prefix}summary.csv"]
+    judged_by = (
+        "qpbenchmark's absolute residual test at its tolerances"
+        if criterion == "qpbenchmark"
+        else "residuals within the preset tolerances"
+    )
     text = [
         f"Solver comparison: {len(problems)} problems, preset {preset!r} "
-        f"(success = success status and residuals within the preset tolerances)",
+        f"(success = success status and {judged_by})",
         "",
         markdown_table(
             summ[["problems", "success_rate", "sgm_time", "sgm_relative", "max_objective_error"]]
@@ -399,7 +408,7 @@ def _bench(
         "sgm_time: shifted geometric mean of the solver's own time in ms (shift 10 us, "
         "failures at 10x the slowest success); sgm_relative: to the fastest solver",
     ]
-    if overhead:
+    if overhead and criterion == "robmpc":
         mpc = [p for p in problems if p.transcription is not None]
         if mpc:
             oh = parametric_overhead(mpc[0], solvers, steps=30, preset=preset)
@@ -422,6 +431,10 @@ def _bench(
     return "\n".join(text), written
 
 
+_ROBMPC_PRESETS = tuple(PRESETS)
+_QPBENCHMARK_PRESETS = tuple(QPBENCHMARK_TOLERANCES)
+
+
 def _default_solvers() -> list[str]:
     from robmpc.backends import available_solvers
 
@@ -435,6 +448,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
         solvers = available_solvers() if solvers == ["all"] else _default_solvers()
     _check_solvers(args._parser, solvers)
+    presets = _QPBENCHMARK_PRESETS if args.criterion == "qpbenchmark" else _ROBMPC_PRESETS
+    if args.preset not in presets:
+        args._parser.error(
+            f"--preset {args.preset!r} is not a preset of --criterion {args.criterion}; "
+            f"choose one of {', '.join(presets)}"
+        )
     if args.npz_dir and not Path(args.npz_dir).is_dir():
         args._parser.error(f"--npz-dir {args.npz_dir!r} is not a folder")
     out = Path(args.out)
@@ -451,6 +470,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         overhead=not args.no_overhead,
         out=out,
         figures=not args.no_figures,
+        criterion=args.criterion,
     )
     print(text)
     print(f"\nfinished in {time.perf_counter() - t0:.1f} s")
@@ -757,10 +777,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--preset",
-        choices=("default", "high", "low", "native"),
+        choices=tuple(dict.fromkeys(_ROBMPC_PRESETS + _QPBENCHMARK_PRESETS)),
         default="default",
         help="tolerance preset of every solver and of the success test (default: default, "
-        "eps = 1e-6)",
+        "eps = 1e-6); with --criterion qpbenchmark one of qpbenchmark's settings "
+        "(default = tolerance 1, low_accuracy 1e-3, mid_accuracy 1e-6, high_accuracy 1e-9)",
+    )
+    bench.add_argument(
+        "--criterion",
+        choices=("robmpc", "qpbenchmark"),
+        default="robmpc",
+        help="success test: robmpc's scaled residual test (default) or qpbenchmark's absolute "
+        "one with qpbenchmark's per-solver settings, to compare verdicts with its tables",
     )
     bench.add_argument(
         "--npz-dir", default=None, help="also solve every qpsolvers .npz problem in this folder"

@@ -307,3 +307,59 @@ def test_bench_with_npz_folder(tmp_path: Path) -> None:
     assert len(tiny) == 2 and tiny["success"].all()
     np.testing.assert_allclose(tiny["objective"], -0.75, atol=1e-5)
     assert (out / "bench_solvers.png").exists()
+
+
+def test_bench_criterion_qpbenchmark_reproduces_published_verdicts(tmp_path: Path) -> None:
+    """`robmpc bench --criterion qpbenchmark` on two mpc_qpbenchmark problems gives the verdicts
+    qpbenchmark publishes for them (found and within high_accuracy's absolute tolerance 1e-9)."""
+    data = Path(__file__).parent / "data" / "mpc_qpbenchmark"
+    published = pd.read_csv(data / "published_results.csv")
+    solvers = ["clarabel", "piqp"]
+    out = tmp_path / "bench"
+    res = _run(
+        "bench",
+        "--solvers",
+        ",".join(solvers),
+        "--sizes",
+        "2x1x3",
+        "--seeds",
+        "0",
+        "--forms",
+        "sparse",
+        "--npz-dir",
+        str(data),
+        "--criterion",
+        "qpbenchmark",
+        "--preset",
+        "high_accuracy",
+        "--no-figures",
+        "--out",
+        str(out),
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    assert "qpbenchmark's absolute residual test" in res.stdout
+    df = pd.read_csv(out / "bench_results.csv")
+    for name in ("LIPMWALK7", "LIPMWALK21"):
+        for solver in solvers:
+            ours = df[(df["problem"] == name) & (df["solver"] == solver)]
+            theirs = published[
+                (published["problem"] == name)
+                & (published["solver"] == solver)
+                & (published["settings"] == "high_accuracy")
+            ]
+            assert len(ours) == 1 and len(theirs) == 1
+            pub = theirs.iloc[0]
+            pub_ok = (
+                bool(pub["found"])
+                and max(pub["primal_residual"], pub["dual_residual"], pub["duality_gap"]) < 1e-9
+            )
+            assert bool(ours["success"].iloc[0]) == pub_ok, (name, solver)
+
+
+def test_bench_preset_must_belong_to_the_criterion(tmp_path: Path) -> None:
+    res = _run("bench", "--criterion", "qpbenchmark", "--preset", "high", cwd=tmp_path)
+    assert res.returncode == 2
+    assert "not a preset of --criterion qpbenchmark" in res.stderr
+    assert "high_accuracy" in res.stderr
+    assert "Traceback" not in res.stderr
