@@ -136,8 +136,8 @@ def test_mrpi_general_polytope_w() -> None:
 def test_mrpi_bad_input() -> None:
     with pytest.raises(ValidationError, match=r"A_cl.*Schur"):
         mrpi_outer(A_E1, W_E1)
-    with pytest.raises(SetError, match="interior"):
-        mrpi_outer(A_K, Polytope.box([0.0, -1.0], [1.0, 1.0]))
+    with pytest.raises(SetError, match="contain the origin"):
+        mrpi_outer(A_K, Polytope.box([0.5, -1.0], [1.0, 1.0]))
     with pytest.raises(SetError, match="bounded"):
         mrpi_outer(A_K, Polytope([[1.0, 0.0]], [1.0]))
     with pytest.raises(DimensionError, match="W"):

@@ -121,6 +121,86 @@ def _terminal_polytope(
     return Xf
 
 
+def _disturbance_input(model: Any, W: Any, nx: int) -> tuple[FloatArray | None, Any]:
+    """``(E, W)`` of ``x+ = A x + B u + E w``, ``w in W``; E is None for the identity."""
+    from robmpc.exceptions import DimensionError
+
+    if not hasattr(W, "support"):
+        raise SetError(
+            f"disturbance_set must be a set with a support function (robmpc.Polytope), got "
+            f"{type(W).__name__}"
+        )
+    E = getattr(model, "E", None)
+    dim = getattr(W, "dim", None)
+    if E is None or (np.shape(E) == (nx, nx) and np.array_equal(E, np.eye(nx))):
+        if dim is not None and dim != nx:
+            raise DimensionError(f"disturbance_set has dimension {dim}, expected nx = {nx}")
+        return None, W
+    E = np.asarray(E, dtype=float)
+    if dim is not None and dim != E.shape[1]:
+        raise DimensionError(
+            f"disturbance_set has dimension {dim}, but the model has nw = {E.shape[1]} "
+            "disturbance inputs (x+ = A x + B u + E w)"
+        )
+    return E, W
+
+
+def _lifted_size(Z: Any) -> int:
+    """Variables plus rows that the lifted form of ``x - z0 in Z`` adds to the QP."""
+    G = Z.generators
+    return int(G.shape[0] * (G.shape[2] + Z.W.n_constraints) + G.shape[1])
+
+
+def _z_hrep(Z: Any, nx: int, budget: int | None) -> tuple[FloatArray, FloatArray] | None:
+    """``(H, h)`` of ``Z`` for ``x - z0 in Z``; None when it is larger than ``budget``.
+
+    Vertex enumeration of mrpi_outer's Minkowski sum grows like a power of its number of
+    terms; with a ``budget`` (the size of the lifted form) it stops at ``budget`` vertices,
+    and an H-representation with more rows than the lifted form is not used either.
+    """
+    try:
+        if budget is not None and hasattr(Z, "generators"):
+            P = Z.to_polytope(max_vertices=max(budget, 8))
+            return None if P.n_constraints > budget else (np.asarray(P.H), np.asarray(P.h))
+        return constraint_rows("Z", Z, nx)
+    except SetError as exc:
+        if budget is not None:
+            return None
+        raise SetError(
+            f"TubeMPC needs an H-representation of Z for x - z0 in Z: {exc}. Pass "
+            "your own polytopic RPI set with Z=, or initial_constraint='lifted'"
+        ) from exc
+
+
+def _check_rpi(
+    H: FloatArray, h: FloatArray, Z: Any, A_K: FloatArray, E: FloatArray | None, W: Any
+) -> None:
+    """Raise TighteningError unless ``A_K Z + E W`` lies in ``Z = {H x <= h}``.
+
+    By support functions (Mayne, Seron, Raković 2005 need this robust positive invariance
+    for ``x - z in Z`` to hold at every step): row ``i`` holds iff
+    ``h_Z(A_K^T H_i) + h_W(E^T H_i) <= h_i``.
+    """
+    lhs = np.asarray(Z.support(H @ A_K), dtype=float) + np.asarray(
+        W.support(H if E is None else H @ E), dtype=float
+    )
+    width = np.abs(h) + np.abs(np.asarray(Z.support(-H), dtype=float))
+    tol = 1e-8 * width + 1e-12 * max(1.0, float(np.max(width)))
+    excess = lhs - h
+    bad = np.flatnonzero(~(excess <= tol))
+    if bad.size == 0:
+        return
+    i = int(bad[np.argmax(excess[bad] / np.maximum(width[bad], 1e-300))])
+    raise TighteningError(
+        f"Z is not robustly positively invariant for A_K = A - B K and E W (A_K Z + E W is "
+        f"not inside Z): {bad.size} of {H.shape[0]} rows H_i z <= h_i of Z fail "
+        "h_Z(A_K^T H_i) + h_W(E^T H_i) <= h_i; the worst is row "
+        f"{i}, H_i = {np.array2string(H[i], precision=4)}: {lhs[i]:.6g} > h_i = {h[i]:.6g}, "
+        f"by {excess[i]:.3g}. Enlarge Z or leave Z=None (the outer mRPI approximation of "
+        "robmpc.mrpi_outer)"
+    )
+
+
 class LinearMPCBase(Controller):
     """Shared machinery of the linear controllers (transcribe once, persistent solver).
 
@@ -424,14 +504,20 @@ class TubeMPC(LinearMPCBase):
         As for :class:`MPC`.
     Z : set, optional
         Your own RPI set (needs ``support`` and an H-representation ``H, h`` or
-        ``to_polytope()``); default ``mrpi_outer(A_K, E W, eps)``.
+        ``to_polytope()``); default ``mrpi_outer(A_K, W, eps, E=E)``, which handles a
+        low-rank ``E`` (a flat ``E W``) too. A given ``Z`` is checked:
+        ``h_Z(A_K^T H_i) + h_W(E^T H_i) <= h_i`` for every row ``H_i z <= h_i`` of ``Z``
+        (``A_K Z ⊕ E W ⊆ Z``), else :class:`TighteningError` names the worst row.
     eps : float
         Accuracy of the mRPI outer approximation.
     initial_constraint : {"auto", "hrep", "lifted"}
         How ``x - z_0 in Z`` enters the QP: through an H-representation of ``Z``
-        (``Z.to_polytope()``, vertex enumeration, fine for ``nx <= 4``) or through the lifted
-        form ``x - z_0 = (1 - alpha)^{-1} sum_{i<s} A_K^i w_i``, ``w_i in W`` (THEORY.md 2.2;
-        ``s * nw`` extra variables, any dimension). "auto": H-rep up to ``nx = 4``.
+        (``Z.to_polytope()``, vertex enumeration of a Minkowski sum of ``s`` terms, for
+        ``nx <= 4``; its vertex count grows like a power of ``s``) or through the lifted
+        form ``x - z_0 = sum_{i<s} G_i w_i``, ``w_i in W`` (``Z.generators``; ``s * nw``
+        extra variables, any dimension; Raković et al. 2005). "auto": the H-representation
+        for ``nx <= 4`` when it has no more rows than the lifted form has variables and
+        rows (the enumeration stops at that many vertices), else the lifted form.
 
     Attributes
     ----------
@@ -450,7 +536,8 @@ class TubeMPC(LinearMPCBase):
     Raises
     ------
     TighteningError
-        If ``X ⊖ Z``, ``U ⊖ K Z`` or the terminal set is empty.
+        If ``X ⊖ Z``, ``U ⊖ K Z`` or the terminal set is empty, or a given ``Z`` is not
+        robustly positively invariant.
     """
 
     def __init__(
@@ -494,40 +581,38 @@ class TubeMPC(LinearMPCBase):
         N = ocp.horizon
         A_K = ocp.A - ocp.B @ Km
         self.disturbance_set = disturbance_set
-        if Z is None:
-            Wx = _disturbance_in_state_space(ocp.model, disturbance_set, ocp.nx)
-            if not isinstance(Wx, Polytope):
-                raise SetError(
-                    "TubeMPC needs a polytopic disturbance set to compute the mRPI outer "
-                    "approximation; pass Z= for other sets"
-                )
-            self.tube = RigidTube(A_K, Km, Wx, eps)
-        else:
-            self.tube = RigidTube.from_set(Z, Km, nx=ocp.nx)
-        self.Z = self.tube.Z
         if initial_constraint not in ("auto", "hrep", "lifted"):
             raise OptionError(
                 f"initial_constraint must be 'auto', 'hrep' or 'lifted', got {initial_constraint!r}"
             )
+        E, W = _disturbance_input(ocp.model, disturbance_set, ocp.nx)
+        if Z is None:
+            if not isinstance(W, Polytope):
+                raise SetError(
+                    "TubeMPC needs a polytopic disturbance set to compute the mRPI outer "
+                    "approximation; pass Z= for other sets"
+                )
+            self.tube = RigidTube(A_K, Km, W, eps, E=E)
+        else:
+            self.tube = RigidTube.from_set(Z, Km, nx=ocp.nx)
+        self.Z = self.tube.Z
         lifted_ok = Z is None  # the lifted form needs the generators of mrpi_outer's set
-        use_lifted = initial_constraint == "lifted" or (
-            initial_constraint == "auto" and lifted_ok and ocp.nx > 4
-        )
+        if initial_constraint == "lifted" and not lifted_ok:
+            raise OptionError("initial_constraint='lifted' needs the default Z (mrpi_outer)")
+        hrep = None
+        if initial_constraint == "hrep" or not lifted_ok:
+            hrep = _z_hrep(self.Z, ocp.nx, None)
+        elif initial_constraint == "auto" and ocp.nx <= 4:
+            hrep = _z_hrep(self.Z, ocp.nx, _lifted_size(self.Z))
+        if Z is not None:
+            assert hrep is not None
+            _check_rpi(hrep[0], hrep[1], self.Z, A_K, E, W)
         self.Z_polytope: Any = None
         initial: Any
-        if use_lifted:
-            if not lifted_ok:
-                raise OptionError("initial_constraint='lifted' needs the default Z (mrpi_outer)")
-            initial = LiftedSet.from_mrpi(self.Z)
+        if hrep is None:
+            initial = LiftedSet(self.Z.generators, self.Z.W)
         else:
-            try:
-                Hz, hz = constraint_rows("Z", self.Z, ocp.nx)
-            except SetError as exc:
-                raise SetError(
-                    f"TubeMPC needs an H-representation of Z for x - z0 in Z: {exc}. Pass "
-                    "your own polytopic RPI set with Z=, or initial_constraint='lifted'"
-                ) from exc
-            self.Z_polytope = Polytope(Hz, hz)
+            self.Z_polytope = Polytope(*hrep)
             initial = self.Z_polytope
         self.initial_set = initial
         mu = nu_m = None

@@ -116,17 +116,54 @@ def _dedupe_rows(H: FloatArray, h: FloatArray, tol: float = 1e-9) -> tuple[Float
     h = h[~zero] / norms[~zero]
     if H.shape[0] == 0:
         return H, h
-    order = np.lexsort(np.round(H, 9).T[::-1])
-    H, h = H[order], h[order]
-    keepH: list[FloatArray] = []
-    keeph: list[float] = []
-    for row, val in zip(H, h):
-        if keepH and np.max(np.abs(keepH[-1] - row)) <= 1e-9:
-            keeph[-1] = min(keeph[-1], float(val))
-        else:
-            keepH.append(row)
-            keeph.append(float(val))
-    return np.array(keepH), np.array(keeph)
+    # Rows equal after rounding to 1e-9 are one constraint direction: keep its first row with
+    # the smallest right-hand side of the group (rounding never merges distinct directions).
+    key = np.round(H, 9) + 0.0  # + 0.0 turns -0.0 into 0.0 (np.unique compares bytes)
+    _, first, group = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    group = group.reshape(-1)
+    hmin = np.full(first.shape[0], np.inf)
+    np.minimum.at(hmin, group, h)
+    return H[first], hmin
+
+
+def _affine_frame(V: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Distinct points, centroid ``c`` and orthonormal bases of the affine hull of ``V``.
+
+    Returns ``(V, c, B, N)`` with the rows of ``B`` (r, n) spanning the directions of the
+    affine hull and the rows of ``N`` (n - r, n) its normal space, from the SVD of the
+    centred points (singular values below a relative 1e-10 count as zero).
+    """
+    n = V.shape[1]
+    V = np.unique(V, axis=0)
+    c = V.mean(axis=0)
+    if V.shape[0] == 1:
+        return V, c, np.zeros((0, n)), np.eye(n)
+    Y = V - c
+    scale = max(1.0, float(np.max(np.abs(V))))
+    # Thin SVD: only the right singular vectors are needed. The full one also builds the
+    # k x k left factor, O(k^2) memory for a cloud of k points.
+    _, S, Vt = np.linalg.svd(Y, full_matrices=Y.shape[0] < n)
+    r = int(np.sum(S > 1e-10 * scale * max(1.0, math.sqrt(V.shape[0]))))
+    return V, c, Vt[:r], Vt[r:]
+
+
+def _qhull(Z: FloatArray) -> ConvexHull:
+    try:
+        return ConvexHull(Z)
+    except QhullError:  # pragma: no cover - nearly degenerate input
+        return ConvexHull(Z, qhull_options="QJ")
+
+
+def _hull_vertices(V: FloatArray) -> FloatArray:
+    """Vertices of ``conv(V)`` (any affine dimension), without the facets."""
+    V, c, B, _ = _affine_frame(V)
+    r = B.shape[0]
+    if r == 0:
+        return V[:1]
+    y = (V - c) @ B.T
+    if r == 1:
+        return V[[int(np.argmin(y[:, 0])), int(np.argmax(y[:, 0]))]]
+    return V[_qhull(y).vertices]
 
 
 def _hull_hrep(V: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -136,18 +173,9 @@ def _hull_hrep(V: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     plus the equalities ``N (x - c) = 0`` written as two inequalities each.
     """
     n = V.shape[1]
-    V = np.unique(V, axis=0)
-    c = V.mean(axis=0)
+    V, c, B, N = _affine_frame(V)
+    r = B.shape[0]
     Y = V - c
-    scale = max(1.0, float(np.max(np.abs(V))))
-    if V.shape[0] == 1:
-        r = 0
-        Vt = np.eye(n)
-    else:
-        _, S, Vt = np.linalg.svd(Y, full_matrices=True)
-        r = int(np.sum(S > 1e-10 * scale * max(1.0, math.sqrt(V.shape[0]))))
-    B = Vt[:r]  # basis of the affine hull directions (r, n)
-    N = Vt[r:]  # normal space (n - r, n)
     rows: list[FloatArray] = []
     rhs: list[FloatArray] = []
     if r == 0:
@@ -159,11 +187,7 @@ def _hull_hrep(V: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         rhs += [np.array([y[hi] + B[0] @ c]), np.array([-(y[lo] + B[0] @ c)])]
         verts = V[[lo, hi]]
     else:
-        Z = Y @ B.T
-        try:
-            hull = ConvexHull(Z)
-        except QhullError:  # pragma: no cover - nearly degenerate input
-            hull = ConvexHull(Z, qhull_options="QJ")
+        hull = _qhull(Y @ B.T)
         G = hull.equations[:, :-1]  # G z + g0 <= 0
         g = -hull.equations[:, -1]
         Hx = G @ B  # G B (x - c) <= g
@@ -266,6 +290,33 @@ class Polytope(ConvexSet):
         P._empty, P._bounded = False, True
         P._from_vertices = True
         return P
+
+    @classmethod
+    def product(cls, P: Polytope, Q: Polytope) -> Polytope:
+        """Cartesian product :math:`P \\times Q = \\{(x, y) : x \\in P,\\ y \\in Q\\}`.
+
+        The H-representation is block diagonal, ``diag(H_P, H_Q) (x, y) <= (h_P, h_Q)``; the
+        support function separates, :math:`h_{P \\times Q}(a, b) = h_P(a) + h_Q(b)`. A product
+        of boxes is a box; the vertices (all pairs) are kept when both factors know theirs
+        and there are at most 4096 pairs.
+        """
+        for name, S in (("P", P), ("Q", Q)):
+            if not isinstance(S, Polytope):
+                raise SetError(f"{name} must be a Polytope, got {type(S).__name__}")
+        if P._box is not None and Q._box is not None:
+            lo = np.concatenate([P._box[0], Q._box[0]])
+            return cls.box(lo, np.concatenate([P._box[1], Q._box[1]]))
+        H = np.zeros((P.n_constraints + Q.n_constraints, P.dim + Q.dim))
+        H[: P.n_constraints, : P.dim] = P.H
+        H[P.n_constraints :, P.dim :] = Q.H
+        R = cls(H, np.concatenate([P.h, Q.h]))
+        VP, VQ = P._vertices, Q._vertices
+        if VP is not None and VQ is not None and VP.shape[0] * VQ.shape[0] <= 4096:
+            V = np.hstack([np.repeat(VP, VQ.shape[0], axis=0), np.tile(VQ, (VP.shape[0], 1))])
+            V.setflags(write=False)
+            R._vertices = V
+            R._empty, R._bounded = False, True
+        return R
 
     # ------------------------------------------------------------------ basic properties
     @property

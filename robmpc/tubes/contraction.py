@@ -340,13 +340,28 @@ def contraction_metric(
     rho_max = _check_rate("rho_max", rho_max)
     rho_tol = _check_positive("rho_tol", rho_tol, strict=True)
 
+    # Scaled coordinates x = D xh for the "tightening" LMI: with w of size 1e-3 the optimal E
+    # is of size 1e-6, below the SDP solvers' absolute tolerances. Congruence with diag(D, D)
+    # maps every LMI onto the same LMI in (Ah, Bh, Eh, Yh) = (D^-1 A D, D^-1 B, D^-1 E D^-1,
+    # Y D^-1), so the feasible rates are unchanged; one common factor c on the rows of F and
+    # G rescales t by c^2 and leaves the minimizer unchanged.
+    Dv = np.ones(nx)
+    if objective == "tightening":
+        assert Wv is not None
+        Dv = np.max(np.abs(Wv), axis=0)
+        big = float(np.max(Dv))
+        if not big > 0.0:
+            raise ValidationError("W must not be {0}: the tightening objective needs a nonzero W")
+        Dv = np.where(Dv > 1e-6 * big, Dv, big)  # coordinates W does not move
+    Ah = A / Dv[None, :, None] * Dv[None, None, :]
+    Bh = B / Dv[None, :, None]
     E = cp.Variable((nx, nx), symmetric=True)
     Y = cp.Variable((nu, nx))
     rho2 = cp.Parameter(nonneg=True)
     I = np.eye(nx)
     cons = []
     for i in range(V):
-        M = A[i] @ E + B[i] @ Y
+        M = Ah[i] @ E + Bh[i] @ Y
         S = cp.bmat([[rho2 * E, M.T], [M, E]])
         cons.append(0.5 * (S + S.T) >> 0)
     if objective == "condition":
@@ -362,57 +377,99 @@ def contraction_metric(
     else:
         t = cp.Variable()
         assert Wv is not None
-        for w in Wv:
+        Fh = Fm * Dv[None, :]
+        # Row scale: F rows in the scaled coordinates, G rows through a typical gain
+        # ||pinv(Bh) Ah|| (K maps scaled states to inputs).
+        gain = float(np.linalg.norm(np.linalg.pinv(Bh[0]) @ Ah[0], 2))
+        scales = [np.linalg.norm(Fh, axis=1), np.linalg.norm(Gm, axis=1) * max(gain, 1e-12)]
+        c = float(np.max(np.concatenate(scales))) if Fh.size + Gm.size else 1.0
+        c = c if c > 0.0 else 1.0
+        for w in Wv / Dv[None, :]:
             wc = w.reshape(-1, 1)
             Sw = cp.bmat([[np.ones((1, 1)), wc.T], [wc, E]])
             cons.append(0.5 * (Sw + Sw.T) >> 0)
-        for row in Fm:
+        for row in Fh / c:
             cons.append(row @ E @ row <= t)
-        for row in Gm:
+        for row in Gm / c:
             gy = cp.reshape(row @ Y, (1, nx), order="C")
             Sg = cp.bmat([[cp.reshape(t, (1, 1), order="C"), gy], [gy.T, E]])
             cons.append(0.5 * (Sg + Sg.T) >> 0)
         prob = cp.Problem(cp.Minimize(t), cons)
     opts = dict(solver_options or {})
     solves = 0
+    # Why the last attempt failed: (kind, detail) for the error message.
+    failure: list[tuple[str, str]] = []
 
     def attempt(r: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float] | None:
         nonlocal solves
         rho2.value = r * r
         solves += 1
+        failure.clear()
         try:
             prob.solve(solver=solver_name, **opts)
-        except cp.error.SolverError:
+        except cp.error.SolverError as exc:
+            failure.append(("solver", f"{solver_name} raised: {exc}"))
             return None
         if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or E.value is None:
+            failure.append(("status", str(prob.status)))
             return None
-        Ev = 0.5 * (E.value + E.value.T)
-        if np.linalg.eigvalsh(Ev)[0] <= 0:
+        # Back to the original coordinates: E = D Eh D, Y = Yh D.
+        Ev = 0.5 * (E.value + E.value.T) * Dv[:, None] * Dv[None, :]
+        Yv = np.asarray(Y.value) * Dv[None, :]
+        lam_min = float(np.linalg.eigvalsh(Ev)[0])
+        if lam_min <= 0:
+            failure.append(("numeric", f"the returned E is not positive definite ({lam_min:.3g})"))
             return None
         Pm = np.linalg.inv(Ev)
         Pm = 0.5 * (Pm + Pm.T)
-        Km = -np.asarray(Y.value) @ Pm
+        Km = -Yv @ Pm
         cert = float(np.max(_contraction_rates(A, B, Pm, Km)))
         if cert > r + 1e-6:
+            failure.append(
+                (
+                    "numeric",
+                    f"the returned (P, K) contracts only at rate {cert:.6g} > {r:.6g} when "
+                    "checked with numpy",
+                )
+            )
             return None
-        return Pm, Km, Ev, np.asarray(Y.value), cert
+        return Pm, Km, Ev, Yv, cert
+
+    def reason(r: float) -> str:
+        kind, detail = failure[0] if failure else ("status", str(prob.status))
+        what = "the linear plant (A, B)" if V == 1 else f"these {V} Jacobian vertex pairs"
+        if kind == "numeric":
+            return (
+                f"the SDP solver {solver_name} reports {prob.status}, but {detail}: the LMI "
+                "is solved inaccurately (badly scaled or nearly infeasible data, even after "
+                "rescaling the state coordinates to the size of W); try solver='SCS' or "
+                f"tighter solver_options, or a slightly larger rho than {r:.4g}"
+            )
+        if kind == "solver":
+            return f"{detail}; try another SDP solver (solver='SCS')"
+        if V == 1:
+            hint = (
+                "a linear plant admits a metric for every rho above the smallest closed-loop "
+                "spectral radius that a linear K achieves: check that (A, B) is stabilizable "
+                "and try a larger rho"
+            )
+        else:
+            hint = (
+                "no single linear feedback makes every vertex contract at this rate: try a "
+                "larger rho, a smaller region for the Jacobian vertices, or a LipschitzTube"
+            )
+        return f"the LMI for {what} is {detail} at rho = {r:.4g}: {hint}"
 
     if rho is not None:
         found = attempt(rho)
         if found is None:
-            raise TighteningError(
-                f"no contraction metric with rate rho = {rho:.4g} for these {V} Jacobian "
-                f"vertices (LMI status {prob.status}); try a larger rho or a smaller region"
-            )
+            raise TighteningError(f"no contraction metric with rate rho = {rho:.4g}: {reason(rho)}")
         best_rho = rho
     else:
         found = attempt(rho_max)
         if found is None:
             raise TighteningError(
-                f"no contraction metric with rate rho <= {rho_max:.4g} exists for these {V} "
-                f"Jacobian vertices (LMI status {prob.status}): no single linear feedback "
-                "makes the loop contractive over the region; shrink the region or use a "
-                "LipschitzTube"
+                f"no contraction metric with rate rho <= {rho_max:.4g}: {reason(rho_max)}"
             )
         lo, hi = 0.0, rho_max
         while hi - lo > rho_tol:

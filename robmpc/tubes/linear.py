@@ -58,19 +58,22 @@ class RigidTube(_TubeBase):
         Closed-loop matrix ``A - B K`` (Schur).
     K : array_like, shape (nu, nx) or None
         Tube feedback gain (``u = v - K (x - z)``); None: no input tightening.
-    W : set with ``support`` or array of vertices (k, nx)
-        Additive disturbance set in state coordinates (for ``E w`` pass ``W.affine_map(E)``).
+    W : Polytope or array of vertices (k, nw)
+        Disturbance set: the error obeys :math:`e^+ = A_K e + E w`, :math:`w \in W`.
     eps : float
-        Accuracy of the mRPI outer approximation (``mrpi_outer(A_K, W, eps)``).
+        Accuracy of the mRPI outer approximation (``mrpi_outer(A_K, W, eps, E=E)``).
     max_s : int
         Iteration limit passed to ``mrpi_outer``.
+    E : array_like, shape (nx, nw), optional
+        Disturbance input matrix (default: the identity, ``W`` in state coordinates). A
+        low-rank ``E`` (flat ``E W``) is handled by :func:`robmpc.mrpi_outer`.
 
     Attributes
     ----------
     Z : set
         The RPI set used (anything with ``support``).
-    K, A_K, W :
-        As given (``A_K``/``W`` are None when built by :meth:`from_set`).
+    K, A_K, W, E :
+        As given (``A_K``/``W``/``E`` are None when built by :meth:`from_set`).
 
     Notes
     -----
@@ -88,6 +91,7 @@ class RigidTube(_TubeBase):
         eps: float = 5e-5,
         *,
         max_s: int = 200,
+        E: ArrayLike | None = None,
     ) -> None:
         A = as_square("A_K", A_K)
         if not (eps > 0):
@@ -101,10 +105,11 @@ class RigidTube(_TubeBase):
                     f"outer approximation, got {type(W).__name__}; for other sets build Z "
                     "yourself and use RigidTube.from_set(Z, K)"
                 )
-            W = Polytope.from_vertices(as_matrix("W", W, (None, A.shape[0])))
-        Wset = W
-        Z = mrpi_outer(A, Wset, eps=eps, max_s=max_s)
-        self._init(Z, _as_gain(K, A.shape[0]), A, Wset, float(eps), A.shape[0])
+            nw = A.shape[0] if E is None else np.shape(E)[-1]
+            W = Polytope.from_vertices(as_matrix("W", W, (None, nw)))
+        Z = mrpi_outer(A, W, eps=eps, max_s=max_s, E=E)
+        self._init(Z, _as_gain(K, A.shape[0]), A, W, float(eps), A.shape[0])
+        self.E = None if E is None else as_matrix("E", E, (A.shape[0], W.dim))
 
     def _init(
         self,
@@ -121,6 +126,7 @@ class RigidTube(_TubeBase):
         self.W = W
         self.eps = eps
         self.nx = nx
+        self.E: FloatArray | None = None
 
     @classmethod
     def from_set(cls, Z: Any, K: ArrayLike | None = None, *, nx: int | None = None) -> RigidTube:
