@@ -206,8 +206,13 @@ def test_flat_disturbance_dc_motor_gives_an_rpi_tube() -> None:
         )
         hZ = lifted_support(G, HV, hV, d)
         assert F_long - 1e-12 <= hZ <= F_long + Z.eps * np.abs(d).sum() + 1e-12
-    step = tube.step(np.array([0.4, 0.0, 0.0]))
-    assert step.status.is_success
+    x0 = np.array([0.4, 0.0, 0.0])
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        traj = robmpc.simulate(ocp.model, tube, x0, 20, robmpc.VertexDisturbance(W), rng=rng)
+        assert not np.any(traj.fallbacks)
+        assert np.all(X_DC.contains(traj.states, tol=1e-6))
+        assert np.all(U_DC.contains(traj.inputs, tol=1e-6))
 
 
 def test_flat_disturbance_with_a_lower_dimensional_mrpi() -> None:
@@ -224,6 +229,23 @@ def test_flat_disturbance_with_a_lower_dimensional_mrpi() -> None:
     assert hrep_support(H, h, np.array([1.0, 0.0])) >= 2e-3 - 1e-12
     assert hrep_support(H, h, np.array([1.0, 0.0])) <= 2e-3 + Z.eps
     assert hrep_support(H, h, np.array([0.0, 1.0])) <= Z.eps
+    # The same disturbance given as the flat polytope E W in state coordinates.
+    Z2 = mrpi_outer(A, W.affine_map(E))
+    D = directions(2, 20, seed=5)
+    F_long = sum(1e-3 * np.abs(D @ np.linalg.matrix_power(A, i) @ E[:, 0]) for i in range(200))
+    h2 = Z2.support(D)
+    assert np.all(h2 >= F_long - 1e-12)
+    assert np.all(h2 <= F_long + Z2.eps * np.abs(D).sum(axis=1) + 1e-12)
+
+
+def test_product_polytope_support_is_the_sum() -> None:
+    P = Polytope.from_vertices([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]])
+    Q = Polytope([[1.0], [-1.0]], [3.0, 1.0])
+    R = Polytope.product(P, Q)
+    for d in directions(3, 10, seed=6):
+        ref = hrep_support(np.asarray(P.H), np.asarray(P.h), d[:2]) + max(3 * d[2], -d[2])
+        assert R.support(d) == pytest.approx(ref, abs=1e-9)
+        assert hrep_support(np.asarray(R.H), np.asarray(R.h), d) == pytest.approx(ref, abs=1e-9)
 
 
 def test_flat_disturbance_double_integrator_hrep_is_rpi() -> None:
