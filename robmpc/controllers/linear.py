@@ -155,12 +155,13 @@ def _z_hrep(Z: Any, nx: int, budget: int | None) -> tuple[FloatArray, FloatArray
     """``(H, h)`` of ``Z`` for ``x - z0 in Z``; None when it is larger than ``budget``.
 
     Vertex enumeration of mrpi_outer's Minkowski sum grows like a power of its number of
-    terms; with a ``budget`` (the size of the lifted form) it stops at ``budget`` vertices,
-    and an H-representation with more rows than the lifted form is not used either.
+    terms; with a ``budget`` (the size of the lifted form) it stops at ``max(budget, 500)``
+    vertices (a product-like set can have many vertices and few facets), and an
+    H-representation with more rows than ``budget`` is not used.
     """
     try:
         if budget is not None and hasattr(Z, "generators"):
-            P = Z.to_polytope(max_vertices=max(budget, 8))
+            P = Z.to_polytope(max_vertices=max(budget, 500))
             return None if P.n_constraints > budget else (np.asarray(P.H), np.asarray(P.h))
         return constraint_rows("Z", Z, nx)
     except SetError as exc:
