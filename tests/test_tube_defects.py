@@ -354,3 +354,12 @@ def test_contraction_metric_infeasible_message_is_about_the_plant() -> None:
     with pytest.raises(TighteningError, match=r"stabilizable") as info:
         contraction_metric(A, B, rho=0.9, objective="tightening", W=W, F=np.eye(2))
     assert "Jacobian" not in str(info.value)
+
+
+def test_tube_mpc_slow_pole_message_and_max_s() -> None:
+    ocp = dc_ocp(dc_motor())
+    W = Polytope.box(-0.01 * np.ones(3), 0.01 * np.ones(3))
+    K, _, _ = robmpc.dlqr(ocp.A, ocp.B, Q_DC, np.eye(1))
+    r = float(np.max(np.abs(np.linalg.eigvals(ocp.A - ocp.B @ K))))
+    with pytest.raises(SetError, match=rf"max_s = 20\b.*modulus {r:.6g}.*faster feedback K"):
+        TubeMPC(ocp, W, solver="clarabel", max_s=20)

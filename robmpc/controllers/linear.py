@@ -144,22 +144,21 @@ def _disturbance_input(model: Any, W: Any, nx: int) -> tuple[FloatArray | None, 
 
 
 def _lifted_size(Z: Any) -> int:
-    """Variables plus rows that the lifted form of ``x - z0 in Z`` adds to the QP."""
-    G = Z.generators
-    return int(G.shape[0] * (G.shape[2] + Z.W.n_constraints) + G.shape[1])
+    """Inequality rows that the lifted form of ``x - z0 in Z`` adds to the QP (``s m_W``)."""
+    return int(Z.generators.shape[0] * Z.W.n_constraints)
 
 
 def _z_hrep(Z: Any, nx: int, budget: int | None) -> tuple[FloatArray, FloatArray] | None:
-    """``(H, h)`` of ``Z`` for ``x - z0 in Z``; None when it is larger than ``budget``.
+    """``(H, h)`` of ``Z`` for ``x - z0 in Z``; None when it has more than ``budget`` rows.
 
     Vertex enumeration of mrpi_outer's Minkowski sum grows like a power of its number of
-    terms; with a ``budget`` (the size of the lifted form) it stops at ``max(budget, 500)``
-    vertices (a product-like set can have many vertices and few facets), and an
-    H-representation with more rows than ``budget`` is not used.
+    terms. With a ``budget`` (the rows of the lifted form) it stops at ``budget / (nx - 1)``
+    vertices (at least 200): a 3-D polytope with ``V`` vertices has up to ``2 V - 4``
+    facets, a polygon ``V``.
     """
     try:
         if budget is not None and hasattr(Z, "generators"):
-            P = Z.to_polytope(max_vertices=max(budget, 500))
+            P = Z.to_polytope(max_vertices=max(budget // max(nx - 1, 1), 200))
             return None if P.n_constraints > budget else (np.asarray(P.H), np.asarray(P.h))
         return constraint_rows("Z", Z, nx)
     except SetError as exc:
@@ -489,14 +488,17 @@ class TubeMPC(LinearMPCBase):
         (``A_K Z ⊕ E W ⊆ Z``), else :class:`TighteningError` names the worst row.
     eps : float
         Accuracy of the mRPI outer approximation.
+    max_s : int
+        Largest number of terms of the mRPI outer approximation (``mrpi_outer``'s
+        ``max_s``); a slow closed-loop pole needs many, and the lifted form grows with it.
     initial_constraint : {"auto", "hrep", "lifted"}
         How ``x - z_0 in Z`` enters the QP: through an H-representation of ``Z``
         (``Z.to_polytope()``, vertex enumeration of a Minkowski sum of ``s`` terms, for
         ``nx <= 4``; its vertex count grows like a power of ``s``) or through the lifted
         form ``x - z_0 = sum_{i<s} G_i w_i``, ``w_i in W`` (``Z.generators``; ``s * nw``
         extra variables, any dimension; Raković et al. 2005). "auto": the H-representation
-        for ``nx <= 4`` when it has no more rows than the lifted form has variables and
-        rows (the enumeration stops at that many vertices), else the lifted form.
+        for ``nx <= 4`` when it has no more rows than the lifted form (``s m_W``; the
+        vertex enumeration stops early when it cannot), else the lifted form.
 
     Attributes
     ----------
@@ -529,6 +531,7 @@ class TubeMPC(LinearMPCBase):
         K: ArrayLike | None = None,
         Z: Any = None,
         eps: float = 5e-5,
+        max_s: int = 200,
         initial_constraint: str = "auto",
         on_failure: str = "fallback",
         warm_start: bool = True,
@@ -571,7 +574,7 @@ class TubeMPC(LinearMPCBase):
                     "TubeMPC needs a polytopic disturbance set to compute the mRPI outer "
                     "approximation; pass Z= for other sets"
                 )
-            self.tube = RigidTube(A_K, Km, W, eps, E=E)
+            self.tube = RigidTube(A_K, Km, W, eps, E=E, max_s=max_s)
         else:
             self.tube = RigidTube.from_set(Z, Km, nx=ocp.nx)
         self.Z = self.tube.Z

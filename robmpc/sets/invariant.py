@@ -289,7 +289,8 @@ def _slow_pole_message(
         f"{alpha:.3g}, needed <= {eps / (eps + M):.3g}). The slowest closed-loop pole {pole} "
         f"(modulus {r:.6g}) makes s large: the terms A_cl^s W shrink like {r:.4g}^s, so "
         f"{need} needed. A faster feedback K helps (e.g. a larger Q or a smaller R in the "
-        "LQR design moves this pole towards the origin); otherwise increase max_s or eps"
+        "LQR design moves this pole towards the origin); otherwise increase max_s (an "
+        "argument of TubeMPC and RigidTube too) or eps"
     )
 
 

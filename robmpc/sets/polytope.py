@@ -126,15 +126,19 @@ def _dedupe_rows(H: FloatArray, h: FloatArray, tol: float = 1e-9) -> tuple[Float
     return H[first], hmin
 
 
-def _affine_frame(V: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Distinct points, centroid ``c`` and orthonormal bases of the affine hull of ``V``.
+def _affine_frame(
+    V: FloatArray, distinct: bool = True
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Points, centroid ``c`` and orthonormal bases of the affine hull of ``V``.
 
     Returns ``(V, c, B, N)`` with the rows of ``B`` (r, n) spanning the directions of the
     affine hull and the rows of ``N`` (n - r, n) its normal space, from the SVD of the
-    centred points (singular values below a relative 1e-10 count as zero).
+    centred points (singular values below a relative 1e-10 count as zero). With
+    ``distinct`` the returned points are deduplicated first.
     """
     n = V.shape[1]
-    V = np.unique(V, axis=0)
+    if distinct or V.shape[0] <= 1:
+        V = np.unique(V, axis=0)
     c = V.mean(axis=0)
     if V.shape[0] == 1:
         return V, c, np.zeros((0, n)), np.eye(n)
@@ -156,7 +160,7 @@ def _qhull(Z: FloatArray) -> ConvexHull:
 
 def _hull_vertices(V: FloatArray) -> FloatArray:
     """Vertices of ``conv(V)`` (any affine dimension), without the facets."""
-    V, c, B, _ = _affine_frame(V)
+    V, c, B, _ = _affine_frame(V, distinct=False)  # qhull ignores repeated points
     r = B.shape[0]
     if r == 0:
         return V[:1]
