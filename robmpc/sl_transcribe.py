@@ -176,16 +176,21 @@ class LinearizedQP:
         :math:`\sigma \ge 0`, :math:`F x_k - \sigma_k \le f - m^x_k`, penalized by
         :math:`\rho_1 \mathbf 1^\top\sigma + \rho_2\|\sigma\|^2` (exact l1 penalty,
         Kerrigan & Maciejowski 2000). The slacks are the last block of the decision vector.
-    x_scale, u_scale : (nx,), (nu,) ndarray, optional
+    x_scale, u_scale, x_offset, u_offset : (nx,), (nu,) ndarray, optional
         Variable scaling (:mod:`robmpc.scaling`): the program's variables are
-        :math:`\tilde x_k = x_k / s_x`, :math:`\tilde u_k = u_k / s_u` (slacks unscaled) and
-        the dynamics rows are divided by :math:`s_x`, so the program data are
-        :math:`\tilde H = D H D`, :math:`\tilde q = D q`,
-        :math:`\tilde A_k = D_x^{-1} A_k D_x`, :math:`\tilde B_k = D_x^{-1} B_k D_u`,
-        :math:`\tilde c_k = D_x^{-1} c_k`, :math:`F D_x`, :math:`G D_u` (the inequality rows
-        keep their units, so margins and bounds are unchanged). :meth:`pack` and
-        :meth:`unpack` convert between the program's vector and physical ``(X, U)``; the
-        other methods take and return the program's (scaled) vectors. Default: no scaling.
+        :math:`\tilde x_k = (x_k - o_x) / s_x`, :math:`\tilde u_k = (u_k - o_u) / s_u`
+        (slacks unchanged, :math:`y = D\tilde y + o`) and the dynamics rows are divided by
+        :math:`s_x`, so the program data are :math:`\tilde H = D H D`,
+        :math:`\tilde q = D (q + H o)`, :math:`\tilde A_k = D_x^{-1} A_k D_x`,
+        :math:`\tilde B_k = D_x^{-1} B_k D_u`,
+        :math:`\tilde c_k = D_x^{-1}(c_k - o_x + A_k o_x + B_k o_u)`, :math:`F D_x` with the
+        bound :math:`f - m - F o_x`, :math:`G D_u` with :math:`g - m - G o_u` (the inequality
+        rows keep their units). The objective differs from the cost by a constant.
+        :meth:`pack` and :meth:`unpack` convert between the program's vector and physical
+        ``(X, U)``; :meth:`constraint_values`, :meth:`bounds` and :meth:`cost_vector` take
+        physical data; the other methods work on the program's vectors. ``qp`` keeps the
+        unshifted row bounds ``f - m`` (its pattern and finite bounds are what a solver is
+        set up with; :meth:`bounds` gives the values to solve with). Default: no scaling.
 
     Attributes
     ----------
@@ -215,14 +220,19 @@ class LinearizedQP:
         soft: Any = None,
         x_scale: FloatArray | None = None,
         u_scale: FloatArray | None = None,
+        x_offset: FloatArray | None = None,
+        u_offset: FloatArray | None = None,
     ) -> None:
         N = int(horizon)
         self.nx, self.nu, self.horizon = nx, nu, N
         nX, nU = (N + 1) * nx, N * nu
         sx = np.ones(nx) if x_scale is None else np.asarray(x_scale, dtype=float).reshape(nx)
         su = np.ones(nu) if u_scale is None else np.asarray(u_scale, dtype=float).reshape(nu)
-        self.x_scale, self.u_scale = sx, su
-        self.scaled = not (np.all(sx == 1.0) and np.all(su == 1.0))
+        ox = np.zeros(nx) if x_offset is None else np.asarray(x_offset, dtype=float).reshape(nx)
+        ou = np.zeros(nu) if u_offset is None else np.asarray(u_offset, dtype=float).reshape(nu)
+        self.x_scale, self.u_scale, self.x_offset, self.u_offset = sx, su, ox, ou
+        self.shifted = bool(np.any(ox != 0.0) or np.any(ou != 0.0))
+        self.scaled = self.shifted or not (np.all(sx == 1.0) and np.all(su == 1.0))
         # dynamics blocks: A~ = A * _sA (elementwise), B~ = B * _sB
         self._sA = sx[None, :] / sx[:, None]
         self._sB = su[None, :] / sx[:, None]
@@ -250,6 +260,8 @@ class LinearizedQP:
         if ns:
             H = sp.block_diag([H, 2.0 * soft.quadratic_weight * sp.eye(ns)], format="csc")
         self.y_scale = np.concatenate([np.tile(sx, N + 1), np.tile(su, N), np.ones(ns)])
+        self.y_offset = np.concatenate([np.tile(ox, N + 1), np.tile(ou, N), np.zeros(ns)])
+        self._Ho = H @ self.y_offset  # gradient of the cost at the offset (q~ = D (q + H o))
         if self.scaled:
             Dy = sp.diags(self.y_scale)
             H = Dy @ H @ Dy
@@ -317,6 +329,13 @@ class LinearizedQP:
             up[self.rows.term] = hf
         lo[r_slack : r_slack + ns] = 0.0
         self._l0, self._u0 = lo, up
+        # bounds in the program's variables: the inequality rows shifted by (row) @ offset
+        self._l0s, self._u0s = lo, up
+        if self.shifted:
+            shift = np.zeros(m)
+            ineq_rows = slice(self.rows.state.start, m)
+            shift[ineq_rows] = (A @ (self.y_offset / self.y_scale))[ineq_rows]
+            self._l0s, self._u0s = lo - shift, up - shift
         self.qp = QP(self.H, np.zeros(n), A, lo, up)
         self._dyn = np.zeros(b.n_dynamic)
         self._nA = N * nx * nx
@@ -328,8 +347,8 @@ class LinearizedQP:
         dense = n * m <= _DENSE_LIMIT
         self._A_ineq: Any = A_ineq.toarray() if (dense and A_ineq is not None) else A_ineq
         self.H_op: Any = self.H.toarray() if dense else self.H
-        self._u_ineq = self._u0[ineq].copy()
-        self._l_ineq = self._l0[ineq].copy()
+        self._u_ineq = self._u0s[ineq].copy()
+        self._l_ineq = self._l0s[ineq].copy()
         self._ineq_has_l = bool(np.any(np.isfinite(self._l_ineq)))
         self._ineq_has_u = bool(np.any(np.isfinite(self._u_ineq)))
 
@@ -340,11 +359,11 @@ class LinearizedQP:
         """Physical ``A (N,nx,nx)``, ``B (N,nx,nu)``, ``c (N,nx)`` in the program's scaling."""
         if not self.scaled:
             return A_stack, B_stack, c
-        return (
-            A_stack * self._sA,
-            B_stack * self._sB,
-            None if c is None else c / self.x_scale,
-        )
+        if c is not None:
+            if self.shifted:
+                c = c - self.x_offset + A_stack @ self.x_offset + B_stack @ self.u_offset
+            c = c / self.x_scale
+        return A_stack * self._sA, B_stack * self._sB, c
 
     def constraint_values(self, A_stack: FloatArray, B_stack: FloatArray) -> FloatArray:
         """CSC data of the constraint matrix for Jacobians ``A (N,nx,nx)``, ``B (N,nx,nu)``.
@@ -368,15 +387,34 @@ class LinearizedQP:
             qu -= 2.0 * xr[:N] @ self.S
         qs = np.full(self.n_slack, 0.0 if self.soft is None else float(self.soft.weight))
         q = np.concatenate([qx.reshape(-1), qu.reshape(-1), qs])
-        return q * self.y_scale if self.scaled else q
+        return (q + self._Ho) * self.y_scale if self.scaled else q
 
-    def bounds(self, x0: FloatArray, c: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(l, u)`` for the measured state ``x0`` and affine terms ``c (N, nx)`` (physical)."""
-        lo = self._l0.copy()
-        up = self._u0.copy()
+    def initial_state(self, x0: FloatArray) -> FloatArray:
+        """The measured state in the program's variables (the values of the init rows)."""
+        return (x0 - self.x_offset) / self.x_scale if self.scaled else x0
+
+    def bounds(
+        self,
+        x0: FloatArray,
+        c: FloatArray,
+        A_stack: FloatArray | None = None,
+        B_stack: FloatArray | None = None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """``(l, u)`` for the measured state ``x0`` and affine terms ``c (N, nx)`` (physical).
+
+        With offsets (``x_offset``, ``u_offset``) the dynamics rows' values depend on the
+        Jacobians too: pass ``A_stack``, ``B_stack``.
+        """
+        lo = self._l0s.copy()
+        up = self._u0s.copy()
         if self.scaled:
-            x0 = x0 / self.x_scale
-            c = c / self.x_scale
+            if self.shifted:
+                if A_stack is None or B_stack is None:
+                    raise DimensionError("LinearizedQP.bounds with offsets needs A_stack, B_stack")
+                c = self.scale_dynamics(A_stack, B_stack, c)[2]
+            else:
+                c = c / self.x_scale
+            x0 = self.initial_state(x0)
         lo[self.rows.init] = up[self.rows.init] = x0
         cc = c.reshape(-1)
         lo[self.rows.dyn] = cc
@@ -386,8 +424,8 @@ class LinearizedQP:
     def pack(self, X: FloatArray, U: FloatArray) -> FloatArray:
         """Decision vector from ``X (N+1, nx)``, ``U (N, nu)`` (smallest feasible slacks)."""
         if self.scaled:
-            X = X / self.x_scale
-            U = U / self.u_scale
+            X = (X - self.x_offset) / self.x_scale
+            U = (U - self.u_offset) / self.u_scale
         y = np.concatenate([X.reshape(-1), U.reshape(-1), np.zeros(self.n_slack)])
         if self.n_slack:
             A = self.qp.A
@@ -396,7 +434,7 @@ class LinearizedQP:
                 self.rows.term.start : self.rows.term.start + (self.n_slack - self._n_sx),
             ]
             r = A[soft_rows] @ y
-            y[self._ss] = np.maximum(r - self._u0[soft_rows], 0.0)
+            y[self._ss] = np.maximum(r - self._u0s[soft_rows], 0.0)
         return y
 
     def slacks(self, y: FloatArray) -> dict[str, FloatArray]:
@@ -417,7 +455,7 @@ class LinearizedQP:
         X = y[self._xs].reshape(self.horizon + 1, self.nx)
         U = y[self._us].reshape(self.horizon, self.nu)
         if self.scaled:
-            return X * self.x_scale, U * self.u_scale
+            return X * self.x_scale + self.x_offset, U * self.u_scale + self.u_offset
         return X, U
 
     def violations(self, y: FloatArray, x0: FloatArray, Fv: FloatArray) -> FloatArray:
@@ -564,8 +602,8 @@ class CondensedLinearizedQP:
         self._E = E
         self._zcols = np.r_[0:nU, nw : nw + nx + 1]
         self._CE0 = C @ E  # its state columns are zero at construction
-        self._l_ineq = lqp._l0[ineq].copy()
-        self._u_ineq = lqp._u0[ineq].copy()
+        self._l_ineq = lqp._l0s[ineq].copy()
+        self._u_ineq = lqp._u0s[ineq].copy()
         self.m = mc = C.shape[0]
         self.n = nw
         # L: unit lower block-bidiagonal, -A_k at block (k, k-1); indices of those entries
@@ -664,8 +702,7 @@ class CondensedLinearizedQP:
         """
         s = self._state
         assert s is not None, "condense() first"
-        if self.lqp.scaled:
-            x0 = x0 / self.lqp.x_scale
+        x0 = self.lqp.initial_state(x0)
         qz = s["qz0"] + s["Qz"] @ x0
         if w_bar is None:
             zbar = -qz
@@ -689,8 +726,7 @@ class CondensedLinearizedQP:
         s = self._state
         assert s is not None
         nx, nU, nX, N = self._nx, self._nU, self._nX, self._N
-        if self.lqp.scaled:
-            x0 = x0 / self.lqp.x_scale
+        x0 = self.lqp.initial_state(x0)
         w = s["Li"].T @ (z + s["zbar"])
         Z = s["Z"]
         lqp = self.lqp

@@ -350,7 +350,7 @@ def test_condensed_dynamics_multipliers_satisfy_sparse_kkt(cstr_problem) -> None
     lqp = ctrl.lqp
     Asp = lqp.qp.A.copy()
     Asp.data = lqp.constraint_values(A, B)
-    l, u = lqp.bounds(x0, c)
+    l, u = lqp.bounds(x0, c, A, B)
     r = Asp @ y
     eq = l == u
     assert np.max(np.abs(r[eq] - l[eq])) < 1e-9

@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _nlp_reference import solve_reference
 from scipy.optimize import minimize
 
 import robmpc
 from robmpc.controllers.nonlinear import NonlinearOCP, SQPSettings, SuccessiveLinearizationMPC
-from robmpc.systems.cstr import cstr
+from robmpc.exceptions import ModelError, OptionError
+from robmpc.systems.cstr import cstr, cstr_equilibrium
 
 N = 20
 DT = 0.1
@@ -254,3 +256,155 @@ def test_line_search_converges_where_full_steps_cycle() -> None:
         ls.plan.states[1:], sysc.model.step(ls.plan.states[:-1], ls.plan.inputs), atol=1e-7
     )
     assert full.status is robmpc.Status.MAX_ITER and full.info["sqp"].iterations == 100
+
+
+# -- cold starts, infeasible linearizations, units (the generic SLSQP transcription) -------------
+
+
+def _physical_cstr_ocp(horizon=N, T_bounds=(300.0, 400.0)):
+    """The CSTR OCP in physical units (C_A mol/L, T K, T_c K): robmpc's physical RK4 model,
+    the scaled problem's weights transformed to physical units, the physical boxes."""
+    sysc = cstr(dt=DT, T_bounds=T_bounds)
+    eq = cstr_equilibrium(350.0)
+    xs, us = sysc.x_scale, sysc.u_scale
+    ocp = NonlinearOCP(
+        sysc.physical_model,
+        horizon,
+        robmpc.QuadraticCost(np.diag(1.0 / xs**2), np.array([[0.1 / us[0] ** 2]])),
+        state_set=robmpc.Polytope.box([0.0, T_bounds[0]], [1.0, T_bounds[1]]),
+        input_set=robmpc.Polytope.box([290.0], [330.0]),
+        state_reference=eq[:2],
+        input_reference=eq[2:],
+    )
+    scaled = NonlinearOCP(
+        sysc.model,
+        horizon,
+        robmpc.QuadraticCost(sysc.Q, sysc.R),
+        state_set=sysc.state_set(),
+        input_set=sysc.input_set(),
+        state_reference=sysc.x_ref,
+        input_reference=sysc.u_ref,
+    )
+    return sysc, ocp, scaled
+
+
+@pytest.mark.parametrize("solver", ["clarabel", "daqp"])
+def test_physical_cstr_cold_start_converges_to_the_nlp_optimum(solver) -> None:
+    """Issue 12, 8(b): from the low steady state (0.877 mol/L, 324.5 K), default guess and
+    settings, the SQP converges within the default iteration limit (before: 100 iterations at
+    step 1/128-1/256 and MAX_ITER) to SLSQP's optimum of the same discretized OCP."""
+    _, ocp, _ = _physical_cstr_ocp()
+    x0 = np.array([0.877, 324.5])
+    # SLSQP is not invariant to units: it works in the book's deviations (C_A - 0.5)/0.1 etc.
+    ref = solve_reference(ocp, x0, units=([0.1, 10.0], [10.0], [0.5, 350.0], [300.0]))
+    assert ref.success and ref.max_defect < 1e-9 and ref.max_violation < 1e-9, ref.message
+    step = SuccessiveLinearizationMPC(ocp, solver, preset="high").step(x0)
+    rep = step.info["sqp"]
+    assert step.status is robmpc.Status.OPTIMAL and rep.converged, rep.message
+    assert rep.iterations <= 20
+    assert abs(step.plan.cost - ref.cost) <= 1e-6 * ref.cost
+    np.testing.assert_allclose(step.plan.inputs, ref.U, atol=1e-3)  # K
+
+
+def _loop(ctrl, model, x0, steps, to_phys_u):
+    x = np.array(x0, dtype=float)
+    its, us = [], []
+    for _ in range(steps):
+        st = ctrl.step(x)
+        assert st.status is robmpc.Status.OPTIMAL, st.info.get("error")
+        its.append(st.info["sqp"].iterations)
+        us.append(float(to_phys_u(st.u)[0]))
+        x = model.step(x, st.u)
+    return np.array(its), np.array(us)
+
+
+@pytest.mark.parametrize("solver", ["daqp", "clarabel"])
+@pytest.mark.parametrize("x_phys", [(0.7, 335.0), (0.877, 324.5)])
+def test_iteration_counts_do_not_depend_on_units(solver, x_phys) -> None:
+    """Issue 12, 8(c): the CSTR in K and mol/L and the shifted and scaled copy of robmpc.systems
+    give the same SQP iteration counts (within 1) and the same closed loop (before: 13-15 vs
+    1-3 iterations per step during the transient from (0.7, 335))."""
+    sysc, phys, scaled = _physical_cstr_ocp()
+    kw = {"preset": "high"}
+    cp = SuccessiveLinearizationMPC(phys, solver, **kw)
+    cs = SuccessiveLinearizationMPC(scaled, solver, **kw)
+    it_p, u_p = _loop(cp, sysc.physical_model, x_phys, 15, lambda u: u)
+    it_s, u_s = _loop(cs, sysc.model, sysc.to_scaled_state(x_phys), 15, sysc.to_physical_input)
+    # the scaled QPs of the two unit systems are the same up to rounding (Clarabel's solutions
+    # differ by its tolerance, ~1e-8 in the scaled variables, the size of step_tol)
+    assert np.max(np.abs(it_p - it_s)) <= 1, (it_p, it_s)
+    np.testing.assert_allclose(u_p, u_s, atol=1e-5)  # K
+    assert it_p.sum() <= 40
+
+
+def _inverted_pendulum_ocp():
+    """theta'' = g sin(theta) - 0.1 omega + u (theta = 0 upright), dt = 0.05, N = 30,
+    |theta| <= 0.65, |omega| <= 10, |u| <= 6.5. From (0.3, 1.2) the full brake u = -6.5 keeps
+    theta below 0.63 on the nonlinear model, while the model linearized at the constant
+    default guess predicts 0.67: the first QP is infeasible, the NLP is not."""
+
+    def f(x, u):
+        return np.stack([x[..., 1], 9.81 * np.sin(x[..., 0]) + u[..., 0] - 0.1 * x[..., 1]], -1)
+
+    model = robmpc.NonlinearModel(f, 2, 1, 0.05, continuous=True, name="inverted_pendulum")
+    return NonlinearOCP(
+        model,
+        30,
+        robmpc.QuadraticCost(np.diag([10.0, 1.0]), np.array([[0.1]])),
+        state_set=robmpc.Polytope.box([-0.65, -10.0], [0.65, 10.0]),
+        input_set=robmpc.Polytope.box([-6.5], [6.5]),
+    )
+
+
+@pytest.mark.parametrize("solver", ["clarabel", "daqp"])
+def test_infeasible_first_qp_uses_elastic_mode_and_reaches_the_optimum(solver) -> None:
+    """Issue 12, 8(a): the QP at the default guess is infeasible; the l1-elastic QP gives the
+    step, the report says so, and the SQP converges to SLSQP's optimum (before: INFEASIBLE at
+    the first QP)."""
+    ocp = _inverted_pendulum_ocp()
+    x0 = np.array([0.3, 1.2])
+    ref = solve_reference(ocp, x0)
+    assert ref.success and ref.max_defect < 1e-9 and ref.max_violation < 1e-9, ref.message
+    step = SuccessiveLinearizationMPC(ocp, solver, preset="high").step(x0)
+    rep = step.info["sqp"]
+    assert rep.qp_statuses[0] is robmpc.Status.INFEASIBLE  # the plain first QP
+    assert rep.elastic_iterations >= 1 and "elastic mode" in rep.message
+    assert step.status is robmpc.Status.OPTIMAL and rep.converged, rep.message
+    assert abs(step.plan.cost - ref.cost) <= 1e-6 * ref.cost
+    assert rep.violation <= 1e-8
+    assert np.all(np.abs(step.plan.states[1:, 0]) <= 0.65 + 1e-7)
+
+
+def test_overflowing_initial_guess_is_a_model_error_naming_it() -> None:
+    """Issue 12, item 13: a guess on which the model overflows (T = -20 K gives
+    exp(E/R / 20) ~ 1e190) is refused at construction (before: NaN/huge QP data and the
+    solver's own 'data validation' or 'not set up' error at the first step)."""
+    _, ocp, _ = _physical_cstr_ocp(horizon=10)
+    X = np.tile([0.5, -20.0], (11, 1))
+    U = np.full((10, 1), 300.0)
+    for solver in ("daqp", "osqp"):
+        with pytest.raises(ModelError, match="initial_guess"):
+            SuccessiveLinearizationMPC(ocp, solver, initial_guess=(X, U))
+
+
+def test_scaling_setting_is_checked_and_used() -> None:
+    _, phys, _ = _physical_cstr_ocp(horizon=5)
+    with pytest.raises(OptionError, match="scaling"):
+        SQPSettings(scaling="units")
+    with pytest.raises(OptionError, match="x_scale"):
+        SuccessiveLinearizationMPC(phys, "daqp", settings=SQPSettings(scaling=([1.0, -1.0], [1])))
+    auto = SuccessiveLinearizationMPC(phys, "daqp").scaling
+    # half-widths and centres of the boxes C_A in [0, 1], T in [300, 400], T_c in [290, 330]
+    np.testing.assert_allclose(auto.x_scale, [0.5, 50.0])
+    np.testing.assert_allclose(auto.x_offset, [0.5, 350.0])
+    np.testing.assert_allclose(auto.u_scale, [20.0])
+    np.testing.assert_allclose(auto.u_offset, [310.0])
+    user = SQPSettings(scaling=([0.1, 10.0], [10.0], [0.5, 350.0], [300.0]))
+    ctrl = SuccessiveLinearizationMPC(phys, "daqp", settings=user)
+    assert ctrl.scaling.source == "user"
+    none = SuccessiveLinearizationMPC(phys, "daqp", settings=SQPSettings(scaling="none"))
+    assert none.scaling.source == "none" and not none.lqp.scaled
+    # the same optimum whatever the scaling (it changes the iterates' units, not the NLP)
+    x0 = np.array([0.7, 335.0])
+    costs = [c.step(x0).plan.cost for c in (ctrl, none, SuccessiveLinearizationMPC(phys, "daqp"))]
+    assert max(costs) - min(costs) <= 1e-7 * costs[0]

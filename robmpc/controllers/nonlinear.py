@@ -121,6 +121,7 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+_EPS = float(np.finfo(float).eps)
 # (A, B, c, F) of a batch of stages: Jacobians, affine offsets and values of the discrete map
 _Linearization = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
 
@@ -332,14 +333,15 @@ class SQPSettings:
         dense BLAS-3 calls on small matrices suffer from multithreaded BLAS on a loaded
         machine (10-50 ms per SQP step measured on 2 shared cores, against about 1 ms with
         ``OPENBLAS_NUM_THREADS=1``): set that variable for small condensed problems.
-    scaling : "auto", "none" or (x_scale, u_scale)
+    scaling : "auto", "none", (x_scale, u_scale) or (x_scale, u_scale, x_offset, u_offset)
         Variable scaling of the QP (:mod:`robmpc.scaling`): the QPs are solved in
-        ``x / x_scale``, ``u / u_scale``, and ``step_tol`` and ``feasibility_tol`` are measured
-        in those units (the dynamics defects divided by ``x_scale``). ``"auto"`` takes the
-        scales from the half-widths of the constraint sets' bounding boxes (the references'
-        magnitudes, else 1, for unbounded components), so that a model written in other
-        units (K instead of a scaled deviation) gives the same iterates and iteration
-        counts. ``(x_scale, u_scale)``: typical magnitudes given by the user; ``"none"``: the
+        ``(x - x_offset) / x_scale``, ``(u - u_offset) / u_scale``, and ``step_tol`` and
+        ``feasibility_tol`` are measured in those units (the dynamics defects divided by
+        ``x_scale``). ``"auto"`` takes the scales from the half-widths and the offsets from
+        the centres of the constraint sets' bounding boxes (for unbounded components the
+        references' magnitudes, else 1, and the references), so that a model written in
+        other units (K instead of a scaled deviation) gives the same iterates and iteration
+        counts. A tuple: typical magnitudes (and centres) given by the user; ``"none"``: the
         model's units as they are.
     penalty_update : {"powell", "monotone"}
         Update of the per-row penalties of the l1 merit function
@@ -378,9 +380,10 @@ class SQPSettings:
             )
         if not (isinstance(self.scaling, str) and self.scaling in ("auto", "none")):
             sc = self.scaling
-            if not (isinstance(sc, tuple | list) and len(sc) == 2):
+            if not (isinstance(sc, tuple | list) and len(sc) in (2, 4)):
                 raise OptionError(
-                    f"SQPSettings.scaling must be 'auto', 'none' or (x_scale, u_scale), got {sc!r}"
+                    "SQPSettings.scaling must be 'auto', 'none', (x_scale, u_scale) or "
+                    f"(x_scale, u_scale, x_offset, u_offset), got {sc!r}"
                 )
             try:
                 frozen = tuple(
@@ -579,8 +582,40 @@ class SuccessiveLinearizationMPC(Controller):
         if initial_guess is not None:
             X0 = as_matrix("initial_guess[0]", initial_guess[0], (self.horizon + 1, self.nx))
             U0 = as_matrix("initial_guess[1]", initial_guess[1], (self.horizon, self.nu))
+            self._check_guess(X0, U0)
             self._initial_guess = (X0, U0)
         self._reset_state()
+
+    def _check_guess(self, X: FloatArray, U: FloatArray) -> None:
+        """Raise a ModelError naming ``initial_guess`` if the model or its Jacobians fail on it.
+
+        A guess where ``F`` overflows would otherwise reach the QP solver as NaN data and
+        come back as the solver's own complaint about its data.
+        """
+        try:
+            with np.errstate(all="ignore"):
+                A, B, _, Fv = self._linearize_rows(X[:-1], U)
+        except ModelError as exc:
+            raise ModelError(
+                f"initial_guess: the model fails along the guess ({exc}); give states and "
+                "inputs inside the model's domain (e.g. a simulation that stays bounded)"
+            ) from None
+        # beyond sqrt(max float) the solver's products and factorizations overflow
+        huge = math.sqrt(np.finfo(float).max)
+        with np.errstate(invalid="ignore"):
+            bad = ~(
+                (np.abs(Fv) < huge).all(axis=1)
+                & (np.abs(A) < huge).all(axis=(1, 2))
+                & (np.abs(B) < huge).all(axis=(1, 2))
+            )
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise ModelError(
+                f"initial_guess: F or its Jacobians overflow (NaN, inf or beyond 1e154) at "
+                f"stage {k} of the guess "
+                f"(x = {X[k]}, u = {U[k]}); give states and inputs inside the model's domain "
+                "(e.g. a simulation that stays bounded)"
+            )
 
     # -- construction --------------------------------------------------------------------------
     def _build(self, ocp: NonlinearOCP) -> None:
@@ -615,6 +650,8 @@ class SuccessiveLinearizationMPC(Controller):
             ocp.soft_state,
             self.scaling.x_scale,
             self.scaling.u_scale,
+            self.scaling.x_offset,
+            self.scaling.u_offset,
         )
         self.cqp: CondensedLinearizedQP | None = None
         form = self.settings.form
@@ -800,7 +837,7 @@ class SuccessiveLinearizationMPC(Controller):
         cqp = self.cqp
         if cqp is None:
             Ax = self.lqp.constraint_values(A, B)
-            lo, up = self.lqp.bounds(x0, c)
+            lo, up = self.lqp.bounds(x0, c, A, B)
             t2 = time.perf_counter()
             sol = self.solver.solve(q=q, l=lo, u=up, Ax=Ax, warm_start=self.options.warm_start)
             t3 = time.perf_counter()
@@ -890,12 +927,14 @@ class SuccessiveLinearizationMPC(Controller):
             stats.append(sol.status)
             its.append(int(sol.iterations))
             sigma: FloatArray | None = None  # linearized violation left by an elastic step
-            if (not sol.status.is_success or ys is None) and self._elastic_possible():
-                # infeasible linearization: the l1-elastic QP (sqp_globalization, Sl1QP)
-                el = self._elastic_qp(Xc, Uc, x0, q, tm, cache, Fv, nu)
-                if el is not None:
-                    ys, lam_qp, sigma = el
-                    n_elastic += 1
+            if not sol.status.is_success or ys is None:
+                ys = None
+                if self._elastic_possible():
+                    # infeasible linearization: the l1-elastic QP (sqp_globalization, Sl1QP)
+                    el = self._elastic_qp(Xc, Uc, x0, q, tm, cache, Fv, nu)
+                    if el is not None:
+                        ys, lam_qp, sigma = el
+                        n_elastic += 1
             if ys is None:
                 status = sol.status
                 message = f"QP {len(stats)} ended with status {sol.status.value}"
@@ -952,8 +991,21 @@ class SuccessiveLinearizationMPC(Controller):
                 if sigma is not None:
                     D += float(nu @ sigma)
                 ok = False
-                # merit values below this change are rounding noise (QP tolerance)
-                noise = 1e-10 * (1.0 + abs(phi0))
+                # merit values below this change are rounding noise: the QP tolerance, and
+                # the rounding of the defects F(x_k, u_k) - x_{k+1} (relative to the size of
+                # F in the model's units, so larger for 350 K than for a deviation of 0)
+                Xy = lqp.unpack(y)[0]
+                mag = (np.abs(Fv) + np.abs(Xy[1:])) / lqp.x_scale
+                noise = 1e-10 * (1.0 + abs(phi0)) + 10.0 * _EPS * float(
+                    nu[lqp.rows.dyn] @ mag.reshape(-1)
+                )
+                # an exact QP step has D <= -d'Hd (sqp_globalization); the excess measures
+                # the QP solver's error along d (an interior-point step at its tolerance can
+                # even point uphill), and merit changes below it are not information
+                if sigma is None:
+                    excess = D + float(d @ (lqp.H_op @ d))
+                    if excess > 0.0:
+                        noise += 2.0 * excess
                 cache = None
                 # with the rate stop about to fire, the next QP will not be needed: evaluate
                 # the full step with F only, or (default shift) with the Jacobians of the
@@ -1116,6 +1168,8 @@ class SuccessiveLinearizationMPC(Controller):
                 SoftConstraints(weight=1.0, quadratic_weight=0.0, terminal=True),
                 lqp.x_scale,
                 lqp.u_scale,
+                lqp.x_offset,
+                lqp.u_offset,
             )
             solver = Solver(el.qp, self.options.solver, **self.options.solver_kwargs())
             self._elastic = (el, solver)
@@ -1125,7 +1179,7 @@ class SuccessiveLinearizationMPC(Controller):
         rho = elastic_weight(nu, self.settings.elastic_weight)
         qe = np.concatenate([q, np.full(el.n_slack, rho)])
         Ax = el.constraint_values(A, B)
-        lo, up = el.bounds(x0, c)
+        lo, up = el.bounds(x0, c, A, B)
         t1 = time.perf_counter()
         sol = solver.solve(q=qe, l=lo, u=up, Ax=Ax, warm_start=False)
         tm.upd += t1 - t0
@@ -1192,7 +1246,7 @@ class SuccessiveLinearizationMPC(Controller):
             tb = time.perf_counter()
             if self.cqp is None:
                 Ax = self.lqp.constraint_values(A, B)
-                lo, up = self.lqp.bounds(X[0], c)
+                lo, up = self.lqp.bounds(X[0], c, A, B)
                 self.solver.update(q=q, Ax=Ax)
             else:
                 # condensed: the x0-dependent parts of q, l, u are affine maps applied at the
@@ -1229,7 +1283,7 @@ class SuccessiveLinearizationMPC(Controller):
         if cqp is None:
             lo, up = prep["lo"], prep["up"]
             rows = self.lqp.rows.init
-            x0s = x0 / self.lqp.x_scale if self.lqp.scaled else x0
+            x0s = self.lqp.initial_state(x0)
             lo[rows] = x0s
             up[rows] = x0s
             ts = time.perf_counter()
