@@ -52,7 +52,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_vector
-from robmpc.backends import solve
+from robmpc.backends import available_solvers, solve
 from robmpc.exceptions import (
     BackendError,
     InfeasibleError,
@@ -73,6 +73,55 @@ OnFailure = Literal["fallback", "raise"]
 #: Number of failed solves (fallbacks) after which a controller warns, once.
 FAILURE_WARNING_AFTER = 3
 
+#: Largest number of variables of a condensed QP that ``solver="auto"`` gives to DAQP.
+AUTO_DENSE_MAX_VARIABLES = 60
+
+
+def resolve_solver(solver: str, program: QP, form: str) -> str:
+    """The backend a controller uses for ``program``: ``solver``, or the default for ``"auto"``.
+
+    ``solver="auto"`` (every controller's default) picks by problem class:
+
+    - second-order-cone programs, and every sparse QP (the sparse transcription, the lifted
+      tube constraint, the successive-linearization QP): **clarabel**, an interior-point
+      method whose iteration count hardly depends on the conditioning of the data;
+    - a condensed (dense) QP with at most :data:`AUTO_DENSE_MAX_VARIABLES` variables and a
+      positive definite Hessian: **DAQP** (exact dual active-set method, the fastest on these
+      small dense problems; positive definiteness is what its ``H = R^T R`` form needs), when
+      it is installed, else clarabel.
+
+    OSQP is not a default: as a first-order method it runs into its iteration limit on some of
+    robmpc's own problems (the lifted tube QP, a DC-motor tube QP that needs 22,175 ADMM
+    iterations, the condensed SL-MPC QP); ``solver="osqp"`` selects it.
+
+    Parameters
+    ----------
+    solver : str
+        Backend name or ``"auto"``.
+    program : QP or SOCP
+        The program the controller will solve (its sizes and Hessian decide).
+    form : {"sparse", "condensed"}
+        The transcription of ``program``.
+
+    Returns
+    -------
+    str
+        A backend name for :class:`robmpc.Solver`.
+    """
+    if solver != "auto":
+        return solver
+    if program.cones or form != "condensed" or program.n > AUTO_DENSE_MAX_VARIABLES:
+        return "clarabel"
+    if "daqp" not in available_solvers(qpsolvers=False, cvxpy=False):
+        return "clarabel"
+    P = program.P.toarray()
+    try:
+        L = np.linalg.cholesky(0.5 * (P + P.T))
+    except np.linalg.LinAlgError:
+        return "clarabel"
+    d = np.abs(np.diag(L))
+    return "daqp" if d.size and d.min() > 1e-6 * d.max() else "clarabel"
+
 
 @dataclass(frozen=True)
 class ControllerOptions:
@@ -81,7 +130,9 @@ class ControllerOptions:
     Attributes
     ----------
     solver : str
-        Backend name (:func:`robmpc.available_solvers`).
+        Backend name (:func:`robmpc.available_solvers`), or ``"auto"`` (the default): chosen
+        per problem class by :func:`resolve_solver` (clarabel for sparse QPs and SOCPs, DAQP
+        for small condensed QPs).
     form : {"sparse", "condensed"}
         Transcription (see :mod:`robmpc.transcribe`).
     on_failure : {"fallback", "raise"}
@@ -99,7 +150,7 @@ class ControllerOptions:
         Solver-native options, passed unchanged.
     """
 
-    solver: str = "osqp"
+    solver: str = "auto"
     form: str = "sparse"
     on_failure: str = "fallback"
     warm_start: bool = True
@@ -180,6 +231,42 @@ class ControllerOptions:
             "preset": self.preset,
             "options": self.solver_options,
         }
+
+    def backend(
+        self, program: QP, form: str, *, inner_tol: float | None = None
+    ) -> tuple[str, dict[str, Any]]:
+        """Backend name and :class:`robmpc.Solver` keywords for ``program``.
+
+        Parameters
+        ----------
+        program : QP or SOCP
+            The program the controller solves.
+        form : {"sparse", "condensed"}
+            Its transcription (see :func:`resolve_solver`).
+        inner_tol : float, optional
+            Accuracy the caller needs from each solve (the SQP step tolerance when the
+            program is the subproblem of successive linearization). With ``solver="auto"``
+            resolved to clarabel and no tolerance or preset given, a value below the default
+            tolerance selects the ``"high"`` preset (1e-9): an interior-point answer at 1e-6
+            moves the SQP iterate by about 1e-7 every iteration, and the SQP then never meets
+            a step tolerance of 1e-8.
+
+        Returns
+        -------
+        (str, dict)
+        """
+        name = resolve_solver(self.solver, program, form)
+        kwargs = self.solver_kwargs()
+        untuned = self.preset is None and self.eps_abs is None and self.eps_rel is None
+        if (
+            self.solver == "auto"
+            and name == "clarabel"
+            and untuned
+            and inner_tol is not None
+            and inner_tol < CONSTRAINT_TOL
+        ):
+            kwargs["preset"] = "high"
+        return name, kwargs
 
 
 @dataclass(frozen=True, eq=False)
@@ -556,6 +643,7 @@ class Controller(ABC):
             return
         self._failure_warned = True
         opts = self.options
+        name = getattr(getattr(self, "solver", None), "name", opts.solver)
         if status.is_infeasible:
             cause = (
                 "the problem is infeasible at the measured states (outside the controller's "
@@ -565,13 +653,13 @@ class Controller(ABC):
         else:
             cause = (
                 "the solver does not reach its tolerance on this problem; pass another "
-                "solver= (clarabel is robust on every problem class), a looser preset= "
+                "solver= (clarabel, the default for sparse problems), a looser preset= "
                 "('low'), or a larger max_iter="
             )
         detail = f" ({info['error']})" if "error" in info else ""
         warnings.warn(
             f"{type(self).__name__}: {self.n_fallbacks} of {self.n_steps} solves failed and "
-            f"fell back; solver {opts.solver!r} (preset {opts.preset or 'default'!r}) last "
+            f"fell back; solver {name!r} (preset {opts.preset or 'default'!r}) last "
             f"ended with status {status.value}{detail}: {cause}. This warning is shown once "
             "per controller.",
             SolverFailureWarning,

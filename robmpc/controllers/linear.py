@@ -145,7 +145,8 @@ class LinearMPCBase(Controller):
         self.A_K = ocp.A - ocp.B @ K
         self.transcription = transcribe(ocp, options.form)  # type: ignore[arg-type]
         qp = self.transcription.qp(np.zeros(ocp.nx))
-        self.solver = Solver(qp, options.solver, **options.solver_kwargs())
+        name, kwargs = options.backend(qp, options.form)
+        self.solver = Solver(qp, name, **kwargs)
         self._refs = (ocp.state_reference, ocp.input_reference)
 
     def _solve(self, x: FloatArray, state_reference: Any, input_reference: Any) -> _Outcome:
@@ -216,7 +217,8 @@ class MPC(LinearMPCBase):
     ----------
     ocp : OCP
     solver : str
-        Backend name (default ``"osqp"``).
+        Backend name, or ``"auto"`` (default): clarabel for the sparse form, DAQP for a small
+        condensed QP (:func:`robmpc.controllers.base.resolve_solver`).
     form : {"sparse", "condensed"}
     K : (nu, nx) array_like, optional
         Terminal/fallback law ``u = -K x`` (default: LQR gain of the cost).
@@ -229,7 +231,7 @@ class MPC(LinearMPCBase):
     def __init__(
         self,
         ocp: OCP,
-        solver: str = "osqp",
+        solver: str = "auto",
         form: str = "sparse",
         *,
         K: ArrayLike | None = None,
@@ -308,7 +310,7 @@ class ConstraintTighteningMPC(LinearMPCBase):
         self,
         ocp: OCP,
         disturbance_set: Any,
-        solver: str = "osqp",
+        solver: str = "auto",
         form: str = "sparse",
         *,
         K: ArrayLike | None = None,
@@ -435,7 +437,7 @@ class TubeMPC(LinearMPCBase):
         self,
         ocp: OCP,
         disturbance_set: Any,
-        solver: str = "osqp",
+        solver: str = "auto",
         form: str = "sparse",
         *,
         K: ArrayLike | None = None,

@@ -467,7 +467,9 @@ class SuccessiveLinearizationMPC(Controller):
     ----------
     ocp : NonlinearOCP
     solver : str
-        QP backend (default ``"osqp"``; must support matrix-value updates for the fast path).
+        QP backend, or ``"auto"`` (default): clarabel for the sparse form, DAQP for a small
+        condensed QP (:func:`robmpc.controllers.base.resolve_solver`); the fast path needs a
+        backend with matrix-value updates.
     settings : SQPSettings, optional
     on_failure : {"fallback", "raise"}
         See :mod:`robmpc.controllers.base` (shifted previous plan; the terminal law
@@ -491,7 +493,7 @@ class SuccessiveLinearizationMPC(Controller):
     def __init__(
         self,
         ocp: NonlinearOCP,
-        solver: str = "osqp",
+        solver: str = "auto",
         *,
         settings: SQPSettings | None = None,
         on_failure: str = "fallback",
@@ -571,7 +573,8 @@ class SuccessiveLinearizationMPC(Controller):
         program = self.lqp.qp if self.cqp is None else self.cqp.qp
         # a backend without native matrix updates still works (robmpc.Solver sets it up
         # again), it is just not the fast path
-        self.solver = Solver(program, self.options.solver, **self.options.solver_kwargs())
+        name, kwargs = self.options.backend(program, form, inner_tol=self.settings.step_tol)
+        self.solver = Solver(program, name, **kwargs)
         self._refs = (ocp.state_reference, ocp.input_reference)
         self._q_refs = self.lqp.cost_vector(*self._refs)
 
@@ -1926,7 +1929,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
         self,
         ocp: NonlinearOCP,
         disturbance_set: Any,
-        solver: str = "osqp",
+        solver: str = "auto",
         *,
         L: Any = None,
         region: tuple[ArrayLike, ArrayLike] | None = None,
@@ -2390,7 +2393,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         self,
         ocp: NonlinearOCP,
         disturbance_set: Any,
-        solver: str = "osqp",
+        solver: str = "auto",
         *,
         metric: Any = None,
         region: tuple[ArrayLike, ArrayLike] | None = None,
@@ -2939,7 +2942,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         SuccessiveLinearizationMPC.__init__(
             self,
             init_ocp,
-            "clarabel" if solver == "clarabel" else "osqp",
+            "clarabel" if solver == "clarabel" else "auto",
             settings=SQPSettings(mode="sqp"),
             on_failure=on_failure,
             eps_abs=eps_abs,
