@@ -12,6 +12,7 @@ from numpy.typing import ArrayLike
 
 from robmpc._validation import as_square, check_pd
 from robmpc.exceptions import DimensionError, TighteningError, ValidationError
+from robmpc.lqr import is_stabilizable
 from robmpc.tubes._common import (
     FloatArray,
     _as_gain,
@@ -447,11 +448,15 @@ def contraction_metric(
             )
         if kind == "solver":
             return f"{detail}; try another SDP solver (solver='SCS')"
-        if V == 1:
+        if V == 1 and not is_stabilizable(A[0], B[0]):
+            hint = (
+                "(A, B) is not stabilizable (an eigenvalue of A with modulus >= 1 is not "
+                "controllable from B), so no linear K makes it contract at any rate < 1"
+            )
+        elif V == 1:
             hint = (
                 "a linear plant admits a metric for every rho above the smallest closed-loop "
-                "spectral radius that a linear K achieves: check that (A, B) is stabilizable "
-                "and try a larger rho"
+                "spectral radius that a linear K achieves: try a larger rho"
             )
         else:
             hint = (
