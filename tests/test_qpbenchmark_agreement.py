@@ -64,15 +64,19 @@ def published():
     return out
 
 
+@pytest.mark.parametrize("route", ["piqp", "qpsolvers:piqp", "cvxpy:PIQP"])
 @pytest.mark.parametrize("name", ["LIPMWALK7", "LIPMWALK21"])
-def test_piqp_high_preset_meets_the_high_tolerances(problems, name):
+def test_piqp_high_preset_meets_the_high_tolerances(problems, name, route):
     pb = next(p for p in problems if p.name == name)
-    sol = robmpc.solve(pb.qp, "piqp", preset="high")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sol = robmpc.solve(pb.qp, route, preset="high")
     assert sol.status.is_success
     J = sol.program.objective(sol.x)
     assert sol.duality_gap() <= 1e-9 * (1.0 + abs(J))
-    df = compare_solvers([pb], ["piqp"], "high", tolerance_factor=1.0, reference=None)
-    assert bool(df["success"].iloc[0])
+    if route == "piqp":
+        df = compare_solvers([pb], ["piqp"], "high", tolerance_factor=1.0, reference=None)
+        assert bool(df["success"].iloc[0])
     exact = robmpc.solve(pb.qp, "daqp", preset="high")  # active set: exact up to round-off
     assert J == pytest.approx(exact.program.objective(exact.x), rel=1e-9, abs=1e-12)
 
@@ -173,3 +177,45 @@ def test_qpbenchmark_settings_errors():
         qpbenchmark_options("cvxpy:OSQP", "mid_accuracy")
     with pytest.raises(robmpc.OptionError, match="criterion"):
         compare_solvers([], ["osqp"], "default", criterion="nope")
+
+
+def _singular_qp(trial: int = 8):
+    """A QP with a rank-6 Hessian (n = 20), 8 equalities and |x| <= 1: DAQP's proximal mode."""
+    rng = np.random.default_rng(0)
+    for _ in range(trial + 1):
+        n, me = 20, 8
+        M = rng.normal(size=(n, 6))
+        q = 1e-3 * rng.normal(size=n)
+        P = 1e-3 * (M @ M.T)
+        Ae = rng.normal(size=(me, n))
+        b = Ae @ rng.uniform(-1, 1, n)
+    A = np.vstack([Ae, np.eye(n)])
+    return robmpc.QP(P, q, A, np.concatenate([b, -np.ones(n)]), np.concatenate([b, np.ones(n)]))
+
+
+def test_daqp_high_preset_meets_the_dual_tolerance():
+    # DAQP's termination has a primal and a dual tolerance; the preset sets both, as
+    # qpbenchmark does (with primal_tol alone the dual residual here stayed at 1e-6)
+    qp = _singular_qp()
+    sol = robmpc.solve(qp, "daqp", preset="high")
+    ref = robmpc.solve(qp, "clarabel", preset="high")
+    assert sol.status.is_success and ref.status.is_success
+    scale = max(np.abs(qp.P @ sol.x).max(), np.abs(qp.A.T @ sol.y).max(), np.abs(qp.q).max())
+    assert sol.dual_residual() <= 1e-9 * (1.0 + scale)
+    assert qp.objective(sol.x) == pytest.approx(qp.objective(ref.x), abs=1e-11)
+
+
+def test_benchmark_script_runs_qpbenchmark_settings(tmp_path, published):
+    from benchmarks import solver_comparison
+
+    args = ["--npz-dir", str(DATA), "--npz-only", "--solvers", "clarabel,piqp,osqp"]
+    args += ["--repeats", "1", "--out", str(tmp_path), "--quiet", "--criterion", "qpbenchmark"]
+    res = solver_comparison.main(args)
+    rows = res["rows"]
+    assert {r["preset"] for r in rows} == set(QPBENCHMARK_TOLERANCES)
+    assert len(rows) == 2 * 3 * len(QPBENCHMARK_TOLERANCES)
+    for r in rows:
+        assert r["success"] == published[(r["problem"], r["solver"], r["preset"])]
+    assert "qpbenchmark's settings and test" in (tmp_path / "solver_comparison.md").read_text()
+    with pytest.raises(SystemExit, match="for --criterion qpbenchmark"):
+        solver_comparison.main([*args, "--presets", "high"])
