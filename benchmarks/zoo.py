@@ -166,26 +166,45 @@ def local_plants() -> list[ExampleSystem]:
     ]
 
 
+def dc_motor_box() -> ExampleSystem:
+    """The catalogue's DC motor with an additive disturbance on every state (E = I).
+
+    ``|w_i| <= 1e-3`` times the state box's half-width, the case of issue 12 item 3 (the
+    catalogue's ``dc_motor`` has a load-torque disturbance, E of shape (3, 1)).
+    """
+    import dataclasses
+
+    base = robmpc.systems.load("dc_motor")
+    model = LinearModel(base.model.A, base.model.B, dt=base.model.dt)
+    half = 0.5 * (np.asarray(base.x_ub, float) - np.asarray(base.x_lb, float))
+    wb = 1e-3 * np.where(np.isfinite(half), half, 1.0)
+    wb.setflags(write=False)
+    return dataclasses.replace(
+        base,
+        name="dc_motor_box",
+        model=model,
+        w_bound=wb,
+        disturbance_constraints=box_constraints(-wb, wb),
+        disturbance_meaning="additive disturbance on every state, |w_i| <= 1e-3 of its range",
+    )
+
+
 def zoo_plants() -> list[ExampleSystem]:
-    """The zoo: ``robmpc.systems.catalog()`` when it exists, else :func:`local_plants`."""
+    """The zoo: every plant of ``robmpc.systems.catalog()`` plus :func:`dc_motor_box`.
+
+    Before the catalogue existed: :func:`local_plants`.
+    """
     catalog = getattr(robmpc.systems, "catalog", None)
     if catalog is None:
         return local_plants()
-    out = []
-    for entry in catalog():
-        system = entry
-        for attr in ("system", "build", "factory", "make"):
-            if not isinstance(system, ExampleSystem) and hasattr(entry, attr):
-                system = getattr(entry, attr)
-                system = system() if callable(system) else system
-        if callable(system) and not isinstance(system, ExampleSystem):
-            system = system()
-        out.append(system)
-    return out
+    return [entry.build() for entry in catalog()] + [dc_motor_box()]
 
 
 def is_linear(system: ExampleSystem) -> bool:
-    """A plant with ``A`` and ``B`` matrices (the linear controllers apply)."""
+    """A plant with a linear prediction model (the linear controllers apply)."""
+    kind = getattr(system, "kind", None)
+    if kind is not None:
+        return kind == "linear"
     return hasattr(system.model, "A") and hasattr(system.model, "B")
 
 
@@ -301,16 +320,16 @@ def controllers_for(system: ExampleSystem) -> list[Family]:
     pm = getattr(system, "parameter_model", None)
     fams: list[Family] = []
     if is_linear(system):
-        ocp = linear_ocp(system)
+        # the OCP is part of each construction (its LQR terminal weight can be refused)
         fams += [
-            Family("MPC", False, lambda: MPC(ocp), system.model),
+            Family("MPC", False, lambda: MPC(linear_ocp(system)), system.model),
             Family(
                 "ConstraintTighteningMPC",
                 True,
-                lambda: ConstraintTighteningMPC(ocp, W),
+                lambda: ConstraintTighteningMPC(linear_ocp(system), W),
                 system.model,
             ),
-            Family("TubeMPC", True, lambda: TubeMPC(ocp, W), system.model),
+            Family("TubeMPC", True, lambda: TubeMPC(linear_ocp(system), W), system.model),
         ]
         if isinstance(pm, LinearParameterAffineModel):
             center, radius = _parameter_prior(pm)
@@ -334,12 +353,20 @@ def controllers_for(system: ExampleSystem) -> list[Family]:
                 )
             )
         return fams
-    ocp_nl = nonlinear_ocp(system)
     rti = SQPSettings(mode="rti")
     fams += [
-        Family("SQP", False, lambda: SuccessiveLinearizationMPC(ocp_nl), system.model, True),
         Family(
-            "RTI", False, lambda: SuccessiveLinearizationMPC(ocp_nl, settings=rti), system.model
+            "SQP",
+            False,
+            lambda: SuccessiveLinearizationMPC(nonlinear_ocp(system)),
+            system.model,
+            True,
+        ),
+        Family(
+            "RTI",
+            False,
+            lambda: SuccessiveLinearizationMPC(nonlinear_ocp(system), settings=rti),
+            system.model,
         ),
     ]
     box = region_box(system)
@@ -348,16 +375,21 @@ def controllers_for(system: ExampleSystem) -> list[Family]:
             Family(
                 "LipschitzTubeMPC",
                 True,
-                lambda: LipschitzTubeMPC(ocp_nl, W, region=box),
+                lambda: LipschitzTubeMPC(nonlinear_ocp(system), W, region=box),
                 system.model,
             ),
             Family(
                 "ContractionTubeMPC",
                 True,
-                lambda: ContractionTubeMPC(ocp_nl, W, region=box),
+                lambda: ContractionTubeMPC(nonlinear_ocp(system), W, region=box),
                 system.model,
             ),
-            Family("RobustSLMPC", True, lambda: RobustSLMPC(ocp_nl, W, region=box), system.model),
+            Family(
+                "RobustSLMPC",
+                True,
+                lambda: RobustSLMPC(nonlinear_ocp(system), W, region=box),
+                system.model,
+            ),
         ]
     if pm is not None and not isinstance(pm, LinearParameterAffineModel):
         center, radius = _parameter_prior(pm)
@@ -389,6 +421,9 @@ def controllers_for(system: ExampleSystem) -> list[Family]:
     return fams
 
 
+# families whose offline design can grow without bound (mRPI vertices, LMI samples)
+OFFLINE_HEAVY = {"TubeMPC", "ContractionTubeMPC", "RobustSLMPC", "AdaptiveSLMPC"}
+
 # -- bounded construction -----------------------------------------------------------------------
 
 
@@ -407,7 +442,7 @@ def time_limit(seconds: float) -> Iterator[None]:
     def _raise(signum: int, frame: Any) -> None:
         raise BuildTimeout(f"construction did not finish within {seconds:g} s")
 
-    previous = signal.signal(signal.SIGALRM, _raise)
+    previous = signal.signal(signal.SIGALRM, _raise)  # main thread only (POSIX)
     signal.setitimer(signal.ITIMER_REAL, seconds)
     try:
         yield
@@ -614,6 +649,7 @@ def run_zoo(
     build_limit: float,
     seed: int,
     with_ipopt: bool,
+    isolate: bool = True,
 ) -> list[dict[str, Any]]:
     """One row per plant and controller family (see the module docstring)."""
     rows = []
@@ -638,10 +674,23 @@ def run_zoo(
             }
             t0 = time.perf_counter()
             try:
+                if isolate and fam.name in OFFLINE_HEAVY:
+                    # a construction stuck in one C call ignores the alarm: learn first
+                    finishes_in_child(fam.build, build_limit)
+                    t0 = time.perf_counter()
                 with time_limit(build_limit):
                     ctrl = fam.build()
-            except (robmpc.RobMPCError, BuildTimeout) as exc:
-                row["note"] = f"refused: {type(exc).__name__}"
+            except BuildTimeout:
+                row["note"] = f"not finished in {build_limit:g} s"
+                row["build"] = time.perf_counter() - t0
+                rows.append(row)
+                continue
+            except robmpc.RobMPCError as exc:
+                # the child's errors come back as "Kind: message"
+                kind = type(exc).__name__
+                if kind == "RobMPCError":
+                    kind = str(exc).split(":")[0]
+                row["note"] = f"refused: {kind}"
                 row["build"] = time.perf_counter() - t0
                 rows.append(row)
                 continue
@@ -786,6 +835,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-ipopt", action="store_true", help="skip the CasADi+IPOPT cost gap")
     ap.add_argument("--no-units", action="store_true", help="skip the physical/scaled CSTR table")
+    ap.add_argument(
+        "--no-isolate",
+        action="store_true",
+        help="build the tube designs in this process only (no child process killed at the limit)",
+    )
     ap.add_argument("--units-steps", type=int, default=None, help="steps of the CSTR table")
     args = ap.parse_args(argv)
     runs = args.runs or (4 if args.quick else 20)
@@ -805,7 +859,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         except ImportError:
             print("casadi is not installed: the gap column is skipped (pip install robmpc[bench])")
             with_ipopt = False
-    rows = run_zoo(plants, families, runs, steps, args.build_limit, args.seed, with_ipopt)
+    rows = run_zoo(
+        plants,
+        families,
+        runs,
+        steps,
+        args.build_limit,
+        args.seed,
+        with_ipopt,
+        isolate=not args.no_isolate,
+    )
     print(format_table(rows))
     units: list[dict[str, Any]] = []
     if not args.no_units:
@@ -817,3 +880,46 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 if __name__ == "__main__":
     main()
+
+
+def finishes_in_child(build: Callable[[], Any], seconds: float, memory: float = 4e9) -> None:
+    """Run ``build()`` in a forked child, killed after ``seconds`` or above ``memory`` bytes.
+
+    For constructions that are known to hang inside one long C call (where the alarm of
+    :func:`time_limit` fires only after the call returns) or to eat memory: the parent learns
+    the outcome without running the risk. Raises :class:`BuildTimeout` when the child is
+    killed, re-raises a robmpc error of the child as ``RobMPCError`` with its message, and
+    returns when the child finished.
+    """
+    import multiprocessing as mp
+    import resource
+
+    ctx = mp.get_context("fork")
+    parent, child = ctx.Pipe(duplex=False)
+
+    def target() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (int(memory), int(memory)))
+        try:
+            build()
+            child.send(("ok", ""))
+        except robmpc.RobMPCError as exc:
+            child.send((type(exc).__name__, str(exc)))
+        except MemoryError:
+            child.send(("MemoryError", f"construction exceeded {memory:g} bytes"))
+
+    proc = ctx.Process(target=target, daemon=True)
+    proc.start()
+    try:
+        ready = parent.poll(seconds)
+        outcome = parent.recv() if ready else None
+    finally:
+        if proc.is_alive():
+            proc.kill()
+        proc.join()
+    if outcome is None:
+        raise BuildTimeout(f"construction did not finish within {seconds:g} s (child killed)")
+    kind, message = outcome
+    if kind == "MemoryError":
+        raise BuildTimeout(message)
+    if kind != "ok":
+        raise robmpc.RobMPCError(f"{kind}: {message}")

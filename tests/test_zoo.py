@@ -33,6 +33,7 @@ from benchmarks.zoo import (
     BuildTimeout,
     Family,
     controllers_for,
+    finishes_in_child,
     initial_states,
     is_linear,
     linear_ocp,
@@ -50,38 +51,40 @@ INPUT_STEPS = 10
 PLANTS = {s.name: s for s in zoo_plants()}
 FAMILIES = {name: {f.name: f for f in controllers_for(s)} for name, s in PLANTS.items()}
 
-# Cases that must build (a refusal is wrong there): the issue's own reports.
-MUST_BUILD = {("dc_motor", "TubeMPC"), ("dc_motor_load", "TubeMPC")}
+_BIG = {"cartpole", "kinematic_car", "planar_quadrotor"}  # nonlinear, nx + nu >= 5
+_FLAT = {"aircraft_pitch", "ball_and_beam", "building_thermal", "cartpole_linear", "dc_motor"}
+_FLAT |= {"paper_machine", "quadrotor_hover"}
 
-_ITEM2 = "issue 12 item 2: the solved input is applied unprojected (solver accuracy leaves it "
-_ITEM7 = "issue 12 item 7: the default solver (OSQP, 1e-6) leaves "
+# Cases where a refusal is wrong: the issue's own reports (a 3-state motor with a box W; a
+# flat E W of a 3-state motor).
+MUST_BUILD = {("dc_motor_box", "TubeMPC"), ("dc_motor", "TubeMPC")}
+
+_ITEM3 = (
+    "issue 12 item 3: TubeMPC construction on a small plant does not finish (vertex "
+    "route of mrpi_outer / _hull_hrep)"
+)
+_ITEM4 = (
+    "issue 12 item 4: a flat E W (E with fewer columns than states) is refused with 'W must "
+    "contain the origin in its interior', which it does"
+)
+_ITEM10 = "issue 12 item 10: mrpi_outer's 'increase max_s or eps' does not name the slow pole"
 _GRID = (
     "issue 12 section 2: contraction_metric's LMI over grid_points**(nx + nu) Jacobian samples "
-    "does not finish on nx = 4"
+    "does not finish for nx + nu >= 5"
 )
-# (plant, family, check) -> reason; check in {"build", "inputs", "closed_loop", "backends"}
+# (plant, family, check) -> reason; check in {"build", "inputs", "closed_loop"}
 # ("build" marks every check of the case: nothing runs without a controller)
 KNOWN: dict[tuple[str, str, str], str] = {
-    ("dc_motor", "TubeMPC", "build"): "issue 12 item 3: mrpi_outer on a 3-state plant with a "
-    "box W on all states (refused: s > max_s; or a hang in _hull_hrep)",
-    ("dc_motor_load", "TubeMPC", "build"): "issue 12 item 4: a flat E W (E of shape (3, 1)) is "
-    "refused with 'W must contain the origin in its interior'",
-    ("cartpole", "ContractionTubeMPC", "build"): _GRID,
-    ("cartpole", "RobustSLMPC", "build"): _GRID,
-    ("double_integrator", "MPC", "inputs"): _ITEM2 + "1.8e-6 outside U)",
-    ("double_integrator", "ConstraintTighteningMPC", "inputs"): _ITEM2 + "2.7e-6 outside U)",
-    ("double_integrator", "TubeMPC", "inputs"): _ITEM2 + "1.5e-6 outside U)",
-    ("oscillating_masses", "MPC", "inputs"): _ITEM2 + "8.6e-8 outside U)",
-    ("dc_motor", "MPC", "inputs"): _ITEM2 + "2.6e-7 outside U)",
-    ("dc_motor_load", "MPC", "inputs"): _ITEM2 + "2.6e-7 outside U)",
-    ("cstr", "RTI", "inputs"): _ITEM2 + "3.8e-9 outside U)",
-    ("cstr", "ContractionTubeMPC", "inputs"): "issue 12 item 2: a fallback from the far start "
-    "applies an input 3.8 outside U",
-    ("double_integrator", "ConstraintTighteningMPC", "closed_loop"): _ITEM7
-    + "states 2.4e-7 outside X and inputs 1.7e-6 outside U under vertex disturbances",
-    ("double_integrator", "TubeMPC", "closed_loop"): _ITEM7
-    + "states 9e-8 outside X and inputs 1.2e-6 outside U under vertex disturbances",
+    **{(p, "TubeMPC", "build"): _ITEM4 for p in _FLAT},
+    ("dc_motor_box", "TubeMPC", "build"): _ITEM3,
+    ("quadruple_tank", "TubeMPC", "build"): _ITEM3,
+    ("afti16", "TubeMPC", "build"): _ITEM10,
+    **{(p, f, "build"): _GRID for p in _BIG for f in ("ContractionTubeMPC", "RobustSLMPC")},
 }
+# constructions that can hang inside one C call or eat memory: tried in a child process first
+HANGS = {("quadruple_tank", "TubeMPC"), ("dc_motor_box", "TubeMPC")}
+HANGS |= {(p, f) for p in _BIG for f in ("ContractionTubeMPC", "RobustSLMPC")}
+HANG_LIMIT = 10.0  # seconds for the known hangs (a fixed construction takes far less)
 # (plant, solver) -> reason for the backend agreement
 KNOWN_BACKENDS: dict[tuple[str, str], str] = {
     ("double_integrator", "qpsolvers:ecos"): "backend layer (not in issue 12): qpsolvers' ECOS "
@@ -115,6 +118,8 @@ def _build(plant: str, family: str) -> tuple[Any, BaseException | None]:
     if key not in _BUILT:
         fam = FAMILIES[plant][family]
         try:
+            if key in HANGS:
+                finishes_in_child(fam.build, HANG_LIMIT)
             with time_limit(BUILD_LIMIT):
                 _BUILT[key] = (fam.build(), None)
         except (RobMPCError, BuildTimeout) as exc:
@@ -301,8 +306,14 @@ def test_construction_finishes_or_is_refused_clearly(plant: str, family: str) ->
     assert not isinstance(exc, BuildTimeout), f"{plant} / {family}: {exc}"
     if exc is not None:
         assert (plant, family) not in MUST_BUILD, f"{plant} / {family} refused: {exc!r}"
-        # a refusal is an answer: a robmpc error that says what is wrong
-        assert isinstance(exc, RobMPCError) and len(str(exc)) > 20, repr(exc)
+        # a refusal is an answer: a robmpc error that says what is wrong, and says it right
+        msg = str(exc)
+        assert isinstance(exc, RobMPCError) and len(msg) > 20, repr(exc)
+        system = PLANTS[plant]
+        if "origin in its interior" in msg:
+            assert np.any(np.asarray(system.w_bound) <= 0), f"W contains 0 in its interior: {msg}"
+        if "max_s" in msg:
+            assert "pole" in msg, f"the mRPI refusal does not name the slow pole: {msg}"
         return
     check = CHECKS.get(family)
     if check is not None:
