@@ -166,15 +166,20 @@ class LiftedSet:
 
     @classmethod
     def from_mrpi(cls, Z: Any) -> LiftedSet:
-        """From :func:`robmpc.mrpi_outer`'s result: ``G_i = (1 - alpha)^{-1} A_cl^i``."""
-        A = np.asarray(Z.A_cl, dtype=float)
-        n = A.shape[0]
-        if int(getattr(Z, "dim", n) or n) != n:
-            raise SetError("LiftedSet.from_mrpi needs the un-mapped outer mRPI set")
-        gens = [np.eye(n)]
-        for _ in range(1, int(Z.s)):
-            gens.append(A @ gens[-1])
-        return cls(np.array(gens) / (1.0 - float(Z.alpha)), Z.W)
+        """From :func:`robmpc.mrpi_outer`'s result: ``G_i = (1 - alpha)^{-1} A_cl^i E``.
+
+        ``E`` is the identity when ``W`` is in state coordinates, the disturbance input for a
+        set ``E W``, and ``[E_0, delta I]`` with ``W = W_0 x [-1, 1]^n`` when ``E W`` was
+        flat and :func:`robmpc.mrpi_outer` inflated it (``Z.generators`` and ``Z.W`` hold
+        exactly that). Only the un-mapped set qualifies: an image ``M Z + t`` has an offset.
+        """
+        n = np.asarray(Z.A_cl).shape[0]
+        if int(Z.dim) != n or np.any(np.asarray(Z.offset) != 0.0):
+            raise SetError(
+                "LiftedSet.from_mrpi needs the un-mapped outer mRPI set (mrpi_outer's result), "
+                "not an affine image of it"
+            )
+        return cls(np.asarray(Z.generators), Z.W)
 
 
 def _vector_or_zeros(name: str, value: ArrayLike | None, n: int) -> FloatArray:

@@ -143,3 +143,32 @@ def test_with_lqr_terminal_set_recursive_feasibility(
     tr = robmpc.simulate(model, robmpc.MPC(ocp, solver="daqp"), [-5.0, -2.0], 25)
     assert tr.all_feasible and tr.violations(X(), U(), tol=1e-9).count == 0
     assert np.linalg.norm(tr.states[-1]) < 1e-3
+
+
+def test_lifted_set_from_a_flat_mrpi_keeps_e_and_the_inflation() -> None:
+    """LiftedSet.from_mrpi of mrpi_outer's set for a flat E W (E of shape (3, 1)) is the
+    inflated sum (1 - alpha)^-1 sum_i A^i (E W + delta B_inf), by its closed-form support."""
+    from robmpc import LiftedSet, Polytope, mrpi_outer
+
+    A = np.array([[0.6, 0.2, 0.0], [0.0, 0.5, 0.1], [0.1, 0.0, 0.4]])
+    E = np.array([[1.0], [0.5], [0.0]])
+    W = Polytope.box([-1e-3], [1e-3])
+    Z = mrpi_outer(A, W, 1e-3, E=E)
+    assert Z.inflation > 0.0  # E W is a segment: mrpi_outer inflated it
+    lifted = LiftedSet.from_mrpi(Z)
+    rng = np.random.default_rng(3)
+    D = rng.normal(size=(20, 3))
+    powers = [np.linalg.matrix_power(A, i) for i in range(Z.s)]
+    closed = np.array(
+        [
+            sum(
+                1e-3 * abs(d @ Ai @ E[:, 0]) + Z.inflation * np.abs(Ai.T @ d).sum() for Ai in powers
+            )
+            / (1.0 - Z.alpha)
+            for d in D
+        ]
+    )
+    np.testing.assert_allclose(lifted.support(D), closed, rtol=1e-10, atol=1e-15)
+    np.testing.assert_allclose(lifted.support(D), Z.support(D), rtol=1e-10, atol=1e-15)
+    with pytest.raises(robmpc.SetError, match="un-mapped"):
+        LiftedSet.from_mrpi(Z.affine_map(np.eye(3), np.ones(3)))
