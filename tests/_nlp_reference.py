@@ -5,8 +5,9 @@ Written without robmpc's SQP, QP transcription or Jacobians: the decision vector
 equality constraints ``x_{k+1} - F(x_k, u_k) = 0`` with the *same discrete map* ``F``
 (``ocp.model.step``), the cost is the quadratic stage and terminal cost with the OCP's
 weights and references, and the state rows (stages 1..N, minus the margins), input rows and
-terminal rows are inequality constraints. Constraint Jacobians are central differences of
-``F`` (all stages in one batched call per direction), so nothing is shared with the
+terminal rows are inequality constraints (those on a single variable also as SLSQP bounds).
+Constraint Jacobians are central differences of ``F`` with one Richardson extrapolation
+(all stages in one batched call per direction), so nothing is shared with the
 complex-step or analytic Jacobians the SQP uses. Only the data of the problem are shared
 (model, weights, terminal weight P, sets, references), which is what "the same discretized
 OCP" means.
@@ -18,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
+
+from robmpc.exceptions import ModelError
 
 
 @dataclass(frozen=True)
@@ -31,24 +34,31 @@ class NLPResult:
     max_violation: float
 
 
+def _central(fun, h):
+    """Central difference with one Richardson extrapolation (error O(h^4))."""
+    d1 = (fun(h) - fun(-h)) / (2.0 * h)
+    d2 = (fun(h / 2) - fun(-h / 2)) / h
+    return d2 + (d2 - d1) / 3.0
+
+
 def _fd_jacobians(step, X, U, h_x, h_u):
-    """Central differences of ``F`` at the stage points: (A (N,nx,nx), B (N,nx,nu))."""
+    """Differences of ``F`` at all stage points at once: (A (N,nx,nx), B (N,nx,nu))."""
     N, nx = X.shape
     nu = U.shape[1]
     A = np.empty((N, nx, nx))
     B = np.empty((N, nx, nu))
     for j in range(nx):
         e = np.zeros(nx)
-        e[j] = h_x[j]
-        A[:, :, j] = (step(X + e, U) - step(X - e, U)) / (2.0 * h_x[j])
+        e[j] = 1.0
+        A[:, :, j] = _central(lambda h, e=e: step(X + h * e, U), h_x[j])
     for j in range(nu):
         e = np.zeros(nu)
-        e[j] = h_u[j]
-        B[:, :, j] = (step(X, U + e) - step(X, U - e)) / (2.0 * h_u[j])
+        e[j] = 1.0
+        B[:, :, j] = _central(lambda h, e=e: step(X, U + h * e), h_u[j])
     return A, B
 
 
-def solve_reference(ocp, x0, X_guess=None, U_guess=None, *, units=None, maxiter=1000, ftol=1e-13):
+def solve_reference(ocp, x0, X_guess=None, U_guess=None, *, units=None, maxiter=1000, ftol=1e-11):
     """Solve the OCP from ``x0`` with SLSQP; default guess: ``x0`` held, the input reference.
 
     ``units``: ``(x_scale, u_scale, x_offset, u_offset)``; SLSQP (not invariant to units)
@@ -74,7 +84,12 @@ def solve_reference(ocp, x0, X_guess=None, U_guess=None, *, units=None, maxiter=
     dscale = np.tile(sx, N)
 
     def step(X, U):
-        return np.asarray(model.step(X, U), dtype=float)
+        try:
+            return np.asarray(model.step(X, U), dtype=float)
+        except ModelError:
+            # F undefined there (an RK4 stage overflows): a huge defect makes SLSQP's line
+            # search reject the trial point
+            return np.full(X.shape, 1e10)
 
     def split(z):
         X = np.vstack([x0, z[:nX].reshape(N, nx)])
@@ -107,8 +122,8 @@ def solve_reference(ocp, x0, X_guess=None, U_guess=None, *, units=None, maxiter=
 
     def defects_jac(z):
         X, U = split(z)
-        hx = 1e-6 * np.maximum(1.0, np.abs(X[:-1]).max(axis=0))
-        hu = 1e-6 * np.maximum(1.0, np.abs(U).max(axis=0))
+        hx = 1e-3 * sx
+        hu = 1e-3 * su
         A, B = _fd_jacobians(step, X[:-1], U, hx, hu)
         Jx = np.zeros((N, nx, N + 1, nx))
         Ju = np.zeros((N, nx, N, nu))
@@ -155,6 +170,18 @@ def solve_reference(ocp, x0, X_guess=None, U_guess=None, *, units=None, maxiter=
         bi = np.concatenate(rhs)
     else:
         Mi, bi = np.zeros((0, nz)), np.zeros(0)
+    # rows on one variable are also given as bounds: SLSQP keeps every iterate within its
+    # bounds, so the model is never evaluated outside the boxes (e.g. below 300 K)
+    lb = np.full(nz, -np.inf)
+    ub = np.full(nz, np.inf)
+    for row, b in zip(Mi, bi):
+        nzj = np.flatnonzero(row)
+        if nzj.size == 1:
+            j = int(nzj[0])
+            if row[j] > 0:
+                ub[j] = min(ub[j], b / row[j])
+            else:
+                lb[j] = max(lb[j], b / row[j])
 
     # the same functions in the scaled variables w (z = zo + zs * w)
     def to_z(w):
@@ -173,14 +200,22 @@ def solve_reference(ocp, x0, X_guess=None, U_guess=None, *, units=None, maxiter=
     Xg = np.tile(x0, (N + 1, 1)) if X_guess is None else np.asarray(X_guess, dtype=float)
     Ug = ur.copy() if U_guess is None else np.asarray(U_guess, dtype=float)
     z0 = np.concatenate([Xg[1:].reshape(-1), Ug.reshape(-1)])
-    res = minimize(
-        lambda w: cost(to_z(w)),
-        (z0 - zo) / zs,
-        jac=lambda w: cost_grad(to_z(w)) * zs,
-        method="SLSQP",
-        constraints=cons,
-        options={"ftol": ftol, "maxiter": maxiter},
-    )
+    w = (z0 - zo) / zs
+    for _ in range(3):
+        res = minimize(
+            lambda w: cost(to_z(w)),
+            w,
+            jac=lambda w: cost_grad(to_z(w)) * zs,
+            method="SLSQP",
+            constraints=cons,
+            bounds=list(zip((lb - zo) / zs, (ub - zo) / zs)),
+            options={"ftol": ftol, "maxiter": maxiter},
+        )
+        # SLSQP can stall near the optimum on a non-descent search direction (its
+        # quasi-Newton matrix): a fresh start from the point it reached resets that matrix
+        if res.success or "directional derivative" not in str(res.message):
+            break
+        w = res.x
     z = to_z(res.x)
     X, U = split(z)
     dmax = float(np.max(np.abs(defects(z)))) if N else 0.0

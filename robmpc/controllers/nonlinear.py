@@ -8,8 +8,13 @@ Controllers
 
     * ``mode="sqp"``: converged SQP, iterate *linearize -> QP* until the step is below
       ``step_tol``, globalized by a backtracking line search on the l1 exact penalty merit
-      function (Han 1977; Powell 1978; Nocedal & Wright, *Numerical Optimization*, 2nd ed.,
-      Alg. 18.3), so it also converges from poor initial guesses;
+      function with one penalty per constraint row (Han 1977; Powell 1978; Nocedal & Wright,
+      *Numerical Optimization*, 2nd ed., Alg. 18.3), so it also converges from poor initial
+      guesses; a QP that is infeasible at the current linearization is replaced by its
+      l1-elastic relaxation (Fletcher's Sl1QP; SNOPT's elastic mode), see
+      :mod:`robmpc.controllers.sqp_globalization`. The QPs are solved in variables scaled
+      by the constraint sets (:mod:`robmpc.scaling`), so the iteration does not depend on the
+      units of the model;
     * ``mode="rti"``: the real-time iteration of Diehl, Bock, Schlöder, "A real-time iteration
       scheme for nonlinear optimization in optimal feedback control", *SIAM J. Control Optim.*
       43(5):1714-1736, 2005 (see also Gros, Zanon, Quirynen, Bemporad, Diehl, "From linear to
@@ -347,7 +352,8 @@ class SQPSettings:
         Update of the per-row penalties of the l1 merit function
         (:mod:`robmpc.controllers.sqp_globalization`): Powell's (1978) average
         ``max(k|lambda_i|, (nu_i + k|lambda_i|)/2)``, which lets a penalty decrease with its
-        multiplier, or the monotone ``max(nu_i, k|lambda_i|)``.
+        multiplier (switched to the monotone one after ``max_iterations // 2`` iterations
+        without convergence), or the monotone ``max(nu_i, k|lambda_i|)`` throughout.
     elastic_weight : float
         Smallest l1 weight of the slacks of the elastic QP, solved in place of a QP that is
         infeasible at the current linearization (Fletcher's Sl1QP, SNOPT's elastic mode; see
@@ -509,10 +515,11 @@ class SuccessiveLinearizationMPC(Controller):
        :math:`c_k = F(\bar x_k,\bar u_k) - A_k\bar x_k - B_k\bar u_k`;
     2. load the values into the fixed-pattern QP (``Ax``, ``l``, ``u``) and solve it;
     3. step :math:`d = y_{QP} - \bar y`; ``mode="sqp"``: backtracking on the l1 merit
-       :math:`\phi_\nu(y) = J(y) + \nu\,\|c(y)\|_1` with :math:`\nu \ge 2\|\lambda\|_\infty`
+       :math:`\phi_\nu(y) = J(y) + \sum_i \nu_i |c_i(y)|` with :math:`\nu_i \ge 2|\lambda_i|`
        and the Armijo test :math:`\phi(\bar y + t d) \le \phi(\bar y) + \eta t D`,
-       :math:`D = \nabla J^\top d - \nu \|c(\bar y)\|_1` (a bound of the directional derivative:
-       Nocedal & Wright, Thm. 18.2); repeat until :math:`\|d\|_\infty \le` ``step_tol``.
+       :math:`D = \nabla J^\top d - \sum_i \nu_i |c_i(\bar y)|` (a bound of the directional
+       derivative: Nocedal & Wright, Thm. 18.2); repeat until :math:`\|d\|_\infty \le`
+       ``step_tol`` (in the scaled variables, :attr:`SQPSettings.scaling`).
 
     With the Gauss-Newton Hessian the SQP converges linearly to a KKT point of the discretized
     OCP (fast when the multipliers times the curvature of the dynamics are small).
@@ -530,7 +537,13 @@ class SuccessiveLinearizationMPC(Controller):
         QP solver options (:class:`ControllerOptions`).
     initial_guess : (X (N+1, nx), U (N, nu)), optional
         Linearization trajectory of the first step (default: the measured state held
-        constant and the input reference).
+        constant and the input reference). The model and its Jacobians are evaluated along
+        it at construction.
+
+    Raises
+    ------
+    ModelError
+        The model fails or overflows along ``initial_guess`` (the message names the stage).
 
     Attributes
     ----------
@@ -909,8 +922,12 @@ class SuccessiveLinearizationMPC(Controller):
         shift_lin: tuple[FloatArray, _Linearization] | None = None
         # the rate stop can hand the next step its first linearization (see the docstring)
         shift_ok = st.contraction_stop and self._lazy_shift()
-        for _ in range(st.max_iterations):
+        for it in range(st.max_iterations):
             shift_lin = None
+            if it == st.max_iterations // 2:
+                # not converged in half the budget: Powell's decreasing penalties can make the
+                # iteration cycle (Chamberlain et al. 1982); the monotone update cannot
+                monotone = True
             Xc, Uc = lqp.unpack(y)
             try:
                 sol, ys, lam_qp, Fv = self._qp(Xc, Uc, x0, q, tm, cache, y)

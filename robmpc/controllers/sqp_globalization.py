@@ -28,9 +28,13 @@ again once the multiplier has; the line search stays a descent method for the cu
 :math:`\nu` in every iteration. Its known weakness, cycling when the penalties decrease
 (Chamberlain, Powell, Lemaréchal & Pedersen, "The watchdog technique for forcing convergence in
 algorithms for constrained optimization", *Math. Programming Study* 16:1-17, 1982), is
-guarded in :class:`SuccessiveLinearizationMPC` by falling back to the monotone update
-:math:`\nu_i \leftarrow \max(\nu_i, \kappa|\lambda_i|)` once the line search has rejected a
-full step (``SQPSettings.penalty_update``).
+guarded in :class:`SuccessiveLinearizationMPC` by switching to the monotone update
+:math:`\nu_i \leftarrow \max(\nu_i, \kappa|\lambda_i|)` (Han 1977's setting, for which the
+l1 line search converges globally) when half the iteration limit has passed without
+convergence; ``SQPSettings(penalty_update="monotone")`` uses it from the start. (The watchdog
+itself, a non-monotone acceptance of full steps, and second-order corrections are not
+implemented: on the zoo plants the per-row penalties with the variable scaling of
+:mod:`robmpc.scaling` already take full steps after a few iterations.)
 
 Elastic mode
 ------------
