@@ -54,7 +54,6 @@ FAMILIES = {name: {f.name: f for f in controllers_for(s)} for name, s in PLANTS.
 MUST_BUILD = {("dc_motor", "TubeMPC"), ("dc_motor_load", "TubeMPC")}
 
 _ITEM2 = "issue 12 item 2: the solved input is applied unprojected (solver accuracy leaves it "
-_ITEM7 = "issue 12 item 7: the default solver (OSQP, 1e-6) leaves "
 _GRID = (
     "issue 12 section 2: contraction_metric's LMI over grid_points**(nx + nu) Jacobian samples "
     "does not finish on nx = 4"
@@ -68,19 +67,10 @@ KNOWN: dict[tuple[str, str, str], str] = {
     "refused with 'W must contain the origin in its interior'",
     ("cartpole", "ContractionTubeMPC", "build"): _GRID,
     ("cartpole", "RobustSLMPC", "build"): _GRID,
-    ("double_integrator", "MPC", "inputs"): _ITEM2 + "1.8e-6 outside U)",
-    ("double_integrator", "ConstraintTighteningMPC", "inputs"): _ITEM2 + "2.7e-6 outside U)",
-    ("double_integrator", "TubeMPC", "inputs"): _ITEM2 + "1.5e-6 outside U)",
     ("oscillating_masses", "MPC", "inputs"): _ITEM2 + "8.6e-8 outside U)",
-    ("dc_motor", "MPC", "inputs"): _ITEM2 + "2.6e-7 outside U)",
     ("dc_motor_load", "MPC", "inputs"): _ITEM2 + "2.6e-7 outside U)",
-    ("cstr", "RTI", "inputs"): _ITEM2 + "3.8e-9 outside U)",
     ("cstr", "ContractionTubeMPC", "inputs"): "issue 12 item 2: a fallback from the far start "
     "applies an input 3.8 outside U",
-    ("double_integrator", "ConstraintTighteningMPC", "closed_loop"): _ITEM7
-    + "states 2.4e-7 outside X and inputs 1.7e-6 outside U under vertex disturbances",
-    ("double_integrator", "TubeMPC", "closed_loop"): _ITEM7
-    + "states 9e-8 outside X and inputs 1.2e-6 outside U under vertex disturbances",
 }
 # (plant, solver) -> reason for the backend agreement
 KNOWN_BACKENDS: dict[tuple[str, str], str] = {

@@ -1096,9 +1096,9 @@ class _AdaptiveBase(Controller):
         from robmpc.backends import Solver
 
         opts = self.options
-        kwargs = opts.solver_kwargs()
-        kwargs["options"] = _solver_options(opts.solver, opts.solver_options)
-        self.solver = Solver(self.socp.program, opts.solver, **kwargs)
+        name, kwargs = opts.backend(self.socp.program, "sparse")
+        kwargs["options"] = _solver_options(name, opts.solver_options)
+        self.solver = Solver(self.socp.program, name, **kwargs)
 
     def _default_terminal_weight(self) -> FloatArray:
         from robmpc.lqr import dlqr

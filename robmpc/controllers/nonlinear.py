@@ -84,7 +84,14 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_matrix, as_vector
-from robmpc.controllers.base import Controller, ControllerOptions, ControlStep, Plan, _Outcome
+from robmpc.controllers.base import (
+    Controller,
+    ControllerOptions,
+    ControlStep,
+    Plan,
+    _Outcome,
+    resolve_solver,
+)
 from robmpc.controllers.sqp_globalization import elastic_weight, update_penalties
 from robmpc.cost import QuadraticCost
 from robmpc.exceptions import (
@@ -1124,7 +1131,8 @@ class SuccessiveLinearizationMPC(Controller):
                 lqp.x_scale,
                 lqp.u_scale,
             )
-            solver = Solver(el.qp, self.options.solver, **self.options.solver_kwargs())
+            name, kwargs = self.options.backend(el.qp, "sparse", inner_tol=self.settings.step_tol)
+            solver = Solver(el.qp, name, **kwargs)
             self._elastic = (el, solver)
         el, solver = self._elastic
         t0 = time.perf_counter()
@@ -3165,7 +3173,9 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
             rs.tau_weight,
         )
         self.socp = self.sq.program
-        self.socp_solver = Solver(self.socp, solver, **self.options.solver_kwargs())
+        self.socp_solver = Solver(
+            self.socp, resolve_solver(solver, self.socp, "sparse"), **self.options.solver_kwargs()
+        )
         self._q_socp = self.sq.cost_vector(ocp.state_reference, ocp.input_reference)
         self.last_tube: dict[str, FloatArray] | None = None
 
@@ -3240,7 +3250,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         from robmpc.backends import Solver, backend_capabilities
 
         SuccessiveLinearizationMPC._rebuild_solvers(self)
-        name = self.options.solver
+        name = resolve_solver(self.options.solver, self.socp, "sparse")
         if not backend_capabilities(name).soc:
             name = self.socp_solver.name
         self.socp_solver = Solver(self.socp, name, **self.options.solver_kwargs())
