@@ -40,11 +40,12 @@ with the tolerance
 
 where :math:`|D_j(h) - D_j(2h)| \approx \tfrac{h^2}{2}|F'''_j|` estimates the truncation error
 (three times that of :math:`D_j(h)`, far more than that of :math:`R_j`) and
-:math:`\eta_i = 8\epsilon\,(\max |F_i| + \sum_l |\partial F_i/\partial z_l|\,|z_l|)` (the
-maximum over the stencil, and the condition number of evaluating :math:`F_i`: the effect of
-rounding the inputs, and of large intermediate terms that cancel in :math:`F_i`) bounds the
-rounding noise. A Jacobian within :math:`\tau` of :math:`R_j` passes. At a kink of a
-piecewise-smooth ``F`` (for example ``np.maximum(x, 0)`` at 0) the one-sided extrapolations
+:math:`\eta_i = 8\epsilon\,(\max |F_i| + \sum_l |\partial F_i/\partial z_l| \max(|z_l|,
+s_l))` (the maximum over the stencil, and the condition number of evaluating :math:`F_i` at
+inputs of typical size: the effect of rounding them, which also covers intermediate terms of
+that size that cancel in :math:`F_i`, as at an equilibrium) bounds the rounding noise. A
+Jacobian within :math:`\tau` of :math:`R_j` passes. At a kink of a piecewise-smooth ``F``
+(for example ``np.maximum(x, 0)`` at 0) the one-sided extrapolations
 :math:`R^\pm_j = 2 D^\pm_j(h) - D^\pm_j(2h)` differ; every value between them (a Clarke
 generalized derivative) passes too.
 """
@@ -65,6 +66,7 @@ __all__ = [
     "check_jacobians",
     "complex_step_jacobians",
     "finite_difference_steps",
+    "rk4_chain_rule",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -149,6 +151,68 @@ def complex_step_jacobians(
     return np.ascontiguousarray(F, dtype=float), A, B
 
 
+def rk4_chain_rule(
+    f: BatchMap,
+    jac: Callable[[Any, Any], tuple[FloatArray, FloatArray]],
+    X: FloatArray,
+    U: FloatArray,
+    h: float,
+    substeps: int,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    r"""Values and Jacobians ``(F, A, B)`` of ``substeps`` RK4 steps of length ``h``.
+
+    ``f(x, u)`` is the vector field and ``jac(x, u) -> (df/dx, df/du)`` its Jacobians, both
+    batched. The sensitivities of state and input together, :math:`S = [\partial x/\partial
+    x_0, \partial x/\partial u]` of shape ``(k, nx, nx + nu)``, follow each RK4 stage by the
+    chain rule, :math:`D_i = A_i (S + c_i h D_{i-1}) + [0, B_i]` with :math:`c = (0, \tfrac12,
+    \tfrac12, 1)`, and :math:`S^+ = S + \tfrac h6 (D_1 + 2 D_2 + 2 D_3 + D_4)`: the exact
+    derivative of the RK4 map (the map is differentiated, not the ODE).
+    """
+    k, nx = X.shape
+    nu = U.shape[1]
+    hh = 0.5 * h
+    h6 = h / 6.0
+    S = np.zeros((k, nx, nx + nu))
+    S[:, np.arange(nx), np.arange(nx)] = 1.0
+    x = X
+    for _ in range(substeps):
+        k1 = f(x, U)
+        A1, B1 = jac(x, U)
+        D1 = A1 @ S
+        D1[:, :, nx:] += B1
+        x2 = x + hh * k1
+        k2 = f(x2, U)
+        A2, B2 = jac(x2, U)
+        D2 = A2 @ (S + hh * D1)
+        D2[:, :, nx:] += B2
+        x3 = x + hh * k2
+        k3 = f(x3, U)
+        A3, B3 = jac(x3, U)
+        D3 = A3 @ (S + hh * D2)
+        D3[:, :, nx:] += B3
+        x4 = x + h * k3
+        k4 = f(x4, U)
+        A4, B4 = jac(x4, U)
+        D4 = A4 @ (S + h * D3)
+        D4[:, :, nx:] += B4
+        k2 += k3
+        k2 *= 2.0
+        k2 += k1
+        k2 += k4
+        x = x + h6 * k2
+        D2 += D3
+        D2 *= 2.0
+        D2 += D1
+        D2 += D4
+        D2 *= h6
+        S = S + D2
+    return (
+        np.asarray(x, dtype=float),
+        np.ascontiguousarray(S[:, :, :nx]),
+        np.ascontiguousarray(S[:, :, nx:]),
+    )
+
+
 def finite_difference_steps(Z: FloatArray, typical: FloatArray) -> FloatArray:
     r"""Central-difference steps :math:`h_{ij} = \epsilon^{1/3} \max(|z_{ij}|, s_j)`.
 
@@ -161,20 +225,21 @@ def finite_difference_steps(Z: FloatArray, typical: FloatArray) -> FloatArray:
 
 def _stencil(
     fmap: BatchMap, Z: FloatArray, nx: int, H: FloatArray, offsets: tuple[float, ...]
-) -> tuple[FloatArray, FloatArray]:
-    """``F`` at ``z_i + t h_ij e_j`` for each offset ``t``: shape ``(len(offsets), k, nz, nx)``.
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``F`` at ``z_i + t h_ij e_j`` for each offset ``t`` and at the points ``z_i``, one call.
 
-    Also returns the realized offsets ``(z + t h) - z``, shape ``(len(offsets), k, nz)``.
+    Returns the values ``(len(offsets), k, nz, nx)``, the values at the points ``(k, nx)`` and
+    the realized offsets ``(z + t h) - z``, shape ``(len(offsets), k, nz)``.
     """
     k, nz = Z.shape
     T = np.asarray(offsets, dtype=float)
     eye = np.eye(nz)
-    # rows ordered (offset, point, direction)
+    # rows ordered (offset, point, direction), then the k points themselves
     P = Z[None, :, None, :] + T[:, None, None, None] * H[None, :, :, None] * eye[None, None]
     D = np.einsum("tkjj->tkj", P) - Z[None, :, :]
-    rows = P.reshape(-1, nz)
+    rows = np.vstack([P.reshape(-1, nz), Z])
     out = np.asarray(fmap(rows[:, :nx], rows[:, nx:]), dtype=float)
-    return out.reshape(T.size, k, nz, -1), D
+    return out[:-k].reshape(T.size, k, nz, -1), out[-k:], D
 
 
 def central_difference_jacobians(
@@ -265,11 +330,11 @@ def check_jacobians(
     if nz == 0 or k == 0:
         return 0
     H = finite_difference_steps(Z, typical)
-    Fs, D = _stencil(fmap, Z, nx, H, (1.0, -1.0, 2.0, -2.0, 0.0))
+    Fs, Fz, D = _stencil(fmap, Z, nx, H, (1.0, -1.0, 2.0, -2.0))
     f1, m1, f2, m2 = Fs[0], Fs[1], Fs[2], Fs[3]
-    f0 = Fs[4][:, :1, :]  # the point itself (the zero offset, once per point)
+    f0 = Fz[:, None, :]
     d1, e1, d2, e2 = (D[i][:, :, None] for i in range(4))
-    ok = np.isfinite(Fs).all(axis=(0, 2, 3))
+    ok = np.isfinite(Fs).all(axis=(0, 2, 3)) & np.isfinite(Fz).all(axis=1)
     if not ok.any():
         return 0
     J = np.concatenate([A, B], axis=2)  # (k, nx, nz)
@@ -278,10 +343,11 @@ def check_jacobians(
         c1 = (f1 - m1) / (d1 - e1)
         c2 = (f2 - m2) / (d2 - e2)
         rich = c1 + (c1 - c2) / 3.0
-        # rounding noise of one evaluation: |F| and the condition sum_l |dF/dz_l| |z_l| (the
-        # effect of rounding the inputs, and of intermediate terms that cancel in F)
-        cond = np.einsum("kli,kl->ki", np.abs(c1), np.abs(Z))[:, None, :]
-        eta = _NOISE * _EPS * (np.max(np.abs(Fs), axis=0) + cond)
+        # rounding noise of one evaluation: |F| and the condition sum_l |dF/dz_l| max(|z_l|,
+        # s_l) (the effect of rounding inputs of typical size, which also covers intermediate
+        # terms of that size that cancel in F, e.g. at an equilibrium)
+        cond = np.einsum("kli,kl->ki", np.abs(c1), np.maximum(np.abs(Z), typical))[:, None, :]
+        eta = _NOISE * _EPS * (np.maximum(np.max(np.abs(Fs), axis=0), np.abs(f0)) + cond)
         hmin = np.minimum(np.abs(d1), np.abs(e1))
         tol = _SAFETY * (np.abs(c1 - c2) + 2.0 * eta / hmin)
         bad = np.abs(J - rich) > tol + 4.0 * _EPS * np.abs(J)

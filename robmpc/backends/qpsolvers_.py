@@ -40,7 +40,8 @@ STATUS_MAP: dict[bool | None, Status] = {
     None: Status.NOT_SOLVED,
 }
 
-#: robmpc setting -> the keyword of each solver behind qpsolvers (None: no equivalent)
+#: robmpc setting -> the keyword of each solver behind qpsolvers (None: no equivalent);
+#: PIQP and DAQP: every termination tolerance follows the preset, as in the native backends
 _OPTION_NAMES: dict[str, dict[str, tuple[str, ...]]] = {
     "osqp": {
         "eps_abs": ("eps_abs",),
@@ -49,7 +50,11 @@ _OPTION_NAMES: dict[str, dict[str, tuple[str, ...]]] = {
         "time_limit": ("time_limit",),
     },
     "proxqp": {"eps_abs": ("eps_abs",), "eps_rel": ("eps_rel",), "max_iter": ("max_iter",)},
-    "piqp": {"eps_abs": ("eps_abs",), "eps_rel": ("eps_rel",), "max_iter": ("max_iter",)},
+    "piqp": {
+        "eps_abs": ("eps_abs", "eps_duality_gap_abs"),
+        "eps_rel": ("eps_rel", "eps_duality_gap_rel"),
+        "max_iter": ("max_iter",),
+    },
     "clarabel": {
         "eps_abs": ("tol_gap_abs", "tol_feas"),
         "eps_rel": ("tol_gap_rel",),
@@ -73,7 +78,7 @@ _OPTION_NAMES: dict[str, dict[str, tuple[str, ...]]] = {
         "time_limit": ("time_limit",),
     },
     "daqp": {
-        "eps_abs": ("primal_tol",),
+        "eps_abs": ("primal_tol", "dual_tol"),
         "max_iter": ("iter_limit",),
         "time_limit": ("time_limit",),
     },

@@ -14,7 +14,7 @@ double_integrator()     Mayne, Seron & Raković (2005) tube-MPC example (THEORY 
 oscillating_masses()    chain of masses and springs (Wang & Boyd 2010 style), ZOH      linear
 cstr()                  exothermic CSTR (Seborg/Henson; THEORY 4.5), scaled, RK4       nonlin.
 cartpole()              pendulum on a cart, upright equilibrium, RK4                   nonlin.
-cstr_physical()         the CSTR in physical units, cold start at its low steady state  nonlin.
+cstr_physical()         CSTR in physical units, cold start at the low steady state     nonlin.
 zoo_linear              DC motor, aircraft pitch, AFTI-16, quadrotor at hover,         linear
                         cart-pole and ball-and-beam linearizations
 zoo_linear_process      quadruple tank, paper machine headbox, building RC model       linear
@@ -131,8 +131,9 @@ class ExampleSystem:
         What W is: the disturbance ``w`` enters the discrete state update as ``E w``
         (``E = model.E``), with ``|w_i| <= w_bound_i``; this says what ``w`` stands for.
     initial_states : mapping of str to ndarray
-        Named initial states, all inside X: ``"near"`` (close to the target, inside the feasible
-        region of the robust controllers at ``horizon``), ``"far"`` (far from the target), and
+        Named initial states, all inside X: ``"near"`` (close to the target; for the linear
+        plants inside the feasible region of :class:`robmpc.ConstraintTighteningMPC` at
+        ``horizon``), ``"far"`` (far from the target, not necessarily robustly feasible), and
         one or more cold starts ``"cold..."``: steady states of the plant far from the target,
         held by the constant input ``steady_inputs[name]``.
     steady_inputs : mapping of str to ndarray

@@ -105,6 +105,10 @@ def pendulum_drag(
         B[..., 1, 0] = inv_ml2
         return A, B
 
+    x_lb = np.array([-0.5 * np.pi, -omega_max], dtype=float)
+    x_ub = np.array([1.5 * np.pi, omega_max], dtype=float)
+    u_lb = np.array([-u_max], dtype=float)
+    u_ub = np.array([u_max], dtype=float)
     model = NonlinearModel(
         pendulum_drag_rhs,
         2,
@@ -115,14 +119,16 @@ def pendulum_drag(
         E=[[0.0], [1.0]],
         substeps=substeps,
         name="pendulum_drag",
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
     )
     system: ExampleSystem = _make(
         name="pendulum_drag",
         model=model,
-        x_lb=[-0.5 * np.pi, -omega_max],
-        x_ub=[1.5 * np.pi, omega_max],
-        u_lb=[-u_max],
-        u_ub=[u_max],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.diag([10.0, 1.0]),
         R=[[0.01]],
@@ -179,6 +185,10 @@ def van_der_pol(
     :math:`(a, 0)`, asymptotically stable for :math:`|a| > 1`; the cold start is
     :math:`(-1.5, 0)` held by :math:`u = -1.5`. The disturbance is additive on both states,
     ``E = I``.
+
+    Parameter-affine model: the damping :math:`\mu` enters affinely,
+    :math:`\dot x = (x_2, -x_1 + u) + (0, \mu_0 (1 - x_1^2) x_2)^T \vartheta` with
+    :math:`\vartheta = \mu / \mu_0` (nominal 1), Euler-discretized.
     """
     m = float(mu)
 
@@ -186,16 +196,49 @@ def van_der_pol(
         x1, x2 = x[..., 0], x[..., 1]
         return np.stack([x2, m * (1.0 - x1 * x1) * x2 - x1 + u[..., 0]], axis=-1)
 
+    x_lb = np.array([-3.0, -4.0], dtype=float)
+    x_ub = np.array([3.0, 4.0], dtype=float)
+    u_lb = np.array([-u_max], dtype=float)
+    u_ub = np.array([u_max], dtype=float)
     model = NonlinearModel(
-        van_der_pol_rhs, 2, 1, dt, continuous=True, substeps=substeps, name="van_der_pol"
+        van_der_pol_rhs,
+        2,
+        1,
+        dt,
+        continuous=True,
+        substeps=substeps,
+        name="van_der_pol",
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
+    )
+
+    def vdp_f0(x: Any, u: Any) -> Any:
+        x = np.asarray(x)
+        return np.stack([x[..., 1], -x[..., 0] + np.asarray(u)[..., 0]], axis=-1)
+
+    def vdp_G(x: Any, u: Any) -> Any:
+        x = np.asarray(x)
+        g = m * (1.0 - x[..., 0] ** 2) * x[..., 1]
+        return np.stack([np.zeros_like(g), g], axis=-1)[..., None]
+
+    pmodel = ParameterAffineModel(
+        vdp_f0,
+        vdp_G,
+        2,
+        1,
+        1,
+        dt,
+        continuous=True,
+        theta_nominal=[1.0],
+        name="van_der_pol_parameter_affine",
     )
     system: ExampleSystem = _make(
         name="van_der_pol",
         model=model,
-        x_lb=[-3.0, -4.0],
-        x_ub=[3.0, 4.0],
-        u_lb=[-u_max],
-        u_ub=[u_max],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.eye(2),
         R=[[0.1]],
@@ -213,6 +256,7 @@ def van_der_pol(
         input_units=("-",),
         disturbance_meaning=f"additive on both discrete states, E = I, |w_i| <= {w_bound:g}",
         open_loop_stable=False,
+        parameter_model=pmodel,
         description=f"forced Van der Pol oscillator, mu={m:g}, target the unstable origin, "
         f"RK4 dt={dt:g}",
         reference="B. van der Pol, On relaxation-oscillations, Philosophical Magazine 2(11):"
@@ -257,16 +301,28 @@ def kinematic_car(
         ep, v = x[..., 1], x[..., 2]
         return np.stack([v * np.sin(ep), v / L * np.tan(u[..., 1]), u[..., 0]], axis=-1)
 
+    x_lb = np.array([-3.0, -0.8, -1.0], dtype=float)
+    x_ub = np.array([3.0, 0.8, 15.0], dtype=float)
+    u_lb = np.array([-4.0, -0.5], dtype=float)
+    u_ub = np.array([2.0, 0.5], dtype=float)
     model = NonlinearModel(
-        kinematic_car_rhs, 3, 2, dt, continuous=True, substeps=substeps, name="kinematic_car"
+        kinematic_car_rhs,
+        3,
+        2,
+        dt,
+        continuous=True,
+        substeps=substeps,
+        name="kinematic_car",
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
     )
     system: ExampleSystem = _make(
         name="kinematic_car",
         model=model,
-        x_lb=[-3.0, -0.8, -1.0],
-        x_ub=[3.0, 0.8, 15.0],
-        u_lb=[-4.0, -0.5],
-        u_ub=[2.0, 0.5],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.diag([1.0, 1.0, 0.1]),
         R=np.diag([0.1, 1.0]),
@@ -347,6 +403,10 @@ def planar_quadrotor(
             axis=-1,
         )
 
+    x_lb = np.array([-5.0, -5.0, -np.pi / 3, -3.0, -3.0, -4.0], dtype=float)
+    x_ub = np.array([5.0, 5.0, np.pi / 3, 3.0, 3.0, 4.0], dtype=float)
+    u_lb = np.array([0.0, 0.0], dtype=float)
+    u_ub = np.array([2.0 * hover, 2.0 * hover], dtype=float)
     model = NonlinearModel(
         planar_quadrotor_rhs,
         6,
@@ -357,14 +417,16 @@ def planar_quadrotor(
         substeps=substeps,
         name="planar_quadrotor",
         u_test=[hover, hover],
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
     )
     system: ExampleSystem = _make(
         name="planar_quadrotor",
         model=model,
-        x_lb=[-5.0, -5.0, -np.pi / 3, -3.0, -3.0, -4.0],
-        x_ub=[5.0, 5.0, np.pi / 3, 3.0, 3.0, 4.0],
-        u_lb=[0.0, 0.0],
-        u_ub=[2.0 * hover, 2.0 * hover],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.diag([1.0, 1.0, 1.0, 0.1, 0.1, 0.1]),
         R=0.1 * np.eye(2),
@@ -423,6 +485,11 @@ def two_tank(
     the cold start the one at ``u_cold`` (asymptotically stable, like every steady state here).
     The square root makes the model stiff near empty tanks, so X keeps :math:`h_i \ge 1` cm.
     The disturbance is additive on both levels, ``E = I`` [cm per sample].
+
+    Parameter-affine model: the orifice areas enter affinely, with
+    :math:`\vartheta_i = a_i / 0.071` (nominal (1, 1)) and
+    :math:`G(h) = \begin{bmatrix} -0.071\sqrt{2 g h_1}/A_1 & 0 \\
+    0.071\sqrt{2 g h_1}/A_2 & -0.071\sqrt{2 g h_2}/A_2 \end{bmatrix}`, Euler-discretized.
     """
     A1 = A2 = 28.0
     a1 = a2 = 0.071
@@ -438,6 +505,10 @@ def two_tank(
         return (k * v / a1) ** 2 / (2.0 * g)
 
     href, hcold = level(u_ref), level(u_cold)
+    x_lb = np.array([1.0, 1.0], dtype=float)
+    x_ub = np.array([20.0, 20.0], dtype=float)
+    u_lb = np.array([0.0], dtype=float)
+    u_ub = np.array([6.0], dtype=float)
     model = NonlinearModel(
         two_tank_rhs,
         2,
@@ -448,14 +519,44 @@ def two_tank(
         name="two_tank",
         x_test=[href, href],
         u_test=[u_ref],
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
+    )
+
+    def tank_f0(x: Any, u: Any) -> Any:
+        x = np.asarray(x)
+        inflow = k * np.asarray(u)[..., 0] / A1
+        return np.stack([inflow, np.zeros_like(inflow * x[..., 1])], axis=-1)
+
+    def tank_G(x: Any, u: Any) -> Any:
+        x = np.asarray(x)
+        q1 = a1 * np.sqrt(2.0 * g * x[..., 0])
+        q2 = a2 * np.sqrt(2.0 * g * x[..., 1])
+        z = np.zeros_like(q1)
+        return np.stack(
+            [np.stack([-q1 / A1, z], axis=-1), np.stack([q1 / A2, -q2 / A2], axis=-1)], axis=-2
+        )
+
+    pmodel = ParameterAffineModel(
+        tank_f0,
+        tank_G,
+        2,
+        1,
+        2,
+        dt,
+        continuous=True,
+        theta_nominal=[1.0, 1.0],
+        name="two_tank_parameter_affine",
+        x_test=[href, href],
+        u_test=[u_ref],
     )
     system: ExampleSystem = _make(
         name="two_tank",
         model=model,
-        x_lb=[1.0, 1.0],
-        x_ub=[20.0, 20.0],
-        u_lb=[0.0],
-        u_ub=[6.0],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.eye(2),
         R=[[1.0]],
@@ -476,6 +577,7 @@ def two_tank(
         disturbance_meaning="additive on both levels per sample, E = I, |w| <= "
         f"{tuple(w_bound)} cm",
         open_loop_stable=True,
+        parameter_model=pmodel,
         description=f"two cascaded tanks with sqrt outflow, target levels {href:.2f} cm at "
         f"{u_ref:g} V, cold start {hcold:.2f} cm at {u_cold:g} V, RK4 dt={dt:g} s",
         reference="K. H. Johansson, The quadruple-tank process: a multivariable laboratory "
@@ -548,6 +650,10 @@ def bioreactor(
     steady = np.array([[Y * (x2f - s), s] for s in roots])  # [stable, unstable]
     target, cold = steady[1], steady[0]
     near = target + np.array([0.05, -0.1])
+    x_lb = np.array([0.0, 0.0], dtype=float)
+    x_ub = np.array([2.0, 4.0], dtype=float)
+    u_lb = np.array([0.0], dtype=float)
+    u_ub = np.array([0.6], dtype=float)
     model = NonlinearModel(
         bioreactor_rhs,
         2,
@@ -558,6 +664,8 @@ def bioreactor(
         name="bioreactor",
         x_test=target,
         u_test=[D_ref],
+        x_bounds=(x_lb, x_ub),
+        u_bounds=(u_lb, u_ub),
     )
     pmodel = ParameterAffineModel(
         f0,
@@ -575,10 +683,10 @@ def bioreactor(
     system: ExampleSystem = _make(
         name="bioreactor",
         model=model,
-        x_lb=[0.0, 0.0],
-        x_ub=[2.0, 4.0],
-        u_lb=[0.0],
-        u_ub=[0.6],
+        x_lb=x_lb,
+        x_ub=x_ub,
+        u_lb=u_lb,
+        u_ub=u_ub,
         w_bound=w_bound,
         Q=np.eye(2),
         R=[[1.0]],
