@@ -44,7 +44,7 @@ from benchmarks.zoo import (
 from robmpc.exceptions import RobMPCError
 from robmpc.systems import ExampleSystem
 
-BUILD_LIMIT = 30.0  # seconds; generous for a loaded 2-core machine
+BUILD_LIMIT = 60.0  # seconds; contraction-metric LMIs take 20-30 s on a loaded 2-core machine
 VERTEX_RUNS, UNIFORM_RUNS, STEPS = 4, 4, 15
 INPUT_STEPS = 10
 
@@ -67,6 +67,7 @@ _ITEM4 = (
     "issue 12 item 4: a flat E W (E with fewer columns than states) is refused with 'W must "
     "contain the origin in its interior', which it does"
 )
+_ITEM7 = "issue 12 item 7 (probable cause): the default solver (OSQP) leaves "
 _ITEM10 = "issue 12 item 10: mrpi_outer's 'increase max_s or eps' does not name the slow pole"
 _GRID = (
     "issue 12 section 2: contraction_metric's LMI over grid_points**(nx + nu) Jacobian samples "
@@ -79,6 +80,10 @@ KNOWN: dict[tuple[str, str, str], str] = {
     ("dc_motor_box", "TubeMPC", "build"): _ITEM3,
     ("quadruple_tank", "TubeMPC", "build"): _ITEM3,
     ("afti16", "TubeMPC", "build"): _ITEM10,
+    ("quadrotor_hover", "ConstraintTighteningMPC", "closed_loop"): _ITEM7
+    + "QPs unsolved (max_iter); after the fallbacks the state leaves X by up to 1.6",
+    ("building_thermal", "ConstraintTighteningMPC", "closed_loop"): _ITEM7
+    + "QPs unsolved (max_iter); the closed loop then violates X",
     **{(p, f, "build"): _GRID for p in _BIG for f in ("ContractionTubeMPC", "RobustSLMPC")},
 }
 # constructions that can hang inside one C call or eat memory: tried in a child process first
@@ -419,8 +424,12 @@ def _references(plant: str) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """A start where the nominal OCP is feasible, and its first input by two cvxpy solvers."""
     if plant not in _REFS:
         system = PLANTS[plant]
+        try:
+            robmpc.MPC(linear_ocp(system))
+        except RobMPCError as exc:
+            pytest.skip(f"MPC refuses {plant} (checked by the construction test): {exc}")
         for x in [*initial_states(system).values(), np.asarray(system.x_ref, float)]:
-            refs = {s: _cvxpy_first_input(system, x, s) for s in ("CLARABEL", "ECOS")}
+            refs = {s: _cvxpy_first_input(system, x, s) for s in ("CLARABEL", "PIQP")}
             if all(r is not None for r in refs.values()):
                 _REFS[plant] = (x, refs)  # type: ignore[assignment]
                 break
@@ -447,27 +456,38 @@ def _input_scale(system: ExampleSystem) -> float:
     return max(1.0, float(np.max(uhi - ulo)))
 
 
+def _refused() -> set[tuple[str, str]]:
+    out = set()
+    for name, system in PLANTS.items():
+        if is_linear(system):
+            try:
+                robmpc.MPC(linear_ocp(system))
+            except RobMPCError:
+                out.add((name, "MPC"))
+    return out
+
+
 def test_cvxpy_references_agree() -> None:
     """The two independent references agree with each other on every linear plant."""
     for name, system in PLANTS.items():
-        if is_linear(system):
+        if is_linear(system) and (name, "MPC") not in _refused():
             _, refs = _references(name)
             atol = 1e-4 * _input_scale(system)
-            np.testing.assert_allclose(refs["CLARABEL"], refs["ECOS"], atol=atol, err_msg=name)
+            np.testing.assert_allclose(refs["CLARABEL"], refs["PIQP"], atol=atol, err_msg=name)
 
 
 @pytest.mark.parametrize(("plant", "solver"), _backend_cases())
 def test_every_successful_backend_agrees_on_the_first_input(plant: str, solver: str) -> None:
-    """Both forms: a backend that reports success gives the optimal first input."""
+    """Both forms, high preset: a backend that reports success gives the optimal first input."""
     system = PLANTS[plant]
     x0, refs = _references(plant)
     # compare with the reference computed by a different solver
-    ref = refs["ECOS"] if "clarabel" in solver.lower() else refs["CLARABEL"]
-    atol = 1e-4 * _input_scale(system)
-    base = robmpc.MPC(linear_ocp(system))
+    ref = refs["PIQP"] if "clarabel" in solver.lower() else refs["CLARABEL"]
+    atol = 1e-5 * _input_scale(system)
+    base = robmpc.MPC(linear_ocp(system), preset="high")
     for form in ("sparse", "condensed"):
         try:
-            step = base.with_solver(solver, form).step(x0)
+            step = base.with_solver(solver, form, preset="high").step(x0)
         except RobMPCError:
             continue  # a backend that refuses the problem reports no success
         if step.success and not step.fallback:
