@@ -2291,19 +2291,82 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
 # ----------------------------------------------------------------------------------------------
 
 
+JACOBIAN_SAMPLES = 1024
+
+
+def _jacobian_samples(
+    model: Any,
+    box: tuple[FloatArray, FloatArray],
+    u_box: tuple[FloatArray, FloatArray],
+    grid_points: int,
+    budget: int = JACOBIAN_SAMPLES,
+    rng: np.random.Generator | None = None,
+) -> tuple[FloatArray, FloatArray, str]:
+    """Exact Jacobians at at most ``budget`` points of region x input box, and how chosen.
+
+    The ``grid_points`` grid when it fits the budget, else corners, centre and a scrambled
+    Sobol' cover (:func:`robmpc.tubes.estimates._budget_points`): the count, and so the
+    metric LMI, no longer grows like ``grid_points^(nx + nu)``.
+    """
+    from robmpc.tubes.estimates import _budget_points, _region_jacobians
+
+    lo = np.concatenate([box[0], u_box[0]])
+    hi = np.concatenate([box[1], u_box[1]])
+    Z, how = _budget_points(lo, hi, grid_points, budget, rng)
+    nx = box[0].size
+    A, B = _region_jacobians(model, Z[:, :nx], Z[:, nx:], lo, hi, "the contraction metric")
+    return A, B, how
+
+
 def _sampled_jacobians(
     model: Any,
     box: tuple[FloatArray, FloatArray],
     u_box: tuple[FloatArray, FloatArray],
     grid_points: int,
+    budget: int = JACOBIAN_SAMPLES,
+    rng: np.random.Generator | None = None,
 ) -> tuple[FloatArray, FloatArray]:
+    """The Jacobians of :func:`_jacobian_samples` (without the description)."""
+    A, B, _ = _jacobian_samples(model, box, u_box, grid_points, budget, rng)
+    return A, B
+
+
+INTERVAL_BOXES = 4096
+INTERVAL_VERTICES = 1 << 14
+
+
+def _bounded_subdivisions(
+    subdivisions: Any,
+    box: tuple[FloatArray, FloatArray],
+    u_box: tuple[FloatArray, FloatArray],
+    limit: int = INTERVAL_BOXES,
+) -> Any:
+    r"""``subdivisions`` with at most ``limit`` sub-boxes of region x input box in all.
+
+    The interval route encloses the Jacobians on every sub-box, :math:`k^{d}` of them for an
+    int ``k`` over :math:`d` non-degenerate dimensions: an int is lowered to the largest
+    :math:`k' \le k` with :math:`k'^{d} \le` ``limit`` (still certified, only wider
+    enclosures); an explicit per-dimension array over the limit is refused.
+    """
     lo = np.concatenate([box[0], u_box[0]])
     hi = np.concatenate([box[1], u_box[1]])
-    axes = [np.linspace(a, b, grid_points) for a, b in zip(lo, hi)]
-    Z = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, lo.size)
-    nx = box[0].size
-    A, B = model.jacobians(Z[:, :nx], Z[:, nx:])
-    return np.asarray(A), np.asarray(B)
+    d = int(np.count_nonzero(hi > lo))
+    if isinstance(subdivisions, int | np.integer) and not isinstance(subdivisions, bool):
+        k = int(subdivisions)
+        while k > 1 and k**d > limit:
+            k -= 1
+        return k
+    per = np.asarray(subdivisions)
+    if per.ndim == 1 and per.size == lo.size and per.dtype.kind in "iu":
+        count = int(np.prod(np.where(hi > lo, per, 1), dtype=float))
+        if count > limit:
+            raise ValidationError(
+                f"subdivisions={per.tolist()} gives {count} sub-boxes of region x input box, "
+                f"more than the {limit} the controller computes (their enclosures are "
+                "evaluated one by one): split only the dimensions that matter, or pass a "
+                "JacobianPolytope computed with robmpc.tubes.estimates.jacobian_polytope"
+            )
+    return subdivisions
 
 
 def _input_box(ocp: NonlinearOCP) -> tuple[FloatArray, FloatArray]:
@@ -2325,13 +2388,16 @@ def _design_metric(
     grid_points: int,
     subdivisions: Any,
     interval_f: Any,
+    jacobian_samples: int = JACOBIAN_SAMPLES,
+    rng: np.random.Generator | None = None,
 ) -> tuple[Any, str, Any]:
     r"""Contraction metric, its provenance label and the Jacobian polytope used (or None).
 
-    ``jacobians``: ``None``/``"grid"`` (exact Jacobians at a grid of region x input box, an
-    estimate), ``"interval"`` (certified box of :func:`robmpc.tubes.estimates.jacobian_polytope`
-    with ``method="interval"``) or a :class:`~robmpc.tubes.estimates.JacobianPolytope`
-    (checked to contain the exact Jacobians at the grid of region x input box).
+    ``jacobians``: ``None``/``"grid"`` (exact Jacobians at at most ``jacobian_samples``
+    points of region x input box, an estimate), ``"interval"`` (certified box of
+    :func:`robmpc.tubes.estimates.jacobian_polytope` with ``method="interval"``, at most
+    ``INTERVAL_BOXES`` sub-boxes) or a :class:`~robmpc.tubes.estimates.JacobianPolytope`
+    (checked to contain the exact Jacobians at those points).
     """
     from robmpc.tightening import contraction_metric
     from robmpc.tubes.estimates import JacobianPolytope, jacobian_polytope
@@ -2346,13 +2412,13 @@ def _design_metric(
         )
     ubox = _input_box(ocp)
     if jacobians is None or (isinstance(jacobians, str) and jacobians == "grid"):
-        A, B = _sampled_jacobians(ocp.model, box, ubox, grid_points)
+        A, B, how = _jacobian_samples(ocp.model, box, ubox, grid_points, jacobian_samples, rng)
         m = contraction_metric(A, B, rho=rho)
         return (
             m,
-            f"estimate: LMI at the exact Jacobians of {A.shape[0]} grid points of region x "
-            f"input box ({grid_points} per dimension; their hull need not contain every "
-            f"Jacobian); rate {m.rate:.4g}",
+            f"estimate: LMI at the exact Jacobians of region x input box at a {how} (their "
+            f"hull need not contain every Jacobian; {m.n_lmis} of the {A.shape[0]} carried "
+            f"an LMI block, all checked); rate {m.rate:.4g}",
             None,
         )
     if isinstance(jacobians, str):
@@ -2367,8 +2433,9 @@ def _design_metric(
             ubox[0],
             ubox[1],
             method="interval",
-            subdivisions=subdivisions,
+            subdivisions=_bounded_subdivisions(subdivisions, box, ubox),
             interval_f=interval_f,
+            max_vertices=INTERVAL_VERTICES,
         )
     elif isinstance(jacobians, JacobianPolytope):
         jp = jacobians
@@ -2378,7 +2445,7 @@ def _design_metric(
                 f"jacobians has A {jp.A_lb.shape} and B {jp.B_lb.shape}, the model needs "
                 f"({nx}, {nx}) and ({nx}, {nu})"
             )
-        A, B = _sampled_jacobians(ocp.model, box, ubox, grid_points)
+        A, B = _sampled_jacobians(ocp.model, box, ubox, grid_points, jacobian_samples, rng)
         scale = max(1.0, float(np.max(np.abs(A))), float(np.max(np.abs(B))))
         tol = 1e-9 * scale
         out = (
@@ -2446,7 +2513,7 @@ def _linearization_constant(
             P=P,
             rng=rng,
             method=meth,
-            subdivisions=subdivisions,
+            subdivisions=_bounded_subdivisions(subdivisions, box, ubox),
             interval_f=interval_f,
         )
         return float(est.L_J), est.method, est
@@ -2517,19 +2584,33 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
     disturbance_set : Polytope or vertices
     metric : ContractionMetric, optional
         From :func:`robmpc.tightening.contraction_metric`. Default: designed here from the
-        exact Jacobians at a ``grid_points``-per-dimension grid of ``region`` x input box
-        (their convex hull is the LMI's polytope: an estimate, see :attr:`metric_method`).
+        exact Jacobians at sample points of ``region`` x input box (their convex hull is the
+        LMI's polytope: an estimate, see :attr:`metric_method`). The LMI is convex in
+        :math:`(A, B)`, so it is imposed on a working set of the samples that grows only
+        by samples the metric violates; every sample is checked in floating point (see
+        :func:`robmpc.tightening.contraction_metric`, ``max_lmis``).
     region : (lb, ub)
         State box where the contraction must hold; added to the state constraints with the
         tube margins.
     rho : float, optional
         Solve the LMI at this rate instead of the smallest feasible one.
     grid_points : int
+        Points per dimension of the sample grid (while it fits ``jacobian_samples``).
+    jacobian_samples : int
+        Bound on the Jacobian samples of the default design (default 1024). The
+        ``grid_points^(nx + nu)`` grid is used when it has at most this many points (every
+        corner and, for odd ``grid_points``, the centre on it); otherwise, as the grid grows
+        exponentially with ``nx + nu`` (5^8 = 390625 for nx + nu = 8), the samples are the
+        :math:`2^{nx+nu}` corners of region x input box (``jacobian_samples // 2`` random
+        ones when there are more), the centre and a scrambled Sobol' cover of the rest of
+        the budget. The design stays an estimate (:attr:`metric_method` says which points).
     jacobians : {"grid", "interval"} or JacobianPolytope, optional
-        Vertices of the LMI. ``None``/``"grid"``: the exact Jacobians at the
-        ``grid_points`` grid (an estimate). ``"interval"``: the **certified** box of
+        Vertices of the LMI. ``None``/``"grid"``: the exact Jacobians at the sample points
+        above (an estimate). ``"interval"``: the **certified** box of
         :func:`robmpc.tubes.estimates.jacobian_polytope` with ``method="interval"`` over
-        ``region`` x input box (``subdivisions``, ``interval_f``), label ``"certified: ..."``.
+        ``region`` x input box (``subdivisions``, ``interval_f``), label ``"certified: ..."``;
+        at most 4096 sub-boxes (an int ``subdivisions`` is lowered to fit, see
+        ``subdivisions``) and :math:`2^{14}` box vertices (else a ValidationError).
         A :class:`~robmpc.tubes.estimates.JacobianPolytope` is used as given (its
         ``certified`` flag decides the label) after checking that it contains the exact
         Jacobians at the grid of ``region`` x input box. The certified box forgets how the
@@ -2538,7 +2619,10 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         0.1])`` with 16 sub-boxes per dimension rho = 0.967 (grid: 0.438). Not with
         ``metric=``.
     subdivisions : int or array_like (nx + nu,)
-        Sub-boxes per dimension for the interval bounds.
+        Sub-boxes per dimension for the interval bounds. At most 4096 sub-boxes in all, as
+        their number grows like ``subdivisions^(nx + nu)``: an int ``k`` is lowered to the
+        largest ``k'`` with ``k'^(nx + nu) <= 4096`` (a certified, only looser, enclosure;
+        the label gives the counts), an array over the limit is refused.
     interval_f : callable, optional
         Replacement of ``model.f`` on intervals (see
         :func:`robmpc.tubes.estimates.lipschitz_constant`).
@@ -2589,6 +2673,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         region: tuple[ArrayLike, ArrayLike] | None = None,
         rho: float | None = None,
         grid_points: int = 5,
+        jacobian_samples: int = JACOBIAN_SAMPLES,
         jacobians: Any = None,
         subdivisions: int | ArrayLike = 8,
         interval_f: Any = None,
@@ -2620,7 +2705,16 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         gen = rng if rng is not None else np.random.default_rng(0)
         box = _region_box(region, nx)
         metric, self.metric_method, self.jacobians = _design_metric(
-            ocp, box, metric, jacobians, rho, grid_points, subdivisions, interval_f
+            ocp,
+            box,
+            metric,
+            jacobians,
+            rho,
+            grid_points,
+            subdivisions,
+            interval_f,
+            jacobian_samples,
+            gen,
         )
         self.metric_certified = bool(self.jacobians is not None and self.jacobians.certified)
         self.metric = metric
@@ -2958,9 +3052,10 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         (e.g. certified) is converted, ``L_tilde = ||P^{1/2}||_2 L_J``, and keeps its label;
         one computed with some ``P`` is refused (:class:`ValidationError`: its ``P`` is not
         recorded).
-    jacobians, subdivisions, interval_f :
-        As for :class:`ContractionTubeMPC` (``subdivisions``/``interval_f`` also serve
-        ``L_tilde="interval"``).
+    grid_points, jacobian_samples, jacobians, subdivisions, interval_f :
+        As for :class:`ContractionTubeMPC`: at most ``jacobian_samples`` Jacobian samples
+        and 4096 interval sub-boxes (``subdivisions``/``interval_f`` also serve
+        ``L_tilde="interval"``, with the same sub-box bound).
     robust_settings : RobustSLSettings, optional
         Trust region, SOCPs per step, terminal slack and the ``error_model``: ``"theory"``
         (default, the bound above) or ``"nominal"`` (``c_xi = 0``: remainder at the nominal
@@ -3009,6 +3104,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         L_tilde: Any = None,
         rho: float | None = None,
         grid_points: int = 5,
+        jacobian_samples: int = JACOBIAN_SAMPLES,
         jacobians: Any = None,
         subdivisions: int | ArrayLike = 8,
         interval_f: Any = None,
@@ -3043,7 +3139,16 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         assert box is not None
         ubox = _input_box(ocp)
         metric, self.metric_method, self.jacobians = _design_metric(
-            ocp, box, metric, jacobians, rho, grid_points, subdivisions, interval_f
+            ocp,
+            box,
+            metric,
+            jacobians,
+            rho,
+            grid_points,
+            subdivisions,
+            interval_f,
+            jacobian_samples,
+            gen,
         )
         self.metric_certified = bool(self.jacobians is not None and self.jacobians.certified)
         self.metric = metric

@@ -150,11 +150,15 @@ class ContractionMetric:
     condition_number : float
         :math:`\kappa(P)`.
     n_vertices : int
-        Number of vertex pairs in the LMI.
+        Number of vertex pairs the metric was designed for (every one satisfies the rate,
+        checked in floating point).
     solves : int
-        Number of SDPs solved (bisection steps).
+        Number of SDPs solved (bisection steps and working-set rounds).
     solver : str
         The cvxpy solver.
+    n_lmis : int
+        Number of vertices that carried an LMI block in the last SDP (the working set; equal
+        to ``n_vertices`` when there were at most ``max_lmis`` of them).
     """
 
     P: FloatArray
@@ -168,6 +172,7 @@ class ContractionMetric:
     n_vertices: int
     solves: int
     solver: str
+    n_lmis: int = 0
 
     @property
     def rate(self) -> float:
@@ -210,6 +215,105 @@ def _vertex_pairs(A_vertices: ArrayLike, B: ArrayLike) -> tuple[FloatArray, Floa
     return A[ia.ravel()], Bm[ib.ravel()]
 
 
+def _spread_subset(A: FloatArray, B: FloatArray, size: int) -> FloatArray:
+    """Indices of ``size`` vertex pairs spread over the cloud (greedy farthest-point order).
+
+    Entries are scaled by their spread so that no unit dominates; the first pair is the one
+    farthest from the mean. Farthest-point sampling is a 2-approximation of the k-centre
+    problem (Gonzalez, Theor. Comput. Sci. 38, 1985), so every other pair lies close to one
+    of the chosen ones and few of them violate the LMI of the subset.
+    """
+    J = np.concatenate([A, B], axis=2).reshape(A.shape[0], -1)
+    spread = J.max(axis=0) - J.min(axis=0)
+    J = (J - J.mean(axis=0)) / np.where(spread > 0, spread, 1.0)
+    first = int(np.argmax(np.einsum("ij,ij->i", J, J)))
+    chosen = [first]
+    dist = np.einsum("ij,ij->i", J - J[first], J - J[first])
+    for _ in range(min(size, J.shape[0]) - 1):
+        nxt = int(np.argmax(dist))
+        if dist[nxt] <= 0.0:
+            break  # the rest are duplicates of chosen pairs
+        chosen.append(nxt)
+        dist = np.minimum(dist, np.einsum("ij,ij->i", J - J[nxt], J - J[nxt]))
+    return np.sort(np.asarray(chosen, dtype=int))
+
+
+def _svec_index(n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    r"""Rows, columns and weights of Clarabel's ``svec``: upper triangle, column-major,
+    off-diagonal entries times :math:`\sqrt 2` (so that ``svec(X) . svec(Y) = tr(XY)``)."""
+    r, c = np.tril_indices(n)
+    rows, cols = c, r  # the transposed lower triangle is the column-major upper triangle
+    w = np.where(rows == cols, 1.0, np.sqrt(2.0))
+    return rows, cols, w
+
+
+def _condition_sdp_direct(
+    Ah: FloatArray, Bh: FloatArray, r: float
+) -> tuple[str, FloatArray | None, FloatArray | None]:
+    r"""The ``"condition"`` SDP, written for Clarabel directly (no modelling layer).
+
+    Variables :math:`x = (\operatorname{svec} E, \operatorname{vec} Y, t)`; minimize
+    :math:`t` s.t. :math:`\begin{bmatrix} r^2 E & M_i^T \\ M_i & E\end{bmatrix} \succeq 0`,
+    :math:`M_i = A_i E + B_i Y`, for every given pair, :math:`E \succeq I` and
+    :math:`t I - E \succeq 0`, as Clarabel's :math:`A x + s = b`, :math:`s \in` PSD
+    triangle cones. Every block is linear in :math:`x`, so its coefficient matrix is built
+    column by column from the basis of :math:`(E, Y)`. This is the problem cvxpy would
+    build, without cvxpy's canonicalization, whose cost grows with the number of blocks
+    and dominated the design with hundreds of vertices. Returns the status name and
+    :math:`(E, Y)` (None unless solved).
+    """
+    import clarabel
+    import scipy.sparse as sp
+
+    V, nx, nu = Ah.shape[0], Ah.shape[1], Bh.shape[2]
+    er, ec = np.triu_indices(nx)
+    ne, ny = er.size, nu * nx
+    nvar = ne + ny + 1
+    # basis matrices of E (symmetric) and Y
+    Eb = np.zeros((ne, nx, nx))
+    Eb[np.arange(ne), er, ec] = 1.0
+    Eb[np.arange(ne), ec, er] = 1.0
+    Yb = np.eye(ny).reshape(ny, nu, nx)
+    r2, c2, w2 = _svec_index(2 * nx)
+    r1, c1, w1 = _svec_index(nx)
+    blocks = []
+    for i in range(V):
+        S = np.zeros((nvar, 2 * nx, 2 * nx))
+        ME = Ah[i] @ Eb  # (ne, nx, nx)
+        S[:ne, :nx, :nx] = r * r * Eb
+        S[:ne, nx:, nx:] = Eb
+        S[:ne, nx:, :nx] = ME
+        S[:ne, :nx, nx:] = np.swapaxes(ME, 1, 2)
+        MY = Bh[i] @ Yb  # (ny, nx, nx)
+        S[ne : ne + ny, nx:, :nx] = MY
+        S[ne : ne + ny, :nx, nx:] = np.swapaxes(MY, 1, 2)
+        blocks.append(-(S[:, r2, c2] * w2).T)
+    # E - I >= 0 and t I - E >= 0
+    SE = Eb[:, r1, c1] * w1  # (ne, m1)
+    eye = np.eye(nx)[r1, c1] * w1
+    lo_blk = np.zeros((r1.size, nvar))
+    lo_blk[:, :ne] = -SE.T
+    up_blk = np.zeros((r1.size, nvar))
+    up_blk[:, :ne] = SE.T
+    up_blk[:, -1] = -eye
+    A = sp.csc_matrix(np.vstack([*blocks, lo_blk, up_blk]))
+    b = np.concatenate([np.zeros(V * r2.size), -eye, np.zeros(r1.size)])
+    q = np.zeros(nvar)
+    q[-1] = 1.0
+    cones = [clarabel.PSDTriangleConeT(2 * nx)] * V + [clarabel.PSDTriangleConeT(nx)] * 2
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    sol = clarabel.DefaultSolver(sp.csc_matrix((nvar, nvar)), q, A, b, cones, settings).solve()
+    status = str(sol.status).split(".")[-1]
+    if status not in ("Solved", "AlmostSolved"):
+        return status, None, None
+    x = np.asarray(sol.x)
+    E = np.zeros((nx, nx))
+    E[er, ec] = x[:ne]
+    E[ec, er] = x[:ne]
+    return status, E, x[ne : ne + ny].reshape(nu, nx)
+
+
 def _contraction_rates(A: FloatArray, B: FloatArray, P: FloatArray, K: FloatArray) -> FloatArray:
     S, Si = _sqrt_and_inv_sqrt(P)
     return np.linalg.norm(S @ (A - B @ K) @ Si, ord=2, axis=(1, 2))
@@ -228,6 +332,7 @@ def contraction_metric(
     F: ArrayLike | None = None,
     G: ArrayLike | None = None,
     solver_options: dict[str, Any] | None = None,
+    max_lmis: int = 16,
 ) -> ContractionMetric:
     r"""Contraction metric and gain from an LMI at Jacobian vertices (cvxpy SDP).
 
@@ -291,6 +396,9 @@ def contraction_metric(
         State rows ``(m_x, nx)`` and input rows ``(m_u, nu)`` for ``objective="tightening"``.
     solver_options : dict, optional
         Passed to ``cvxpy.Problem.solve``.
+    max_lmis : int
+        With more vertex pairs than this, the LMI is imposed on a working set (see the Notes)
+        that starts with ``max_lmis`` pairs.
 
     Returns
     -------
@@ -298,6 +406,18 @@ def contraction_metric(
 
     Notes
     -----
+    Many vertices (e.g. thousands of sampled Jacobians) would make one SDP with one LMI block
+    each. With more than ``max_lmis`` pairs, the SDP at each rate is solved on a working set
+    instead (constraint generation, as in the cutting-plane methods for semi-infinite
+    programs, Hettich & Kortanek, SIAM Review 35(3), 1993): ``max_lmis`` pairs spread over
+    the cloud (farthest-point order), then, after each solve, every pair is checked in
+    floating point, :math:`\|P^{1/2}(A_i - B_i K)P^{-1/2}\|_2 \le \rho`, and the worst
+    violators join the set until none is left. An SDP infeasible on a subset is infeasible
+    on all pairs, and a solution of the subset that passes the check on all pairs is a
+    solution for all of them, so the feasible rates, and the bisection's result, are those of
+    the full LMI; only the shape objective is optimized over the subset. The SDP never has
+    more blocks than there are pairs, and usually far fewer (``n_lmis``).
+
     The contraction of the nonlinear loop follows only where the Jacobians at every point of
     the segment between :math:`(z, v)` and :math:`(x, v - K(x - z))` lie in the vertex
     polytope: the region used for the vertices (:func:`jacobian_polytope`) must contain the
@@ -309,8 +429,6 @@ def contraction_metric(
         If no metric with :math:`\rho \le \rho_{max}` (or the given ``rho``) exists for these
         vertices (the region is too large or the loop cannot be made contractive).
     """
-    import cvxpy as cp
-
     A, B = _vertex_pairs(jacobian_vertices_A, jacobian_vertices_B)
     V, nx, nu = A.shape[0], A.shape[1], B.shape[2]
     if objective not in ("condition", "logdet", "trace", "tightening"):
@@ -330,7 +448,17 @@ def contraction_metric(
     elif W is not None or F is not None or G is not None:
         raise ValidationError("W, F and G are used only with objective='tightening'")
     solver_name = str(solver).upper()
-    if solver_name not in cp.installed_solvers():
+    # The default design (round metric by Clarabel) is posed to Clarabel directly; the
+    # other objectives, solvers and solver options go through cvxpy.
+    direct = objective == "condition" and solver_name == "CLARABEL" and not solver_options
+    if direct:
+        try:
+            import clarabel  # noqa: F401
+        except ImportError:
+            direct = False
+    import cvxpy as cp
+
+    if not direct and solver_name not in cp.installed_solvers():
         raise ValidationError(
             f"solver {solver!r} is not an installed cvxpy solver; installed: "
             f"{cp.installed_solvers()} (use an SDP solver such as 'CLARABEL' or 'SCS')"
@@ -339,6 +467,8 @@ def contraction_metric(
         rho = _check_rate("rho", rho)
     rho_max = _check_rate("rho_max", rho_max)
     rho_tol = _check_positive("rho_tol", rho_tol, strict=True)
+    if isinstance(max_lmis, bool) or not isinstance(max_lmis, int | np.integer) or max_lmis < 1:
+        raise ValidationError(f"max_lmis must be a positive integer, got {max_lmis!r}")
 
     # Scaled coordinates x = D xh for the "tightening" LMI: with w of size 1e-3 the optimal E
     # is of size 1e-6, below the SDP solvers' absolute tolerances. Congruence with diag(D, D)
@@ -355,75 +485,119 @@ def contraction_metric(
         Dv = np.where(Dv > 1e-6 * big, Dv, big)  # coordinates W does not move
     Ah = A / Dv[None, :, None] * Dv[None, None, :]
     Bh = B / Dv[None, :, None]
-    E = cp.Variable((nx, nx), symmetric=True)
-    Y = cp.Variable((nu, nx))
     rho2 = cp.Parameter(nonneg=True)
     I = np.eye(nx)
-    cons = []
-    for i in range(V):
-        M = Ah[i] @ E + Bh[i] @ Y
-        S = cp.bmat([[rho2 * E, M.T], [M, E]])
-        cons.append(0.5 * (S + S.T) >> 0)
-    if objective == "condition":
-        t = cp.Variable()
-        cons += [E >> I, E << t * I]
-        prob = cp.Problem(cp.Minimize(t), cons)
-    elif objective == "logdet":
-        cons += [E << I]
-        prob = cp.Problem(cp.Maximize(cp.log_det(E)), cons)
-    elif objective == "trace":
-        cons += [E << I, E >> 1e-6 * I]
-        prob = cp.Problem(cp.Maximize(cp.trace(E)), cons)
-    else:
-        t = cp.Variable()
-        assert Wv is not None
-        Fh = Fm * Dv[None, :]
-        # Row scale: F rows in the scaled coordinates, G rows through a typical gain
-        # ||pinv(Bh) Ah|| (K maps scaled states to inputs).
-        gain = float(np.linalg.norm(np.linalg.pinv(Bh[0]) @ Ah[0], 2))
-        scales = [np.linalg.norm(Fh, axis=1), np.linalg.norm(Gm, axis=1) * max(gain, 1e-12)]
-        c = float(np.max(np.concatenate(scales))) if Fh.size + Gm.size else 1.0
-        c = c if c > 0.0 else 1.0
-        for w in Wv / Dv[None, :]:
-            wc = w.reshape(-1, 1)
-            Sw = cp.bmat([[np.ones((1, 1)), wc.T], [wc, E]])
-            cons.append(0.5 * (Sw + Sw.T) >> 0)
-        for row in Fh / c:
-            cons.append(row @ E @ row <= t)
-        for row in Gm / c:
-            gy = cp.reshape(row @ Y, (1, nx), order="C")
-            Sg = cp.bmat([[cp.reshape(t, (1, 1), order="C"), gy], [gy.T, E]])
-            cons.append(0.5 * (Sg + Sg.T) >> 0)
-        prob = cp.Problem(cp.Minimize(t), cons)
+    # Working set of vertices that carry an LMI (see the Notes): all of them when there are
+    # few, otherwise a spread-out subset that grows only by the vertices that violate.
+    batch = int(max_lmis)
+    working = np.arange(V) if V <= batch else _spread_subset(A, B, batch)
+    built: dict[str, Any] = {}
+
+    def build(idx: FloatArray) -> None:
+        if direct:
+            return
+        E = cp.Variable((nx, nx), symmetric=True)
+        Y = cp.Variable((nu, nx))
+        cons = []
+        for i in idx:
+            M = Ah[i] @ E + Bh[i] @ Y
+            S = cp.bmat([[rho2 * E, M.T], [M, E]])
+            cons.append(0.5 * (S + S.T) >> 0)
+        if objective == "condition":
+            t = cp.Variable()
+            cons += [E >> I, E << t * I]
+            prob = cp.Problem(cp.Minimize(t), cons)
+        elif objective == "logdet":
+            cons += [E << I]
+            prob = cp.Problem(cp.Maximize(cp.log_det(E)), cons)
+        elif objective == "trace":
+            cons += [E << I, E >> 1e-6 * I]
+            prob = cp.Problem(cp.Maximize(cp.trace(E)), cons)
+        else:
+            t = cp.Variable()
+            assert Wv is not None
+            Fh = Fm * Dv[None, :]
+            # Row scale: F rows in the scaled coordinates, G rows through a typical gain
+            # ||pinv(Bh) Ah|| (K maps scaled states to inputs).
+            gain = float(np.linalg.norm(np.linalg.pinv(Bh[0]) @ Ah[0], 2))
+            scales = [np.linalg.norm(Fh, axis=1), np.linalg.norm(Gm, axis=1) * max(gain, 1e-12)]
+            c = float(np.max(np.concatenate(scales))) if Fh.size + Gm.size else 1.0
+            c = c if c > 0.0 else 1.0
+            for w in Wv / Dv[None, :]:
+                wc = w.reshape(-1, 1)
+                Sw = cp.bmat([[np.ones((1, 1)), wc.T], [wc, E]])
+                cons.append(0.5 * (Sw + Sw.T) >> 0)
+            for row in Fh / c:
+                cons.append(row @ E @ row <= t)
+            for row in Gm / c:
+                gy = cp.reshape(row @ Y, (1, nx), order="C")
+                Sg = cp.bmat([[cp.reshape(t, (1, 1), order="C"), gy], [gy.T, E]])
+                cons.append(0.5 * (Sg + Sg.T) >> 0)
+            prob = cp.Problem(cp.Minimize(t), cons)
+        built.update(prob=prob, E=E, Y=Y)
+
+    build(working)
     opts = dict(solver_options or {})
     solves = 0
     # Why the last attempt failed: (kind, detail) for the error message.
     failure: list[tuple[str, str]] = []
+    last_status = ["unsolved"]
 
-    def attempt(r: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float] | None:
+    def solve_working(
+        r: float,
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None:
+        """One SDP on the working set at rate ``r``: (P, K, E, Y) in original coordinates."""
         nonlocal solves
-        rho2.value = r * r
         solves += 1
         failure.clear()
-        try:
-            prob.solve(solver=solver_name, **opts)
-        except cp.error.SolverError as exc:
-            failure.append(("solver", f"{solver_name} raised: {exc}"))
-            return None
-        if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or E.value is None:
-            failure.append(("status", str(prob.status)))
-            return None
+        if direct:
+            status, Eh, Yh = _condition_sdp_direct(Ah[working], Bh[working], r)
+            last_status[0] = status
+            if Eh is None or Yh is None:
+                failure.append(("status", "infeasible" if "Infeasible" in status else status))
+                return None
+        else:
+            prob, E, Y = built["prob"], built["E"], built["Y"]
+            rho2.value = r * r
+            try:
+                prob.solve(solver=solver_name, **opts)
+            except cp.error.SolverError as exc:
+                failure.append(("solver", f"{solver_name} raised: {exc}"))
+                return None
+            last_status[0] = str(prob.status)
+            if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or E.value is None:
+                failure.append(("status", str(prob.status)))
+                return None
+            Eh, Yh = np.asarray(E.value), np.asarray(Y.value)
         # Back to the original coordinates: E = D Eh D, Y = Yh D.
-        Ev = 0.5 * (E.value + E.value.T) * Dv[:, None] * Dv[None, :]
-        Yv = np.asarray(Y.value) * Dv[None, :]
+        Ev = 0.5 * (Eh + Eh.T) * Dv[:, None] * Dv[None, :]
+        Yv = Yh * Dv[None, :]
         lam_min = float(np.linalg.eigvalsh(Ev)[0])
         if lam_min <= 0:
             failure.append(("numeric", f"the returned E is not positive definite ({lam_min:.3g})"))
             return None
         Pm = np.linalg.inv(Ev)
         Pm = 0.5 * (Pm + Pm.T)
-        Km = -Yv @ Pm
-        cert = float(np.max(_contraction_rates(A, B, Pm, Km)))
+        return Pm, -Yv @ Pm, Ev, Yv
+
+    def attempt(r: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float] | None:
+        nonlocal working
+        while True:
+            got = solve_working(r)
+            if got is None:
+                # infeasible on a subset of the vertices: infeasible on all of them
+                return None
+            Pm, Km, Ev, Yv = got
+            rates = _contraction_rates(A, B, Pm, Km)
+            bad = np.flatnonzero(rates > r + 1e-6)
+            fresh = np.setdiff1d(bad, working)
+            if fresh.size == 0:
+                break
+            # The worst violators join the working set; the SDP is rebuilt with them.
+            add = fresh[np.argsort(-rates[fresh])[: max(8, batch // 2)]]
+            working = np.union1d(working, add)
+            build(working)
+        cert = float(np.max(rates))
         if cert > r + 1e-6:
             failure.append(
                 (
@@ -436,11 +610,11 @@ def contraction_metric(
         return Pm, Km, Ev, Yv, cert
 
     def reason(r: float) -> str:
-        kind, detail = failure[0] if failure else ("status", str(prob.status))
+        kind, detail = failure[0] if failure else ("status", last_status[0])
         what = "the linear plant (A, B)" if V == 1 else f"these {V} Jacobian vertex pairs"
         if kind == "numeric":
             return (
-                f"the SDP solver {solver_name} reports {prob.status}, but {detail}: the LMI "
+                f"the SDP solver {solver_name} reports {last_status[0]}, but {detail}: the LMI "
                 "is solved inaccurately (badly scaled or nearly infeasible data, even after "
                 "rescaling the state coordinates to the size of W); try solver='SCS' or "
                 f"tighter solver_options, or a slightly larger rho than {r:.4g}"
@@ -494,4 +668,5 @@ def contraction_metric(
         n_vertices=V,
         solves=solves,
         solver=solver_name,
+        n_lmis=int(working.size),
     )

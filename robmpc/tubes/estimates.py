@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from robmpc._validation import as_matrix, as_square, as_vector, check_pd
-from robmpc.exceptions import DimensionError, OptionError, ValidationError
+from robmpc.exceptions import DimensionError, ModelError, OptionError, ValidationError
 from robmpc.tubes._common import (
     FloatArray,
     _as_gain,
@@ -94,6 +94,63 @@ def _grid_points(lo: FloatArray, hi: FloatArray, per_dim: int, max_points: int) 
     return pts
 
 
+def _budget_points(
+    lo: FloatArray,
+    hi: FloatArray,
+    grid_points: int,
+    budget: int,
+    rng: np.random.Generator | None,
+) -> tuple[FloatArray, str]:
+    r"""At most ``budget`` points of the box ``[lo, hi]`` that cover it and its corners.
+
+    The tensor grid with ``grid_points`` per (non-degenerate) dimension when it has at most
+    ``budget`` points (all corners and the centre are on it for odd ``grid_points``).
+    Otherwise, since a grid grows like ``grid_points^d``: the :math:`2^d` corners (a random
+    subset of ``budget // 2`` of them when there are more), the centre, and a scrambled
+    Sobol' sequence (:class:`scipy.stats.qmc.Sobol`; Owen, "Scrambling Sobol' and
+    Niederreiter-Xing points", J. Complexity 14, 1998) for the rest: a low-discrepancy
+    cover whose size does not depend on ``d``. Returns the points and a description.
+    """
+    from scipy.stats import qmc
+
+    if isinstance(budget, bool) or not isinstance(budget, int | np.integer) or budget < 2:
+        raise ValidationError(
+            f"the sample budget must be an integer >= 2, got {budget!r} (jacobian_samples=)"
+        )
+    g = int(grid_points)
+    if g < 2:
+        raise ValidationError(f"grid_points must be >= 2, got {grid_points!r}")
+    free = np.flatnonzero(hi > lo)
+    d = int(free.size)
+    if g**d <= budget:
+        return _grid_points(lo, hi, g, g**d), f"grid of {g} per dimension ({g**d} points)"
+    gen = rng if rng is not None else np.random.default_rng(0)
+    n_corner = budget // 2
+    if d < 62 and 2**d <= n_corner:
+        bits = np.array(list(itertools.product((0, 1), repeat=d)), dtype=bool)
+        corner_how = f"all {2**d} corners"
+    else:
+        # distinct random corners: rows of random bits, duplicates dropped
+        bits = np.unique(gen.random((n_corner, d)) < 0.5, axis=0)
+        corner_how = f"{bits.shape[0]} random corners of {2.0**d:.4g}"
+    corners = np.tile(lo, (bits.shape[0], 1))
+    corners[:, free] = np.where(bits, hi[free], lo[free])
+    centre = 0.5 * (lo + hi)[None]
+    rest = budget - corners.shape[0] - 1
+    m = math.floor(math.log2(rest)) if rest >= 1 else 0
+    inner = np.tile(lo, (0, 1))
+    if rest >= 1:
+        sob = qmc.Sobol(d, scramble=True, seed=gen).random_base2(m)
+        inner = np.tile(lo, (sob.shape[0], 1))
+        inner[:, free] = lo[free] + (hi[free] - lo[free]) * sob
+    pts = np.vstack([corners, centre, inner])
+    how = (
+        f"{pts.shape[0]} points: {corner_how}, the centre and {inner.shape[0]} scrambled "
+        f"Sobol' points (the {g}-per-dimension grid would have {float(g) ** d:.4g})"
+    )
+    return pts, how
+
+
 def _samples(
     xl: FloatArray,
     xu: FloatArray,
@@ -132,6 +189,82 @@ def _induced_norms(J: FloatArray, kind: str, P: FloatArray | None) -> FloatArray
 
 def _closed_loop(A: FloatArray, B: FloatArray, K: FloatArray | None) -> FloatArray:
     return A if K is None else A - B @ K
+
+
+def _finite_jacobians(model: Any, X: FloatArray, U: FloatArray) -> bool:
+    """Whether the model's Jacobians at every row of ``(X, U)`` exist and are finite."""
+    try:
+        with np.errstate(all="ignore"):
+            A, B = model.jacobians(X, U)
+    except ModelError:
+        return False
+    return bool(np.all(np.isfinite(A)) and np.all(np.isfinite(B)))
+
+
+def _region_jacobians(
+    model: Any,
+    X: FloatArray,
+    U: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+    what: str = "the estimate",
+) -> tuple[FloatArray, FloatArray]:
+    r"""The model's Jacobians at sample points of the box ``[lo, hi]`` of :math:`(x, u)`.
+
+    A model that overflows somewhere on the box (an explicit integrator that is unstable at
+    the fast end of a stiff model, an ``exp`` of a large argument, a ``sqrt`` of a negative
+    level) has no finite Jacobian there, so no Lipschitz constant, Jacobian polytope or
+    Hessian bound over the box exists. Instead of the bare "NaN or inf" of the Jacobian
+    routine, the error then names the first such point (found by bisection of the batch:
+    :math:`O(\log k)` extra evaluations), the value of the map there and what to change.
+
+    Raises
+    ------
+    ModelError
+        If a Jacobian at one of the points is not finite.
+    """
+    ok = True
+    try:
+        with np.errstate(all="ignore"):
+            A, B = model.jacobians(X, U)
+        A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+        ok = bool(np.all(np.isfinite(A)) and np.all(np.isfinite(B)))
+    except ModelError:
+        ok = False
+    if ok:
+        return A, B
+    rows = np.arange(X.shape[0])
+    while rows.size > 1:  # keep the half that holds a bad point
+        half = rows[: rows.size // 2]
+        rows = rows[rows.size // 2 :] if _finite_jacobians(model, X[half], U[half]) else half
+    i = int(rows[0])
+    x, u = X[i], U[i]
+    try:
+        with np.errstate(all="ignore"):
+            val = np.asarray(model.step(x, u), dtype=float)
+        shown = np.array2string(val, precision=4)
+        finite = bool(np.all(np.isfinite(val)))
+    except Exception as exc:  # the model's own failure, reported as text
+        shown, finite = f"an error ({type(exc).__name__}: {exc})", False
+    nx = x.size
+    cause = (
+        "the map itself is not finite there"
+        if not finite
+        else "the map is finite but its derivative overflows (the map grows explosively there)"
+    )
+    name = getattr(model, "name", type(model).__name__)
+    raise ModelError(
+        f"{what} needs the model's Jacobians on the whole box of (x, u), but {name} has no "
+        f"finite Jacobian at x = {np.array2string(x, precision=6)}, u = "
+        f"{np.array2string(u, precision=6)} (F(x, u) = {shown}: {cause}; typically an "
+        "explicit integrator that is unstable at this end of a stiff model, or a point "
+        "outside the model's domain). The box is region = "
+        f"({np.array2string(lo[:nx], precision=6)}, {np.array2string(hi[:nx], precision=6)}) "
+        f"times the input box ({np.array2string(lo[nx:], precision=6)}, "
+        f"{np.array2string(hi[nx:], precision=6)}): pass a smaller region= (around the "
+        "target, where the model is valid), or make the model finite there (e.g. more "
+        "integrator substeps)"
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -313,10 +446,11 @@ def lipschitz_constant(
         )
     gen = rng if rng is not None else np.random.default_rng()
     X, U, n_grid = _samples(xl, xu, ul, uu, n_samples, gen, grid_points)
+    box_lo, box_hi = np.concatenate([xl, ul]), np.concatenate([xu, uu])
 
     def evaluate(Xs: FloatArray, Us: FloatArray) -> FloatArray:
-        A, B = model.jacobians(Xs, Us)
-        return _induced_norms(_closed_loop(np.asarray(A), np.asarray(B), Km), kind, Pm)
+        A, B = _region_jacobians(model, Xs, Us, box_lo, box_hi, "the Lipschitz estimate")
+        return _induced_norms(_closed_loop(A, B, Km), kind, Pm)
 
     vals = evaluate(X, U)
     i = int(np.argmax(vals))
@@ -583,8 +717,14 @@ def jacobian_polytope(
         n_eval = nb
     else:
         X, U, _ = _samples(xl, xu, ul, uu, n_samples, rng, grid_points)
-        A, B = model.jacobians(X, U)
-        A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
+        A, B = _region_jacobians(
+            model,
+            X,
+            U,
+            np.concatenate([xl, ul]),
+            np.concatenate([xu, uu]),
+            "the Jacobian polytope",
+        )
         J = np.concatenate([A, B], axis=2).reshape(X.shape[0], -1)
         n_eval = int(X.shape[0])
     if kind == "hull":
@@ -1024,8 +1164,10 @@ def linearization_error_bound(
     dirs = np.tile(np.repeat(np.arange(nz), 2), k)
     signs = np.tile(np.array([1.0, -1.0]), k * nz)
     Zp[np.arange(k * 2 * nz), dirs] += signs * h[dirs]
-    A, B = model.jacobians(Zp[:, :nx], Zp[:, nx:])
-    J = np.concatenate([np.asarray(A, dtype=float), np.asarray(B, dtype=float)], axis=2)
+    A, B = _region_jacobians(
+        model, Zp[:, :nx], Zp[:, nx:], lo, hi, "the linearization-error (Hessian) bound"
+    )
+    J = np.concatenate([A, B], axis=2)
     if S is not None:
         J = S @ J
     J = J.reshape(k, nz, 2, nx, nz)
@@ -1198,8 +1340,8 @@ def _interval_lipschitz(
     i = int(np.argmax(bounds))
     best = float(bounds[i])
     centres = 0.5 * (L + H)
-    A, B = model.jacobians(centres[:, :nx], centres[:, nx:])
-    lower = float(np.max(_induced_norms(_closed_loop(np.asarray(A), np.asarray(B), Km), kind, Pm)))
+    A, B = _region_jacobians(model, centres[:, :nx], centres[:, nx:], lo, hi, "the Lipschitz bound")
+    lower = float(np.max(_induced_norms(_closed_loop(A, B, Km), kind, Pm)))
     what = "A - B K (pre-stabilized loop)" if Km is not None else "dF/dx"
     method = (
         f"certified: interval arithmetic (outward rounding) with forward-mode interval "
