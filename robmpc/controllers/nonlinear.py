@@ -2024,6 +2024,78 @@ def _init_tightened(
 # ----------------------------------------------------------------------------------------------
 
 
+def _lipschitz_nonempty(
+    ctrl: Any,
+    F: FloatArray,
+    f: FloatArray,
+    margins: FloatArray,
+    first: int,
+    what: str,
+    box: tuple[FloatArray, FloatArray] | None,
+    K: FloatArray | None,
+    norm: Any,
+    horizon: int,
+) -> None:
+    r"""Refuse a Lipschitz tube whose tightened sets are empty, saying why and what helps.
+
+    The radii :math:`r_k = \mu (L^k - 1)/(L - 1)` grow geometrically for :math:`L > 1`, so
+    the tightened sets :math:`\{F z \le f - \|F_j\|_* r_k\}` are nested and empty from
+    some stage :math:`k^*` on: a real limitation of the bound (Limón Marruedo et al., CDC
+    2002), not of the solver. The message gives :math:`k^*` (one Chebyshev LP per stage,
+    :func:`robmpc.tightening.check_nonempty`), the tube at that stage, the largest horizon
+    that works and the remedies that shrink :math:`L^k \mu`. ``first`` is the stage of
+    ``margins[0]``.
+    """
+    from robmpc.tightening import check_nonempty
+
+    try:
+        check_nonempty(F, f, margins[first:], name=what)
+        return
+    except TighteningError as exc:
+        detail = str(exc)
+    stage = None
+    for k in range(first, margins.shape[0]):
+        try:
+            check_nonempty(F, f, margins[k], name=what)
+        except TighteningError as exc:
+            stage, detail = k, str(exc).replace("at stage 0", f"at stage {k}")
+            break
+    N = horizon
+    radii = ctrl.tube.radii(N)
+    k_bad = stage if stage is not None else first
+    # state rows hold at stages 1..N, input rows at 0..N-1
+    n_ok = k_bad - 1 if what == "state" else k_bad
+    fixes = [
+        f"a horizon N <= {n_ok}"
+        if n_ok >= 1
+        else "no horizon works (one step of the tube is already too large)",
+        "a smaller disturbance set",
+    ]
+    if K is None:
+        fixes.append(
+            "a pre-stabilizing feedback (K='lqr', often with norm='lqr'): the closed-loop "
+            "constant L_K can be < 1, and the tube then saturates at mu / (1 - L_K)"
+        )
+    if box is not None:
+        fixes.append("a smaller region= (L is the largest Jacobian norm over region x U)")
+    if isinstance(norm, str) and norm in ("2", "1", "inf") and box is not None:
+        half = 0.5 * (box[1] - box[0])
+        if float(np.max(half) / np.min(half)) > 10.0:
+            fixes.append(
+                f"a tube norm in scaled units, e.g. norm=np.diag(1 / h**2) with the region's "
+                f"half-widths h = {np.array2string(half, precision=3)} (the {norm}-norm ball "
+                "of the disturbance in the large-unit coordinate also covers the small ones)"
+            )
+    raise TighteningError(
+        f"LipschitzTubeMPC: the tube outgrows the {what} constraints at stage {k_bad} of "
+        f"N = {N}: with L = {ctrl.L:.6g} ({ctrl.lipschitz_method}) and mu = "
+        f"{ctrl.mu:.4g} the radius r_k = mu (L^k - 1)/(L - 1) is r_{k_bad} = "
+        f"{radii[min(k_bad, radii.size - 1)]:.4g}, and the tightened {what} set is empty from "
+        f"there on ({detail}). This is what the Lipschitz bound gives on this region, not a "
+        "solver failure; what makes it smaller: " + "; ".join(fixes)
+    )
+
+
 class LipschitzTubeMPC(SuccessiveLinearizationMPC):
     r"""Robust SL-MPC with Lipschitz-based tightening (Limón Marruedo, Álamo, Camacho 2002).
 
@@ -2142,7 +2214,6 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
         from robmpc.tightening import (
             LipschitzTube,
             PrestabilizedLipschitzTube,
-            check_nonempty,
             disturbance_bound,
             dual_norm,
             lipschitz_constant,
@@ -2222,10 +2293,10 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
         if F is not None and f is not None:
             mX = self.tube.state_margins(F, N)
             mX[N] = mX[N - 1]
-            check_nonempty(F, f, mX[1:], name="state")
+            _lipschitz_nonempty(self, F, f, mX, 1, "state", box, Km, norm, N)
         if ocp.G is not None and ocp.g is not None:
             mU = self.tube.input_margins(ocp.G, N)
-            check_nonempty(ocp.G, ocp.g, mU, name="input")
+            _lipschitz_nonempty(self, ocp.G, ocp.g, mU, 0, "input", box, Km, norm, N)
         self.terminal: TerminalDesign | None = None
         terminal_set = ocp.terminal_set
         if terminal_set is None:
