@@ -163,3 +163,23 @@ def test_built_lipschitz_tube_keeps_the_constraints_under_vertex_disturbances() 
     # and the states stayed in the region where L holds
     Xs = np.asarray(res.states).reshape(-1, s.nx)
     assert np.all(Xs >= box[0] - 1e-9) and np.all(Xs <= box[1] + 1e-9)
+
+
+def test_built_contraction_tube_keeps_the_constraints_under_vertex_disturbances() -> None:
+    s = robmpc.systems.load("pendulum_drag")
+    ocp = nonlinear_ocp(s)
+    ctrl = robmpc.ContractionTubeMPC(ocp, s.disturbance_set(), region=region_box(s))
+    starts = [np.asarray(s.x_ref, float)]
+    near = s.extra.get("initial_states", {}).get("near")
+    if near is not None:
+        starts.append(np.asarray(near, float))
+    res = robmpc.monte_carlo(
+        s.model,
+        ctrl,
+        np.array(starts * 2),
+        10,
+        disturbance=robmpc.VertexDisturbance(s.disturbance_set()),
+        rng=np.random.default_rng(5),
+    )
+    v = res.violations(s.state_set(), s.input_set())
+    assert v.count == 0, (v.max_state, v.max_input)
