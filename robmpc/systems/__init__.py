@@ -263,7 +263,7 @@ def _make(
     ``initial_states`` and ``steady_inputs`` are checked for shape and frozen; every cold
     start (a name starting with ``"cold"``) needs its steady input.
     """
-    from robmpc._validation import as_matrix, as_vector, check_pd, check_psd
+    from robmpc._validation import as_square, as_vector, check_pd, check_psd
 
     nx, nu, nw = model.nx, model.nu, model.nw
     xl = as_vector("x_lb", x_lb, nx, allow_inf=True)
@@ -281,8 +281,8 @@ def _make(
         hx = np.concatenate([extra_state_rows[1], hx])
     Hu, hu = box_constraints(ul, uu)
     Hw, hw = box_constraints(-wb, wb)
-    Qm = check_psd("Q", as_matrix("Q", Q, (nx, nx)))
-    Rm = check_pd("R", as_matrix("R", R, (nu, nu)))
+    Qm = check_psd("Q", as_square("Q", Q, nx))
+    Rm = check_pd("R", as_square("R", R, nu))
     xr = np.zeros(nx) if x_ref is None else as_vector("x_ref", x_ref, nx)
     ur = np.zeros(nu) if u_ref is None else as_vector("u_ref", u_ref, nu)
     x0v = as_vector("x0", x0, nx)
