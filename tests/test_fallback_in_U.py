@@ -153,7 +153,7 @@ def test_lipschitz_tube_closed_loop_inputs_stay_in_U() -> None:
 # -- adaptive SL-MPC on the CSTR of notebook 03 ------------------------------------------------
 
 
-def _adaptive_cstr(horizon: int):
+def _adaptive_cstr(horizon: int, **options):
     sysc = robmpc.systems.cstr(dt=0.1, Tc_bounds=(250.0, 350.0))
     p0 = sysc.params
 
@@ -175,6 +175,7 @@ def _adaptive_cstr(horizon: int):
         settings=robmpc.AdaptiveSettings(rho=0.95, terminal="none"),
         target=target,
         rng=np.random.default_rng(0),
+        **options,
     )
     return sysc, ctrl
 
@@ -285,3 +286,18 @@ def test_with_options_on_sl_mpc() -> None:
     a, b = ctrl.step(x), other.step(x)
     assert a.success and b.success
     np.testing.assert_allclose(a.u, b.u, atol=1e-4)
+
+
+def test_with_options_on_adaptive_sl_mpc() -> None:
+    # the copy behaves as a controller constructed with the changed options, and the original
+    # keeps its own solver, SOCP data and estimator
+    _, ctrl = _adaptive_cstr(10)
+    other = ctrl.with_options(preset="high")
+    _, fresh = _adaptive_cstr(10, preset="high")
+    assert type(other) is type(ctrl) and other.options.preset == "high"
+    x = np.array([0.5, -0.5])
+    a, b, c = ctrl.step(x), other.step(x), fresh.step(x)
+    assert a.success and b.success and c.success
+    np.testing.assert_allclose(b.u, c.u, atol=1e-8)
+    np.testing.assert_allclose(a.u, c.u, atol=1e-5)
+    assert ctrl.n_steps == other.n_steps == 1

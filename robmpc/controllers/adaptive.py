@@ -151,6 +151,7 @@ the prior.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import itertools
 import math
@@ -1088,10 +1089,15 @@ class _AdaptiveBase(Controller):
             self.u_r,
             trust=self.settings.certified,
         )
-        self._rebuild_solvers()
+        self._make_solver()
         self.reset()
 
     def _rebuild_solvers(self) -> None:
+        """An own copy of the SOCP (its cone values are tracked per solver) and its solver."""
+        self.socp = copy.deepcopy(self.socp)
+        self._make_solver()
+
+    def _make_solver(self) -> None:
         """Set up the SOCP solver from :attr:`options` (clarabel gets its default options)."""
         from robmpc.backends import Solver
 

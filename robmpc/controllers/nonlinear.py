@@ -74,6 +74,7 @@ Notes
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -3250,6 +3251,8 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         from robmpc.backends import Solver, backend_capabilities
 
         SuccessiveLinearizationMPC._rebuild_solvers(self)
+        self.sq = copy.deepcopy(self.sq)  # its data buffers are written in place per solve
+        self.socp = self.sq.program
         name = resolve_solver(self.options.solver, self.socp, "sparse")
         if not backend_capabilities(name).soc:
             name = self.socp_solver.name
