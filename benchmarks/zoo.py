@@ -695,7 +695,12 @@ def run_zoo(
                 rows.append(row)
                 continue
             row["build"] = time.perf_counter() - t0
-            row.update(_closed_loop(system, fam, ctrl, runs, steps, seed))
+            try:
+                row.update(_closed_loop(system, fam, ctrl, runs, steps, seed))
+            except robmpc.RobMPCError as exc:  # a step must never raise: report it
+                row["note"] = f"step raised {type(exc).__name__}"
+                rows.append(row)
+                continue
             if fam.converged_sqp and with_ipopt:
                 if ref is None and not ref_note:
                     field = symbolic_field(system)
@@ -878,10 +883,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     return {"rows": rows, "units": units}
 
 
-if __name__ == "__main__":
-    main()
-
-
 def finishes_in_child(build: Callable[[], Any], seconds: float, memory: float = 4e9) -> None:
     """Run ``build()`` in a forked child, killed after ``seconds`` or above ``memory`` bytes.
 
@@ -923,3 +924,7 @@ def finishes_in_child(build: Callable[[], Any], seconds: float, memory: float = 
         raise BuildTimeout(message)
     if kind != "ok":
         raise robmpc.RobMPCError(f"{kind}: {message}")
+
+
+if __name__ == "__main__":
+    main()
