@@ -51,39 +51,17 @@ INPUT_STEPS = 10
 PLANTS = {s.name: s for s in zoo_plants()}
 FAMILIES = {name: {f.name: f for f in controllers_for(s)} for name, s in PLANTS.items()}
 
-_BIG = {"cartpole", "kinematic_car", "planar_quadrotor"}  # nonlinear, nx + nu >= 5
-
 # Cases where a refusal is wrong: the issue's own reports (a 3-state motor with a box W; a
 # flat E W of a 3-state motor).
 MUST_BUILD = {("dc_motor_box", "TubeMPC"), ("dc_motor", "TubeMPC")}
 
-_GRID = (
-    "issue 12 section 2: contraction_metric's LMI over grid_points**(nx + nu) Jacobian samples "
-    "does not finish for nx + nu >= 5"
-)
-_SLOW = (
-    "issue 12 section 2: the contraction-metric LMI of this 2-state plant took more than "
-    "BUILD_LIMIT on the loaded 2-core machine (8-25 s alone)"
-)
-_AUTO = (
-    "defect after the merge of solver='auto' and the SQP elastic mode (items 7 and 8a): "
-    "SuccessiveLinearizationMPC._elastic_qp builds a Solver with the unresolved name 'auto' "
-    "(BackendNotFound raised from step)"
-)
 # (plant, family, check) -> reason; check in {"build", "inputs", "closed_loop"}
-# ("build" marks every check of the case: nothing runs without a controller)
-KNOWN: dict[tuple[str, str, str], str] = {
-    **{(p, f, "build"): _GRID for p in _BIG for f in ("ContractionTubeMPC", "RobustSLMPC")},
-    ("cstr_physical", "ContractionTubeMPC", "build"): _SLOW,
-    ("cstr_physical", "RobustSLMPC", "build"): _SLOW,
-    ("pendulum_drag", "ContractionTubeMPC", "build"): _SLOW,
-    ("cstr", "SQP", "inputs"): _AUTO,
-    ("cstr_physical", "SQP", "inputs"): _AUTO,
-    ("two_tank", "LipschitzTubeMPC", "inputs"): _AUTO,
-    ("two_tank", "LipschitzTubeMPC", "closed_loop"): _AUTO,
-}
+# ("build" marks every check of the case: nothing runs without a controller). Empty: the
+# defects of issue 12 that these checks found (items 2, 3, 4, 7, 10, the unbounded
+# contraction-metric LMI and the unresolved solver='auto') are fixed on main.
+KNOWN: dict[tuple[str, str, str], str] = {}
 # constructions that can hang inside one C call or eat memory: tried in a child process first
-HANGS = {(p, f) for p in _BIG for f in ("ContractionTubeMPC", "RobustSLMPC")}
+HANGS: set[tuple[str, str]] = set()
 HANG_LIMIT = 10.0  # seconds for the known hangs (a fixed construction takes far less)
 # (plant, solver) -> reason for the backend agreement
 KNOWN_BACKENDS: dict[tuple[str, str], str] = {
