@@ -2623,6 +2623,50 @@ def _linearization_constant(
     return Lt, "given by the user", None
 
 
+def _contraction_nonempty(
+    ctrl: Any, F: FloatArray, f: FloatArray, margins: FloatArray, P: FloatArray
+) -> None:
+    r"""Refuse a contraction tube whose tightened state sets are empty, with the cause.
+
+    The margins are :math:`\|P^{-1/2}F_j^T\|_2 s_k` with :math:`s_k \to \bar w/(1-\rho)`
+    (Köhler et al., IEEE TAC 2021): they grow with the rate, the disturbance in the metric
+    and the metric's condition number. ``margins`` holds stages ``0..N``; the message
+    names the first empty stage (``1..N``) and what shrinks the margins.
+    """
+    from robmpc.tightening import check_nonempty
+
+    try:
+        check_nonempty(F, f, margins[1:], name="state")
+        return
+    except TighteningError as exc:
+        detail = str(exc)
+    k_bad = 1
+    for k in range(1, margins.shape[0]):
+        try:
+            check_nonempty(F, f, margins[k], name="state")
+        except TighteningError as exc:
+            k_bad, detail = k, str(exc).replace("at stage 0", f"at stage {k}")
+            break
+    lam = np.linalg.eigvalsh(0.5 * (P + P.T))
+    fixes = [
+        f"a horizon N <= {k_bad - 1}"
+        if k_bad > 1
+        else "no horizon works (the first step's tube is already too large)",
+        "a smaller disturbance set",
+        "a smaller region= (a faster and rounder metric)",
+        "a metric designed with a rate above the smallest (rho=, or metric= from "
+        "contraction_metric(..., objective='tightening'), which minimizes these margins)",
+    ]
+    raise TighteningError(
+        f"{type(ctrl).__name__}: the contraction tube outgrows the state constraints at "
+        f"stage {k_bad}: rate rho = {ctrl.rho:.4g}, disturbance w_bar = {ctrl.w_bar:.4g} "
+        f"in the metric P (condition number {lam[-1] / lam[0]:.3g}; the tube tends to "
+        f"w_bar / (1 - rho) = {ctrl.w_bar / (1.0 - ctrl.rho):.4g}), and the tightened state "
+        f"set is empty from there on ({detail}). What makes the margins smaller: "
+        + "; ".join(fixes)
+    )
+
+
 class ContractionTubeMPC(SuccessiveLinearizationMPC):
     r"""Robust SL-MPC with a contraction tube (Köhler, Soloperto, Müller, Allgöwer 2021).
 
@@ -2799,7 +2843,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         mX = mU = None
         if F is not None and f is not None:
             mX = self.tube.state_margins(F, N)
-            check_nonempty(F, f, mX[1:], name="state")
+            _contraction_nonempty(self, F, f, mX, P)
         gN = None
         if ocp.G is not None and ocp.g is not None:
             mU_all = self.tube.input_margins(ocp.G, N + 1)
@@ -3267,7 +3311,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         from robmpc.tightening import check_nonempty
 
         if F is not None and f is not None and mX is not None:
-            check_nonempty(F, f, mX[1:], name="state")
+            _contraction_nonempty(self, F, f, mX, P)
             assert cF is not None
             check_nonempty(F, f, np.asarray(self.s_bar * cF)[None], name="state (s_bar)")
         # terminal set for the tube bounded by s_bar: (K2) with margins c s_bar, (K3) margin
