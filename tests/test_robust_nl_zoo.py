@@ -183,3 +183,35 @@ def test_built_contraction_tube_keeps_the_constraints_under_vertex_disturbances(
     )
     v = res.violations(s.state_set(), s.input_set())
     assert v.count == 0, (v.max_state, v.max_input)
+
+
+def test_contraction_refusal_names_the_first_empty_stage() -> None:
+    """Kinematic car: the stage where ||P^(-1/2) F_j|| s_k empties the box, by hand."""
+    s = robmpc.systems.load("kinematic_car")
+    ocp = nonlinear_ocp(s)
+    box = region_box(s)
+    A, B, _ = _jacobian_samples(s.model, box, _input_box(ocp), 3, 64, np.random.default_rng(2))
+    m = robmpc.contraction_metric(A, B, rho_tol=1e-2)
+    S = scipy.linalg.sqrtm(m.P).real
+    E = np.asarray(getattr(s.model, "E", np.eye(s.nx)), float)
+    Wv = np.array(list(itertools.product(*[(-b, b) for b in np.asarray(s.w_bound, float)])))
+    w_bar = max(np.linalg.norm(S @ E @ w) for w in Wv)
+    c = np.linalg.norm(np.linalg.inv(S), axis=0)  # ||P^(-1/2) e_i||_2 (box rows are +-e_i)
+    lo, hi = np.maximum(box[0], s.x_lb), np.minimum(box[1], s.x_ub)
+    rate = m.rate
+    k_star = None
+    for k in range(1, ocp.horizon + 1):
+        s_k = w_bar * (1 - rate**k) / (1 - rate)
+        if np.any(hi - lo < 2 * c * s_k):
+            k_star = k
+            break
+    assert k_star is not None  # on this plant the tube does empty the box (at stage 2)
+    try:
+        robmpc.ContractionTubeMPC(ocp, s.disturbance_set(), metric=m, region=box)
+    except TighteningError as exc:
+        if k_star is None:
+            assert "outgrows" not in str(exc)
+        else:
+            assert f"at stage {k_star}:" in str(exc), (k_star, str(exc))
+    else:
+        assert k_star is None
