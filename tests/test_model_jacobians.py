@@ -198,3 +198,81 @@ def test_jacobian_option_and_bounds_are_checked():
         m.check_jacobians([0.3, 1.2], [0.0])
     # the remedy of the message works
     robmpc.NonlinearModel(drag_pendulum, 2, 1, DT, continuous=True, jacobian="finite-difference")
+
+
+def test_converged_sqp_on_the_drag_pendulum_equals_an_independent_nlp():
+    """With finite-difference Jacobians the converged SQP is the true optimum.
+
+    With the unchecked complex-step Jacobian the same SQP reports OPTIMAL and converged at a
+    cost 0.25 % above the optimum, inputs off by 0.48 (the defect the check now refuses).
+    The reference is single shooting of the RK4 step written in this file, solved by SLSQP;
+    only the terminal weight P (a number) is shared with robmpc.
+    """
+    from scipy.optimize import minimize
+
+    from robmpc.controllers.nonlinear import NonlinearOCP, SuccessiveLinearizationMPC
+
+    N = 20
+    Q, R = np.eye(2), np.array([[0.1]])
+    m = NonlinearModel(drag_pendulum, 2, 1, DT, continuous=True, jacobian="finite-difference")
+    ocp = NonlinearOCP(
+        m,
+        N,
+        robmpc.QuadraticCost(Q, R),
+        state_set=robmpc.Polytope.box([-10.0, -20.0], [10.0, 20.0]),
+        input_set=robmpc.Polytope.box([-4.0], [4.0]),
+    )
+    P = np.asarray(ocp.cost.P)
+    x0 = np.array([1.0, 2.0])
+    step = SuccessiveLinearizationMPC(ocp, "clarabel", preset="high").step(x0)
+    assert step.status is robmpc.Status.OPTIMAL and step.info["sqp"].converged
+
+    def costs(Ub):  # Ub (b, N): the costs of b input sequences, simulated as one batch
+        x, total = np.tile(x0, (Ub.shape[0], 1)), np.zeros(Ub.shape[0])
+        for k in range(N):
+            total += np.einsum("bi,ij,bj->b", x, Q, x) + R[0, 0] * Ub[:, k] ** 2
+            x = rk4(drag_pendulum, x, Ub[:, k : k + 1], DT)
+        return total + np.einsum("bi,ij,bj->b", x, P, x)
+
+    def gradient(Uv, h=1e-6):  # central differences, all directions in one batch
+        E = h * np.eye(N)
+        J = costs(np.vstack([Uv + E, Uv - E]))
+        return (J[:N] - J[N:]) / (2 * h)
+
+    ref = minimize(
+        lambda Uv: float(costs(Uv[None])[0]),
+        np.zeros(N),
+        jac=gradient,
+        method="SLSQP",
+        bounds=[(-4.0, 4.0)] * N,
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
+    assert ref.success
+    assert abs(step.plan.cost - ref.fun) <= 1e-6 * ref.fun
+    np.testing.assert_allclose(step.plan.inputs[:, 0], ref.x, atol=1e-3)
+
+
+def test_parameter_model_to_nonlinear_keeps_its_test_point_and_takes_the_jacobian_option():
+    from robmpc.models import ParameterAffineModel
+
+    def f0(x, u):  # undefined at the default test point x = 0
+        return np.stack([np.log(x[..., 0]) + u[..., 0]], axis=-1)
+
+    def G(x, u):
+        return (x[..., 0] * np.abs(x[..., 0]))[..., None, None]  # quadratic drag-like term
+
+    pam = ParameterAffineModel(f0, G, 1, 1, 1, 0.1, continuous=True, x_test=[2.0])
+    with pytest.raises(ModelError, match="finite-difference"):
+        pam.to_nonlinear([1.0])  # checked at x_test = 2, where the complex step is wrong
+    m = pam.to_nonlinear([1.0], jacobian="finite-difference")
+    x, u = np.array([2.0]), np.array([0.3])
+
+    def field(xv, uv):
+        return np.log(xv) + uv + xv * np.abs(xv)
+
+    J, err = richardson_jacobian(
+        lambda z: rk4(field, z[:1], z[1:], 0.1), np.concatenate([x, u]), 1, h0=1e-3, levels=4
+    )
+    assert np.max(err) < 1e-9
+    A, B = m.jacobians(x, u)
+    np.testing.assert_allclose(np.hstack([A[0], B[0]]), J, rtol=0, atol=1e-8)

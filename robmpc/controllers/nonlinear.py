@@ -8,8 +8,13 @@ Controllers
 
     * ``mode="sqp"``: converged SQP, iterate *linearize -> QP* until the step is below
       ``step_tol``, globalized by a backtracking line search on the l1 exact penalty merit
-      function (Han 1977; Powell 1978; Nocedal & Wright, *Numerical Optimization*, 2nd ed.,
-      Alg. 18.3), so it also converges from poor initial guesses;
+      function with one penalty per constraint row (Han 1977; Powell 1978; Nocedal & Wright,
+      *Numerical Optimization*, 2nd ed., Alg. 18.3), so it also converges from poor initial
+      guesses; a QP that is infeasible at the current linearization is replaced by its
+      l1-elastic relaxation (Fletcher's Sl1QP; SNOPT's elastic mode), see
+      :mod:`robmpc.controllers.sqp_globalization`. The QPs are solved in variables scaled
+      by the constraint sets (:mod:`robmpc.scaling`), so the iteration does not depend on the
+      units of the model;
     * ``mode="rti"``: the real-time iteration of Diehl, Bock, Schlöder, "A real-time iteration
       scheme for nonlinear optimization in optimal feedback control", *SIAM J. Control Optim.*
       43(5):1714-1736, 2005 (see also Gros, Zanon, Quirynen, Bemporad, Diehl, "From linear to
@@ -84,7 +89,14 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_matrix, as_vector
-from robmpc.controllers.base import Controller, ControllerOptions, ControlStep, Plan, _Outcome
+from robmpc.controllers.base import (
+    Controller,
+    ControllerOptions,
+    ControlStep,
+    Plan,
+    _Outcome,
+    resolve_solver,
+)
 from robmpc.controllers.sqp_globalization import elastic_weight, update_penalties
 from robmpc.cost import QuadraticCost
 from robmpc.exceptions import (
@@ -121,6 +133,7 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+_EPS = float(np.finfo(float).eps)
 # (A, B, c, F) of a batch of stages: Jacobians, affine offsets and values of the discrete map
 _Linearization = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
 
@@ -332,20 +345,22 @@ class SQPSettings:
         dense BLAS-3 calls on small matrices suffer from multithreaded BLAS on a loaded
         machine (10-50 ms per SQP step measured on 2 shared cores, against about 1 ms with
         ``OPENBLAS_NUM_THREADS=1``): set that variable for small condensed problems.
-    scaling : "auto", "none" or (x_scale, u_scale)
+    scaling : "auto", "none", (x_scale, u_scale) or (x_scale, u_scale, x_offset, u_offset)
         Variable scaling of the QP (:mod:`robmpc.scaling`): the QPs are solved in
-        ``x / x_scale``, ``u / u_scale``, and ``step_tol`` and ``feasibility_tol`` are measured
-        in those units (the dynamics defects divided by ``x_scale``). ``"auto"`` takes the
-        scales from the half-widths of the constraint sets' bounding boxes (the references'
-        magnitudes, else 1, for unbounded components), so that a model written in other
-        units (K instead of a scaled deviation) gives the same iterates and iteration
-        counts. ``(x_scale, u_scale)``: typical magnitudes given by the user; ``"none"``: the
+        ``(x - x_offset) / x_scale``, ``(u - u_offset) / u_scale``, and ``step_tol`` and
+        ``feasibility_tol`` are measured in those units (the dynamics defects divided by
+        ``x_scale``). ``"auto"`` takes the scales from the half-widths and the offsets from
+        the centres of the constraint sets' bounding boxes (for unbounded components the
+        references' magnitudes, else 1, and the references), so that a model written in
+        other units (K instead of a scaled deviation) gives the same iterates and iteration
+        counts. A tuple: typical magnitudes (and centres) given by the user; ``"none"``: the
         model's units as they are.
     penalty_update : {"powell", "monotone"}
         Update of the per-row penalties of the l1 merit function
         (:mod:`robmpc.controllers.sqp_globalization`): Powell's (1978) average
         ``max(k|lambda_i|, (nu_i + k|lambda_i|)/2)``, which lets a penalty decrease with its
-        multiplier, or the monotone ``max(nu_i, k|lambda_i|)``.
+        multiplier (switched to the monotone one after ``max_iterations // 2`` iterations
+        without convergence), or the monotone ``max(nu_i, k|lambda_i|)`` throughout.
     elastic_weight : float
         Smallest l1 weight of the slacks of the elastic QP, solved in place of a QP that is
         infeasible at the current linearization (Fletcher's Sl1QP, SNOPT's elastic mode; see
@@ -378,9 +393,10 @@ class SQPSettings:
             )
         if not (isinstance(self.scaling, str) and self.scaling in ("auto", "none")):
             sc = self.scaling
-            if not (isinstance(sc, tuple | list) and len(sc) == 2):
+            if not (isinstance(sc, tuple | list) and len(sc) in (2, 4)):
                 raise OptionError(
-                    f"SQPSettings.scaling must be 'auto', 'none' or (x_scale, u_scale), got {sc!r}"
+                    "SQPSettings.scaling must be 'auto', 'none', (x_scale, u_scale) or "
+                    f"(x_scale, u_scale, x_offset, u_offset), got {sc!r}"
                 )
             try:
                 frozen = tuple(
@@ -506,10 +522,11 @@ class SuccessiveLinearizationMPC(Controller):
        :math:`c_k = F(\bar x_k,\bar u_k) - A_k\bar x_k - B_k\bar u_k`;
     2. load the values into the fixed-pattern QP (``Ax``, ``l``, ``u``) and solve it;
     3. step :math:`d = y_{QP} - \bar y`; ``mode="sqp"``: backtracking on the l1 merit
-       :math:`\phi_\nu(y) = J(y) + \nu\,\|c(y)\|_1` with :math:`\nu \ge 2\|\lambda\|_\infty`
+       :math:`\phi_\nu(y) = J(y) + \sum_i \nu_i |c_i(y)|` with :math:`\nu_i \ge 2|\lambda_i|`
        and the Armijo test :math:`\phi(\bar y + t d) \le \phi(\bar y) + \eta t D`,
-       :math:`D = \nabla J^\top d - \nu \|c(\bar y)\|_1` (a bound of the directional derivative:
-       Nocedal & Wright, Thm. 18.2); repeat until :math:`\|d\|_\infty \le` ``step_tol``.
+       :math:`D = \nabla J^\top d - \sum_i \nu_i |c_i(\bar y)|` (a bound of the directional
+       derivative: Nocedal & Wright, Thm. 18.2); repeat until :math:`\|d\|_\infty \le`
+       ``step_tol`` (in the scaled variables, :attr:`SQPSettings.scaling`).
 
     With the Gauss-Newton Hessian the SQP converges linearly to a KKT point of the discretized
     OCP (fast when the multipliers times the curvature of the dynamics are small).
@@ -518,7 +535,9 @@ class SuccessiveLinearizationMPC(Controller):
     ----------
     ocp : NonlinearOCP
     solver : str
-        QP backend (default ``"osqp"``; must support matrix-value updates for the fast path).
+        QP backend, or ``"auto"`` (default): clarabel for the sparse form, DAQP for a small
+        condensed QP (:func:`robmpc.controllers.base.resolve_solver`); the fast path needs a
+        backend with matrix-value updates.
     settings : SQPSettings, optional
     on_failure : {"fallback", "raise"}
         See :mod:`robmpc.controllers.base` (shifted previous plan; the terminal law
@@ -527,7 +546,13 @@ class SuccessiveLinearizationMPC(Controller):
         QP solver options (:class:`ControllerOptions`).
     initial_guess : (X (N+1, nx), U (N, nu)), optional
         Linearization trajectory of the first step (default: the measured state held
-        constant and the input reference).
+        constant and the input reference). The model and its Jacobians are evaluated along
+        it at construction.
+
+    Raises
+    ------
+    ModelError
+        The model fails or overflows along ``initial_guess`` (the message names the stage).
 
     Attributes
     ----------
@@ -542,7 +567,7 @@ class SuccessiveLinearizationMPC(Controller):
     def __init__(
         self,
         ocp: NonlinearOCP,
-        solver: str = "osqp",
+        solver: str = "auto",
         *,
         settings: SQPSettings | None = None,
         on_failure: str = "fallback",
@@ -579,8 +604,40 @@ class SuccessiveLinearizationMPC(Controller):
         if initial_guess is not None:
             X0 = as_matrix("initial_guess[0]", initial_guess[0], (self.horizon + 1, self.nx))
             U0 = as_matrix("initial_guess[1]", initial_guess[1], (self.horizon, self.nu))
+            self._check_guess(X0, U0)
             self._initial_guess = (X0, U0)
         self._reset_state()
+
+    def _check_guess(self, X: FloatArray, U: FloatArray) -> None:
+        """Raise a ModelError naming ``initial_guess`` if the model or its Jacobians fail on it.
+
+        A guess where ``F`` overflows would otherwise reach the QP solver as NaN data and
+        come back as the solver's own complaint about its data.
+        """
+        try:
+            with np.errstate(all="ignore"):
+                A, B, _, Fv = self._linearize_rows(X[:-1], U)
+        except ModelError as exc:
+            raise ModelError(
+                f"initial_guess: the model fails along the guess ({exc}); give states and "
+                "inputs inside the model's domain (e.g. a simulation that stays bounded)"
+            ) from None
+        # beyond sqrt(max float) the solver's products and factorizations overflow
+        huge = math.sqrt(np.finfo(float).max)
+        with np.errstate(invalid="ignore"):
+            bad = ~(
+                (np.abs(Fv) < huge).all(axis=1)
+                & (np.abs(A) < huge).all(axis=(1, 2))
+                & (np.abs(B) < huge).all(axis=(1, 2))
+            )
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise ModelError(
+                f"initial_guess: F or its Jacobians overflow (NaN, inf or beyond 1e154) at "
+                f"stage {k} of the guess "
+                f"(x = {X[k]}, u = {U[k]}); give states and inputs inside the model's domain "
+                "(e.g. a simulation that stays bounded)"
+            )
 
     # -- construction --------------------------------------------------------------------------
     def _build(self, ocp: NonlinearOCP) -> None:
@@ -615,6 +672,8 @@ class SuccessiveLinearizationMPC(Controller):
             ocp.soft_state,
             self.scaling.x_scale,
             self.scaling.u_scale,
+            self.scaling.x_offset,
+            self.scaling.u_offset,
         )
         self.cqp: CondensedLinearizedQP | None = None
         form = self.settings.form
@@ -628,7 +687,8 @@ class SuccessiveLinearizationMPC(Controller):
             program = self._representative(program)
         # a backend without native matrix updates still works (robmpc.Solver sets it up
         # again), it is just not the fast path
-        self.solver = Solver(program, self.options.solver, **self.options.solver_kwargs())
+        name, kwargs = self.options.backend(program, form, inner_tol=self.settings.step_tol)
+        self.solver = Solver(program, name, **kwargs)
         self._refs = (ocp.state_reference, ocp.input_reference)
         self._q_refs = self.lqp.cost_vector(*self._refs)
 
@@ -804,7 +864,7 @@ class SuccessiveLinearizationMPC(Controller):
         cqp = self.cqp
         if cqp is None:
             Ax = self.lqp.constraint_values(A, B)
-            lo, up = self.lqp.bounds(x0, c)
+            lo, up = self.lqp.bounds(x0, c, A, B)
             t2 = time.perf_counter()
             sol = self.solver.solve(q=q, l=lo, u=up, Ax=Ax, warm_start=self.options.warm_start)
             t3 = time.perf_counter()
@@ -872,8 +932,12 @@ class SuccessiveLinearizationMPC(Controller):
         shift_lin: tuple[FloatArray, _Linearization] | None = None
         # the rate stop can hand the next step its first linearization (see the docstring)
         shift_ok = st.contraction_stop and self._lazy_shift()
-        for _ in range(st.max_iterations):
+        for it in range(st.max_iterations):
             shift_lin = None
+            if it == st.max_iterations // 2:
+                # not converged in half the budget: Powell's decreasing penalties can make the
+                # iteration cycle (Chamberlain et al. 1982); the monotone update cannot
+                monotone = True
             Xc, Uc = lqp.unpack(y)
             try:
                 sol, ys, lam_qp, Fv = self._qp(Xc, Uc, x0, q, tm, cache, y)
@@ -894,12 +958,14 @@ class SuccessiveLinearizationMPC(Controller):
             stats.append(sol.status)
             its.append(int(sol.iterations))
             sigma: FloatArray | None = None  # linearized violation left by an elastic step
-            if (not sol.status.is_success or ys is None) and self._elastic_possible():
-                # infeasible linearization: the l1-elastic QP (sqp_globalization, Sl1QP)
-                el = self._elastic_qp(Xc, Uc, x0, q, tm, cache, Fv, nu)
-                if el is not None:
-                    ys, lam_qp, sigma = el
-                    n_elastic += 1
+            if not sol.status.is_success or ys is None:
+                ys = None
+                if self._elastic_possible():
+                    # infeasible linearization: the l1-elastic QP (sqp_globalization, Sl1QP)
+                    el = self._elastic_qp(Xc, Uc, x0, q, tm, cache, Fv, nu)
+                    if el is not None:
+                        ys, lam_qp, sigma = el
+                        n_elastic += 1
             if ys is None:
                 status = sol.status
                 message = f"QP {len(stats)} ended with status {sol.status.value}"
@@ -956,8 +1022,21 @@ class SuccessiveLinearizationMPC(Controller):
                 if sigma is not None:
                     D += float(nu @ sigma)
                 ok = False
-                # merit values below this change are rounding noise (QP tolerance)
-                noise = 1e-10 * (1.0 + abs(phi0))
+                # merit values below this change are rounding noise: the QP tolerance, and
+                # the rounding of the defects F(x_k, u_k) - x_{k+1} (relative to the size of
+                # F in the model's units, so larger for 350 K than for a deviation of 0)
+                Xy = lqp.unpack(y)[0]
+                mag = (np.abs(Fv) + np.abs(Xy[1:])) / lqp.x_scale
+                noise = 1e-10 * (1.0 + abs(phi0)) + 10.0 * _EPS * float(
+                    nu[lqp.rows.dyn] @ mag.reshape(-1)
+                )
+                # an exact QP step has D <= -d'Hd (sqp_globalization); the excess measures
+                # the QP solver's error along d (an interior-point step at its tolerance can
+                # even point uphill), and merit changes below it are not information
+                if sigma is None:
+                    excess = D + float(d @ (lqp.H_op @ d))
+                    if excess > 0.0:
+                        noise += 2.0 * excess
                 cache = None
                 # with the rate stop about to fire, the next QP will not be needed: evaluate
                 # the full step with F only, or (default shift) with the Jacobians of the
@@ -1120,8 +1199,11 @@ class SuccessiveLinearizationMPC(Controller):
                 SoftConstraints(weight=1.0, quadratic_weight=0.0, terminal=True),
                 lqp.x_scale,
                 lqp.u_scale,
+                lqp.x_offset,
+                lqp.u_offset,
             )
-            solver = Solver(el.qp, self.options.solver, **self.options.solver_kwargs())
+            name, kwargs = self.options.backend(el.qp, "sparse", inner_tol=self.settings.step_tol)
+            solver = Solver(el.qp, name, **kwargs)
             self._elastic = (el, solver)
         el, solver = self._elastic
         t0 = time.perf_counter()
@@ -1129,7 +1211,7 @@ class SuccessiveLinearizationMPC(Controller):
         rho = elastic_weight(nu, self.settings.elastic_weight)
         qe = np.concatenate([q, np.full(el.n_slack, rho)])
         Ax = el.constraint_values(A, B)
-        lo, up = el.bounds(x0, c)
+        lo, up = el.bounds(x0, c, A, B)
         t1 = time.perf_counter()
         sol = solver.solve(q=qe, l=lo, u=up, Ax=Ax, warm_start=False)
         tm.upd += t1 - t0
@@ -1196,7 +1278,7 @@ class SuccessiveLinearizationMPC(Controller):
             tb = time.perf_counter()
             if self.cqp is None:
                 Ax = self.lqp.constraint_values(A, B)
-                lo, up = self.lqp.bounds(X[0], c)
+                lo, up = self.lqp.bounds(X[0], c, A, B)
                 self.solver.update(q=q, Ax=Ax)
             else:
                 # condensed: the x0-dependent parts of q, l, u are affine maps applied at the
@@ -1233,7 +1315,7 @@ class SuccessiveLinearizationMPC(Controller):
         if cqp is None:
             lo, up = prep["lo"], prep["up"]
             rows = self.lqp.rows.init
-            x0s = x0 / self.lqp.x_scale if self.lqp.scaled else x0
+            x0s = self.lqp.initial_state(x0)
             lo[rows] = x0s
             up[rows] = x0s
             ts = time.perf_counter()
@@ -2191,7 +2273,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
         self,
         ocp: NonlinearOCP,
         disturbance_set: Any,
-        solver: str = "osqp",
+        solver: str = "auto",
         *,
         L: Any = None,
         region: tuple[ArrayLike, ArrayLike] | None = None,
@@ -2782,7 +2864,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         self,
         ocp: NonlinearOCP,
         disturbance_set: Any,
-        solver: str = "osqp",
+        solver: str = "auto",
         *,
         metric: Any = None,
         region: tuple[ArrayLike, ArrayLike] | None = None,
@@ -3352,7 +3434,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         SuccessiveLinearizationMPC.__init__(
             self,
             init_ocp,
-            "clarabel" if solver == "clarabel" else "osqp",
+            "clarabel" if solver == "clarabel" else "auto",
             settings=SQPSettings(mode="sqp"),
             on_failure=on_failure,
             eps_abs=eps_abs,
@@ -3382,7 +3464,9 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
             rs.tau_weight,
         )
         self.socp = self.sq.program
-        self.socp_solver = Solver(self.socp, solver, **self.options.solver_kwargs())
+        self.socp_solver = Solver(
+            self.socp, resolve_solver(solver, self.socp, "sparse"), **self.options.solver_kwargs()
+        )
         self._q_socp = self.sq.cost_vector(ocp.state_reference, ocp.input_reference)
         self.last_tube: dict[str, FloatArray] | None = None
 
@@ -3457,7 +3541,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         from robmpc.backends import Solver, backend_capabilities
 
         SuccessiveLinearizationMPC._rebuild_solvers(self)
-        name = self.options.solver
+        name = resolve_solver(self.options.solver, self.socp, "sparse")
         if not backend_capabilities(name).soc:
             name = self.socp_solver.name
         self.socp_solver = Solver(self.socp, name, **self.options.solver_kwargs())
