@@ -2749,6 +2749,65 @@ def _contraction_nonempty(
     )
 
 
+def _rate_backoff(design: Any) -> Any:
+    r"""Construction with the rate backed off when the smallest rate's tube does not fit.
+
+    Without ``rho`` the metric is designed at the smallest feasible rate :math:`\rho^*`,
+    where the LMI is nearly infeasible and the metric ill-conditioned; its margins
+    :math:`\|P^{-1/2}F_j^T\| s_k` (large for an ill-conditioned :math:`P`) then often
+    empty the tightened sets, while a larger rate with a rounder metric fits (van der Pol,
+    two tanks). So when the construction with :math:`\rho^*` raises a TighteningError
+    after the metric exists, it is repeated at :math:`\rho^* + f (1 - \rho^*)`,
+    :math:`f = 0.5, 0.75, 0.9` (three SDPs more at most); the first that succeeds is kept and
+    :attr:`metric_method` says so, otherwise the first error is raised with the rates tried.
+    A given ``rho`` or ``metric`` is used as it is.
+    """
+    import functools
+    import inspect
+
+    sig = inspect.signature(design)
+
+    @functools.wraps(design)
+    def init(self: Any, *args: Any, **kwargs: Any) -> None:
+        try:
+            design(self, *args, **kwargs)
+            return
+        except TighteningError as exc:
+            first = exc
+        bound = sig.bind(self, *args, **kwargs)
+        bound.apply_defaults()
+        arguments = dict(bound.arguments)
+        arguments.pop("self")
+        m = self.__dict__.get("metric")
+        if m is None or arguments["rho"] is not None or arguments["metric"] is not None:
+            raise first
+        r0 = float(m.rate)
+        tried: list[float] = []
+        for f in (0.5, 0.75, 0.9):
+            r = r0 + f * (1.0 - r0)
+            if r >= 0.9999:
+                break
+            tried.append(r)
+            self.__dict__.pop("metric", None)
+            try:
+                design(self, **{**arguments, "rho": r})
+            except TighteningError:
+                continue
+            self.metric_method += (
+                f"; rate backed off from the smallest feasible {r0:.4g} to {r:.4g}, whose "
+                "rounder metric fits the constraints (at the smallest rate: "
+                f"{str(first)[:300]})"
+            )
+            return
+        shown = ", ".join(f"{r:.4g}" for r in tried)
+        raise TighteningError(
+            f"{first} [also tried the larger rates {shown} above the smallest feasible "
+            f"{r0:.4g}: none fits either]"
+        ) from first
+
+    return init
+
+
 class ContractionTubeMPC(SuccessiveLinearizationMPC):
     r"""Robust SL-MPC with a contraction tube (Köhler, Soloperto, Müller, Allgöwer 2021).
 
@@ -2860,7 +2919,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
     terminal : TerminalDesign or None
     """
 
-    def __init__(
+    def _design(
         self,
         ocp: NonlinearOCP,
         disturbance_set: Any,
@@ -2982,6 +3041,8 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
             ),
             self.terminal,
         )
+
+    __init__ = _rate_backoff(_design)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -3290,7 +3351,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         The Jacobian polytope and the LinearizationErrorEstimate used (or None).
     """
 
-    def __init__(
+    def _design(
         self,
         ocp: NonlinearOCP,
         disturbance_set: Any,
@@ -3469,6 +3530,8 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         )
         self._q_socp = self.sq.cost_vector(ocp.state_reference, ocp.input_reference)
         self.last_tube: dict[str, FloatArray] | None = None
+
+    __init__ = _rate_backoff(_design)
 
     def _solve(self, x: FloatArray, state_reference: Any, input_reference: Any) -> _Outcome:
         if state_reference is not None or input_reference is not None:
