@@ -2706,6 +2706,109 @@ def _linearization_constant(
     return Lt, "given by the user", None
 
 
+def _contraction_nonempty(
+    ctrl: Any, F: FloatArray, f: FloatArray, margins: FloatArray, P: FloatArray
+) -> None:
+    r"""Refuse a contraction tube whose tightened state sets are empty, with the cause.
+
+    The margins are :math:`\|P^{-1/2}F_j^T\|_2 s_k` with :math:`s_k \to \bar w/(1-\rho)`
+    (Köhler et al., IEEE TAC 2021): they grow with the rate, the disturbance in the metric
+    and the metric's condition number. ``margins`` holds stages ``0..N``; the message
+    names the first empty stage (``1..N``) and what shrinks the margins.
+    """
+    from robmpc.tightening import check_nonempty
+
+    try:
+        check_nonempty(F, f, margins[1:], name="state")
+        return
+    except TighteningError as exc:
+        detail = str(exc)
+    k_bad = 1
+    for k in range(1, margins.shape[0]):
+        try:
+            check_nonempty(F, f, margins[k], name="state")
+        except TighteningError as exc:
+            k_bad, detail = k, str(exc).replace("at stage 0", f"at stage {k}")
+            break
+    lam = np.linalg.eigvalsh(0.5 * (P + P.T))
+    fixes = [
+        f"a horizon N <= {k_bad - 1}"
+        if k_bad > 1
+        else "no horizon works (the first step's tube is already too large)",
+        "a smaller disturbance set",
+        "a smaller region= (a faster and rounder metric)",
+        "a metric designed with a rate above the smallest (rho=, or metric= from "
+        "contraction_metric(..., objective='tightening'), which minimizes these margins)",
+    ]
+    raise TighteningError(
+        f"{type(ctrl).__name__}: the contraction tube outgrows the state constraints at "
+        f"stage {k_bad}: rate rho = {ctrl.rho:.4g}, disturbance w_bar = {ctrl.w_bar:.4g} "
+        f"in the metric P (condition number {lam[-1] / lam[0]:.3g}; the tube tends to "
+        f"w_bar / (1 - rho) = {ctrl.w_bar / (1.0 - ctrl.rho):.4g}), and the tightened state "
+        f"set is empty from there on ({detail}). What makes the margins smaller: "
+        + "; ".join(fixes)
+    )
+
+
+def _rate_backoff(design: Any) -> Any:
+    r"""Construction with the rate backed off when the smallest rate's tube does not fit.
+
+    Without ``rho`` the metric is designed at the smallest feasible rate :math:`\rho^*`,
+    where the LMI is nearly infeasible and the metric ill-conditioned; its margins
+    :math:`\|P^{-1/2}F_j^T\| s_k` (large for an ill-conditioned :math:`P`) then often
+    empty the tightened sets, while a larger rate with a rounder metric fits (van der Pol,
+    two tanks). So when the construction with :math:`\rho^*` raises a TighteningError
+    after the metric exists, it is repeated at :math:`\rho^* + f (1 - \rho^*)`,
+    :math:`f = 0.5, 0.75, 0.9` (three SDPs more at most); the first that succeeds is kept and
+    :attr:`metric_method` says so, otherwise the first error is raised with the rates tried.
+    A given ``rho`` or ``metric`` is used as it is.
+    """
+    import functools
+    import inspect
+
+    sig = inspect.signature(design)
+
+    @functools.wraps(design)
+    def init(self: Any, *args: Any, **kwargs: Any) -> None:
+        try:
+            design(self, *args, **kwargs)
+            return
+        except TighteningError as exc:
+            first = exc
+        bound = sig.bind(self, *args, **kwargs)
+        bound.apply_defaults()
+        arguments = dict(bound.arguments)
+        arguments.pop("self")
+        m = self.__dict__.get("metric")
+        if m is None or arguments["rho"] is not None or arguments["metric"] is not None:
+            raise first
+        r0 = float(m.rate)
+        tried: list[float] = []
+        for f in (0.5, 0.75, 0.9):
+            r = r0 + f * (1.0 - r0)
+            if r >= 0.9999:
+                break
+            tried.append(r)
+            self.__dict__.pop("metric", None)
+            try:
+                design(self, **{**arguments, "rho": r})
+            except TighteningError:
+                continue
+            self.metric_method += (
+                f"; rate backed off from the smallest feasible {r0:.4g} to {r:.4g}, whose "
+                "rounder metric fits the constraints (at the smallest rate: "
+                f"{str(first)[:300]})"
+            )
+            return
+        shown = ", ".join(f"{r:.4g}" for r in tried)
+        raise TighteningError(
+            f"{first} [also tried the larger rates {shown} above the smallest feasible "
+            f"{r0:.4g}: none fits either]"
+        ) from first
+
+    return init
+
+
 class ContractionTubeMPC(SuccessiveLinearizationMPC):
     r"""Robust SL-MPC with a contraction tube (Köhler, Soloperto, Müller, Allgöwer 2021).
 
@@ -2817,7 +2920,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
     terminal : TerminalDesign or None
     """
 
-    def __init__(
+    def _design(
         self,
         ocp: NonlinearOCP,
         disturbance_set: Any,
@@ -2882,7 +2985,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         mX = mU = None
         if F is not None and f is not None:
             mX = self.tube.state_margins(F, N)
-            check_nonempty(F, f, mX[1:], name="state")
+            _contraction_nonempty(self, F, f, mX, P)
         gN = None
         if ocp.G is not None and ocp.g is not None:
             mU_all = self.tube.input_margins(ocp.G, N + 1)
@@ -2939,6 +3042,8 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
             ),
             self.terminal,
         )
+
+    __init__ = _rate_backoff(_design)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -3247,7 +3352,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         The Jacobian polytope and the LinearizationErrorEstimate used (or None).
     """
 
-    def __init__(
+    def _design(
         self,
         ocp: NonlinearOCP,
         disturbance_set: Any,
@@ -3350,7 +3455,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         from robmpc.tightening import check_nonempty
 
         if F is not None and f is not None and mX is not None:
-            check_nonempty(F, f, mX[1:], name="state")
+            _contraction_nonempty(self, F, f, mX, P)
             assert cF is not None
             check_nonempty(F, f, np.asarray(self.s_bar * cF)[None], name="state (s_bar)")
         # terminal set for the tube bounded by s_bar: (K2) with margins c s_bar, (K3) margin
@@ -3426,6 +3531,8 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         )
         self._q_socp = self.sq.cost_vector(ocp.state_reference, ocp.input_reference)
         self.last_tube: dict[str, FloatArray] | None = None
+
+    __init__ = _rate_backoff(_design)
 
     def _solve(self, x: FloatArray, state_reference: Any, input_reference: Any) -> _Outcome:
         if state_reference is not None or input_reference is not None:
