@@ -110,6 +110,7 @@ from robmpc.exceptions import (
 )
 from robmpc.models import NonlinearModel
 from robmpc.ocp import (
+    SoftConstraints,
     check_cost,
     check_horizon,
     constraint_rows,
@@ -653,29 +654,7 @@ class SuccessiveLinearizationMPC(Controller):
         assert c.P is not None
         self.scaling: VariableScaling = variable_scaling(ocp, self.settings.scaling)
         self._elastic: tuple[LinearizedQP, Any] | None = None
-        self.lqp = LinearizedQP(
-            ocp.nx,
-            ocp.nu,
-            ocp.horizon,
-            np.asarray(c.Q),
-            np.asarray(c.R),
-            np.asarray(c.P),
-            None if c.S is None else np.asarray(c.S),
-            ocp.F,
-            ocp.f,
-            ocp.G,
-            ocp.g,
-            ocp.Hf,
-            ocp.hf,
-            ocp.state_margins,
-            ocp.input_margins,
-            self.settings.regularization,
-            ocp.soft_state,
-            self.scaling.x_scale,
-            self.scaling.u_scale,
-            self.scaling.x_offset,
-            self.scaling.u_offset,
-        )
+        self.lqp = self._linearized_qp(ocp.soft_state)
         self.cqp: CondensedLinearizedQP | None = None
         form = self.settings.form
         if form == "auto":
@@ -692,6 +671,36 @@ class SuccessiveLinearizationMPC(Controller):
         self.solver = Solver(program, name, **kwargs)
         self._refs = (ocp.state_reference, ocp.input_reference)
         self._q_refs = self.lqp.cost_vector(*self._refs)
+
+    def _linearized_qp(self, soft: SoftConstraints | None) -> LinearizedQP:
+        """The SQP subproblem's pattern for this OCP, in the controller's variable scaling,
+        with the state (and terminal) rows softened by ``soft`` (None: hard)."""
+        ocp, c = self.ocp, self.ocp.cost
+        assert c.P is not None
+        sc = self.scaling
+        return LinearizedQP(
+            ocp.nx,
+            ocp.nu,
+            ocp.horizon,
+            np.asarray(c.Q),
+            np.asarray(c.R),
+            np.asarray(c.P),
+            None if c.S is None else np.asarray(c.S),
+            ocp.F,
+            ocp.f,
+            ocp.G,
+            ocp.g,
+            ocp.Hf,
+            ocp.hf,
+            ocp.state_margins,
+            ocp.input_margins,
+            self.settings.regularization,
+            soft,
+            sc.x_scale,
+            sc.u_scale,
+            sc.x_offset,
+            sc.u_offset,
+        )
 
     def _representative(self, program: Any) -> Any:
         """``program`` with the Jacobians at the terminal reference in place of zeros.
@@ -1174,34 +1183,11 @@ class SuccessiveLinearizationMPC(Controller):
         the slacks placed on the relaxed rows, zero elsewhere), or None if it fails too.
         """
         from robmpc.backends import Solver
-        from robmpc.ocp import SoftConstraints
 
         lqp = self.lqp
         if self._elastic is None:
-            ocp = self.ocp
-            c = ocp.cost
-            el = LinearizedQP(
-                ocp.nx,
-                ocp.nu,
-                ocp.horizon,
-                np.asarray(c.Q),
-                np.asarray(c.R),
-                np.asarray(c.P),
-                None if c.S is None else np.asarray(c.S),
-                ocp.F,
-                ocp.f,
-                ocp.G,
-                ocp.g,
-                ocp.Hf,
-                ocp.hf,
-                ocp.state_margins,
-                ocp.input_margins,
-                self.settings.regularization,
-                SoftConstraints(weight=1.0, quadratic_weight=0.0, terminal=True),
-                lqp.x_scale,
-                lqp.u_scale,
-                lqp.x_offset,
-                lqp.u_offset,
+            el = self._linearized_qp(
+                SoftConstraints(weight=1.0, quadratic_weight=0.0, terminal=True)
             )
             name, kwargs = self.options.backend(el.qp, "sparse", inner_tol=self.settings.step_tol)
             solver = Solver(el.qp, name, **kwargs)
