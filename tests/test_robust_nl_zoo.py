@@ -215,3 +215,29 @@ def test_contraction_refusal_names_the_first_empty_stage() -> None:
             assert f"at stage {k_star}:" in str(exc), (k_star, str(exc))
     else:
         assert k_star is None
+
+
+def test_contraction_backs_off_the_rate_when_the_smallest_does_not_fit() -> None:
+    """Van der Pol: refused at the smallest rate; a larger one builds and is robust."""
+    s = robmpc.systems.load("van_der_pol")
+    ocp = nonlinear_ocp(s)
+    box = region_box(s)
+    ctrl = robmpc.ContractionTubeMPC(ocp, s.disturbance_set(), region=box)
+    assert "backed off" in ctrl.metric_method
+    rng = np.random.default_rng(11)
+    ulo, uhi = _input_box(ocp)
+    X = rng.uniform(box[0], box[1], (60, s.nx))
+    U = rng.uniform(ulo, uhi, (60, s.nu))
+    A, B = s.model.jacobians(X, U)
+    assert np.max(_rates(A, B, ctrl.metric.P, ctrl.metric.K)) <= 1.05 * ctrl.rho
+    x0 = np.asarray(s.x_ref, float)
+    res = robmpc.monte_carlo(
+        s.model,
+        ctrl,
+        np.array([x0, x0, x0]),
+        10,
+        disturbance=robmpc.VertexDisturbance(s.disturbance_set()),
+        rng=np.random.default_rng(6),
+    )
+    v = res.violations(s.state_set(), s.input_set())
+    assert v.count == 0, (v.max_state, v.max_input)

@@ -2760,7 +2760,8 @@ def _rate_backoff(design: Any) -> Any:
     after the metric exists, it is repeated at :math:`\rho^* + f (1 - \rho^*)`,
     :math:`f = 0.5, 0.75, 0.9` (three SDPs more at most); the first that succeeds is kept and
     :attr:`metric_method` says so, otherwise the first error is raised with the rates tried.
-    A given ``rho`` or ``metric`` is used as it is.
+    A given ``rho`` or ``metric`` is used as it is. (Used by ContractionTubeMPC only: on
+    RobustSLMPC the backed-off design built a controller whose first SOCP failed.)
     """
     import functools
     import inspect
@@ -2849,7 +2850,10 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         State box where the contraction must hold; added to the state constraints with the
         tube margins.
     rho : float, optional
-        Solve the LMI at this rate instead of the smallest feasible one.
+        Solve the LMI at this rate instead of the smallest feasible one. Without it the
+        smallest feasible rate :math:`\rho^*` is tried first and, when its (ill-conditioned)
+        metric empties the tightened sets, :math:`\rho^* + f(1 - \rho^*)` for
+        :math:`f = 0.5, 0.75, 0.9` (:attr:`metric_method` says which rate was kept).
     grid_points : int
         Points per dimension of the sample grid (while it fits ``jacobian_samples``).
     jacobian_samples : int
@@ -3351,7 +3355,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         The Jacobian polytope and the LinearizationErrorEstimate used (or None).
     """
 
-    def _design(
+    def __init__(
         self,
         ocp: NonlinearOCP,
         disturbance_set: Any,
@@ -3530,8 +3534,6 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         )
         self._q_socp = self.sq.cost_vector(ocp.state_reference, ocp.input_reference)
         self.last_tube: dict[str, FloatArray] | None = None
-
-    __init__ = _rate_backoff(_design)
 
     def _solve(self, x: FloatArray, state_reference: Any, input_reference: Any) -> _Outcome:
         if state_reference is not None or input_reference is not None:
