@@ -462,7 +462,8 @@ def test_every_successful_backend_agrees_on_the_first_input(plant: str, solver: 
     base = robmpc.MPC(linear_ocp(system), preset="high")
     for form in ("sparse", "condensed"):
         try:
-            step = base.with_solver(solver, form, preset="high").step(x0)
+            # a time limit: a route that honours it reports failure instead of running for minutes
+            step = base.with_solver(solver, form, preset="high", time_limit=10.0).step(x0)
         except RobMPCError:
             continue  # a backend that refuses the problem reports no success
         if step.success and not step.fallback:
