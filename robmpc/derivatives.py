@@ -334,7 +334,7 @@ def check_jacobians(
     f1, m1, f2, m2 = Fs[0], Fs[1], Fs[2], Fs[3]
     f0 = Fz[:, None, :]
     d1, e1, d2, e2 = (D[i][:, :, None] for i in range(4))
-    ok = np.isfinite(Fs).all(axis=(0, 2, 3)) & np.isfinite(Fz).all(axis=1)
+    ok = np.asarray(np.isfinite(Fs).all(axis=(0, 2, 3)) & np.isfinite(Fz).all(axis=1))
     if not ok.any():
         return 0
     J = np.concatenate([A, B], axis=2)  # (k, nx, nz)
@@ -350,7 +350,7 @@ def check_jacobians(
         eta = _NOISE * _EPS * (np.maximum(np.max(np.abs(Fs), axis=0), np.abs(f0)) + cond)
         hmin = np.minimum(np.abs(d1), np.abs(e1))
         tol = _SAFETY * (np.abs(c1 - c2) + 2.0 * eta / hmin)
-        bad = np.abs(J - rich) > tol + 4.0 * _EPS * np.abs(J)
+        bad: NDArray[np.bool_] = np.abs(J - rich) > tol + 4.0 * _EPS * np.abs(J)
         if bad[ok].any():
             # a kink: every value between the one-sided extrapolations passes
             p1, p2 = (f1 - f0) / d1, (f2 - f0) / d2

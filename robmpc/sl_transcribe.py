@@ -411,7 +411,9 @@ class LinearizedQP:
             if self.shifted:
                 if A_stack is None or B_stack is None:
                     raise DimensionError("LinearizedQP.bounds with offsets needs A_stack, B_stack")
-                c = self.scale_dynamics(A_stack, B_stack, c)[2]
+                c_scaled = self.scale_dynamics(A_stack, B_stack, c)[2]
+                assert c_scaled is not None  # c is given, so its image is
+                c = c_scaled
             else:
                 c = c / self.x_scale
             x0 = self.initial_state(x0)

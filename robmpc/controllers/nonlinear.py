@@ -736,7 +736,7 @@ class SuccessiveLinearizationMPC(Controller):
         self._prepared: dict[str, Any] | None = None
         self.last_report: SQPReport | None = None
         self.preparation_time = float("nan")
-        self._penalty = 0.0
+        self._penalty: FloatArray | float = 0.0  # per-row penalties once a step has run
 
     def reset(self) -> None:
         """Forget the previous plan, the linearization trajectory and the counters."""
@@ -1021,9 +1021,10 @@ class SuccessiveLinearizationMPC(Controller):
                 if at_y is not None:
                     v0, J0, grad = at_y
                 else:
-                    v0 = self._merit(y, x0, q, 0.0, Fv, want_objective=False)[2]
+                    v_at_y = self._merit(y, x0, q, 0.0, Fv, want_objective=False)[2]
+                    assert v_at_y is not None  # y is an accepted iterate: the model evaluated there
+                    v0 = v_at_y
                     J0, grad = lqp.objective(y, q)
-                assert v0 is not None
                 pen0 = float(nu @ v0)
                 phi0 = J0 + pen0
                 # directional derivative bound (sqp_globalization); an elastic step leaves

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_square, check_pd
 from robmpc.exceptions import DimensionError, TighteningError, ValidationError
@@ -216,7 +216,7 @@ def _vertex_pairs(A_vertices: ArrayLike, B: ArrayLike) -> tuple[FloatArray, Floa
     return A[ia.ravel()], Bm[ib.ravel()]
 
 
-def _spread_subset(A: FloatArray, B: FloatArray, size: int) -> FloatArray:
+def _spread_subset(A: FloatArray, B: FloatArray, size: int) -> NDArray[np.intp]:
     """Indices of ``size`` vertex pairs spread over the cloud (greedy farthest-point order).
 
     Entries are scaled by their spread so that no unit dominates; the first pair is the one
@@ -239,7 +239,7 @@ def _spread_subset(A: FloatArray, B: FloatArray, size: int) -> FloatArray:
     return np.sort(np.asarray(chosen, dtype=int))
 
 
-def _svec_index(n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _svec_index(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray]:
     r"""Rows, columns and weights of Clarabel's ``svec``: upper triangle, column-major,
     off-diagonal entries times :math:`\sqrt 2` (so that ``svec(X) . svec(Y) = tr(XY)``)."""
     r, c = np.tril_indices(n)
@@ -494,7 +494,7 @@ def contraction_metric(
     working = np.arange(V) if V <= batch else _spread_subset(A, B, batch)
     built: dict[str, Any] = {}
 
-    def build(idx: FloatArray) -> None:
+    def build(idx: NDArray[np.intp]) -> None:
         if direct:
             return
         E = cp.Variable((nx, nx), symmetric=True)

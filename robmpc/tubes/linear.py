@@ -126,7 +126,7 @@ class RigidTube(_TubeBase):
         self.W = W
         self.eps = eps
         self.nx = nx
-        self.E: FloatArray | None = None
+        self.E = None
 
     @classmethod
     def from_set(cls, Z: Any, K: ArrayLike | None = None, *, nx: int | None = None) -> RigidTube:
