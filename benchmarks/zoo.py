@@ -303,6 +303,12 @@ class _ParameterPlant:
         self.pm, self.theta = pm, theta
         self.nx, self.nu, self.nw = int(pm.nx), int(pm.nu), nw
 
+    @classmethod
+    def inside_prior(cls, pm: Any, center: np.ndarray, radius: float, nw: int) -> _ParameterPlant:
+        """The plant at a true parameter halfway to the prior ball's boundary (off its centre,
+        so the estimator has something to learn)."""
+        return cls(pm, center + 0.5 * radius / np.sqrt(center.size), nw)
+
     def step(self, x: Any, u: Any, w: Any = None) -> Any:
         return self.pm.step(x, u, self.theta, w)
 
@@ -349,7 +355,7 @@ def controllers_for(system: ExampleSystem) -> list[Family]:
                     "AdaptiveTubeMPC",
                     True,
                     adaptive_tube,
-                    _ParameterPlant(pm, center + 0.5 * radius / np.sqrt(center.size), pm.nx),
+                    _ParameterPlant.inside_prior(pm, center, radius, pm.nx),
                 )
             )
         return fams
@@ -415,7 +421,7 @@ def controllers_for(system: ExampleSystem) -> list[Family]:
                 "AdaptiveSLMPC",
                 True,
                 adaptive_sl,
-                _ParameterPlant(pm, center + 0.5 * radius / np.sqrt(center.size), system.nw),
+                _ParameterPlant.inside_prior(pm, center, radius, system.nw),
             )
         )
     return fams
