@@ -1,7 +1,7 @@
 """Per-step SOCP time of AdaptiveTubeMPC: native clarabel vs the same SOCP in cvxpy + CLARABEL.
 
 All paths solve the *same* SOCP at the same data, step by step along one closed-loop run of
-the 2-state example of ``tests/test_adaptive_mpc.py`` (THEORY 5.1's system, provenance
+the 2-state example of ``tests/test_adaptive_mpc.py`` (docs/theory.md §5.1's system, provenance
 unconfirmed), while the parameter set shrinks:
 
 * **native**: the controller's persistent :class:`robmpc.Solver` ("clarabel"); per step the

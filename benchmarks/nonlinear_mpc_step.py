@@ -1,6 +1,6 @@
 """Per-step time of nonlinear MPC by successive linearization vs cvxpy and CasADi + IPOPT.
 
-The problem (the same discretized OCP for every method): the scaled CSTR of THEORY.md 4.5,
+The problem (the same discretized OCP for every method): the scaled CSTR of docs/theory.md §4.5,
 RK4 with dt = 0.1 min (one step per sample), N = 20, Q = I, R = 0.1, terminal weight = the
 LQR cost-to-go at the target, 290 <= T_c <= 330 K, T <= 351 K (stages 1..N), target the
 unstable steady state (0.5 mol/L, 350 K). Closed loop from (C_A, T) = (0.3, 335) and

@@ -197,7 +197,7 @@ nb01 = [
         """# Conservatism versus horizon
 
 How much of the state space does a robust MPC controller give up, and how does that change with
-the horizon `N`? We measure, for each controller (THEORY.md 5.4):
+the horizon `N`? We measure, for each controller (docs/theory.md §5.4):
 
 * (i) the tightening margins per stage, relative to the constraint bound;
 * (ii) the **area of the feasible region** (initial states from which the controller's problem is
@@ -207,7 +207,7 @@ the horizon `N`? We measure, for each controller (THEORY.md 5.4):
 
 Controllers: nominal MPC, constraint tightening (Chisci et al. 2001), rigid tube (Mayne et al.
 2005), and MPC with the margins of a Lipschitz tube (open loop and pre-stabilized) and of a
-contraction tube (THEORY 1.2-1.5), on the double integrator. The nonlinear CSTR, where the
+contraction tube (docs/theory.md §1.2-1.5), on the double integrator. The nonlinear CSTR, where the
 Lipschitz constant exceeds one and the margins grow geometrically, is the companion notebook
 `01_conservatism_vs_horizon_cstr.ipynb`."""
     ),
@@ -302,8 +302,8 @@ cost.round(3)"""
     md(
         """## Margin growth: Lipschitz tubes versus contraction tubes
 
-THEORY 1.3: the Lipschitz tube radius is `r_k = mu (L^k - 1)/(L - 1)` (geometric for `L > 1`);
-THEORY 1.5: the contraction tube `s_k = w̄ (1 - ρ^k)/(1 - ρ)` saturates. The margins of the
+docs/theory.md §1.3: the Lipschitz tube radius is `r_k = mu (L^k - 1)/(L - 1)` (geometric for `L > 1`);
+docs/theory.md §1.5: the contraction tube `s_k = w̄ (1 - ρ^k)/(1 - ρ)` saturates. The margins of the
 constraint `x2 <= 2`, straight from `robmpc.tightening`:"""
     ),
     code(
@@ -334,7 +334,7 @@ ax.axhline(1.0, color="k", lw=0.8, ls="--")
 ax.text(0.5, 1.1, "margin = bound: empty set", fontsize="small")
 ax.set_xlabel("stage k"); ax.set_ylabel("margin / bound of x2 <= 2")
 ax.legend(fontsize="small"); ax.grid(True, alpha=0.3)
-# THEORY 1.3 check: the Lipschitz margin is ||e2|| mu sum_{i<k} L^i
+# docs/theory.md §1.3 check: the Lipschitz margin is ||e2|| mu sum_{i<k} L^i
 L = np.linalg.norm(di.model.A, 2); mu = robmpc.disturbance_bound(W)
 t = margin_table(next(iter(tubes.values())), Nmax, X2)
 assert np.allclose(t.margin, mu * np.array([sum(L**i for i in range(k)) for k in range(Nmax + 1)]))"""
@@ -454,12 +454,12 @@ nb01c = [
     md(
         """# Conservatism versus horizon on a nonlinear plant: the CSTR
 
-Companion of `01_conservatism_vs_horizon.ipynb`. The exothermic CSTR (THEORY 4.5,
+Companion of `01_conservatism_vs_horizon.ipynb`. The exothermic CSTR (docs/theory.md §4.5,
 `robmpc.systems.cstr`, scaled coordinates) is open-loop unstable at its operating point, so the
-Lipschitz constant of its discrete map exceeds one (THEORY 1.3). Two parts:
+Lipschitz constant of its discrete map exceeds one (docs/theory.md §1.3). Two parts:
 
 1. the **margins** against the stage, straight from `robmpc.tightening` (Lipschitz open loop,
-   Lipschitz pre-stabilized in the LQR P-norm, contraction metric from the LMI of THEORY 1.5);
+   Lipschitz pre-stabilized in the LQR P-norm, contraction metric from the LMI of docs/theory.md §1.5);
 2. the **nonlinear closed loops**: successive-linearization MPC (converged SQP) without tube,
    with Lipschitz tubes (open loop, pre-stabilized) and with a contraction tube
    (`robmpc.LipschitzTubeMPC`, `robmpc.ContractionTubeMPC`): feasible-region area against `N`
@@ -478,7 +478,7 @@ from robmpc.studies import (CSTR_REGION, NONLINEAR_CONTROLLERS, cstr_horizon_poi
 from robmpc.plotting import plot_area_vs_horizon, plot_regions"""
     ),
     md(
-        """## 1. Margins: Lipschitz versus contraction (THEORY 1.3, 1.5)
+        """## 1. Margins: Lipschitz versus contraction (docs/theory.md §1.3, 1.5)
 
 The exothermic CSTR in scaled coordinates (`robmpc.systems.cstr`, RK4 with `dt = 0.05 min`) is
 open-loop unstable at its operating point. Over a neighbourhood of the equilibrium we estimate
@@ -486,7 +486,7 @@ open-loop unstable at its operating point. Over a neighbourhood of the equilibri
 
 * the open-loop Lipschitz constant `L` of the discrete map (Euclidean norm),
 * `L_K`, the Lipschitz constant of the LQR pre-stabilized loop in the LQR `P`-norm,
-* a contraction metric and rate `ρ` from the LMI of THEORY 1.5 at the vertices of a polytope
+* a contraction metric and rate `ρ` from the LMI of docs/theory.md §1.5 at the vertices of a polytope
   containing the Jacobians (`robmpc.contraction_metric`).
 
 Then the margins of the temperature bound against the horizon. Over the large region (C_A in
@@ -544,7 +544,7 @@ pd.DataFrame(rows)"""
         """With `L > 1` the open-loop Lipschitz tube eats the constraint geometrically: beyond a
 horizon of a few tens of steps the tightened temperature bound is empty, so *longer horizons make
 the controller infeasible everywhere*. Pre-stabilizing in a tailored norm (`L_K < 1`) or a
-contraction metric (`ρ < 1`) turns the growth into saturation, as THEORY 1.5 predicts; both
+contraction metric (`ρ < 1`) turns the growth into saturation, as docs/theory.md §1.5 predicts; both
 require the region to be small enough for one linear feedback to contract it.
 
 The nonlinear closed loops (successive-linearization MPC with these tubes) run the same

@@ -15,7 +15,7 @@ CELLS: list[tuple[str, str]] = [
         "md",
         r"""# Robust adaptive MPC of a CSTR with uncertain kinetics
 
-The exothermic CSTR of THEORY.md 4.5 (Seborg/Henson parameters; states $C_A$, $T$; input the
+The exothermic CSTR of docs/theory.md §4.5 (Seborg/Henson parameters; states $C_A$, $T$; input the
 coolant temperature $T_c$) with two uncertain kinetic parameters,
 $\theta_1 = k_0$ and $\theta_2 = (-\Delta H) k_0 / (\rho c_p)$, normalized by their nominal
 values (nominal $\theta = (1, 1)$). The model is affine in $\theta$,
@@ -27,7 +27,7 @@ $x^+ - f_{0,d}(x,u) = G_d(x,u)\theta + w$ is exact.
 This is the setting of Guay, Adetola & DeHaan, *Robust and Adaptive Model Predictive Control of
 Nonlinear Systems* (IET 2015), whose discrete-time chapters run robust adaptive MPC on this
 reactor from $(C_A, T) = (0.3, 335), (0.6, 335), (0.3, 363)$. We could not read the book: its
-uncertain-parameter ranges, $T_c$ bounds and sampling time are unknown to us (THEORY 4.5/8
+uncertain-parameter ranges, $T_c$ bounds and sampling time are unknown to us (docs/theory.md §4.5/8
 [U]), so the numbers below (prior $\pm 5\%$ ball, $250 \le T_c \le 350$ K,
 $|w_i| \le 0.005$ in scaled units) are **our** choices, and the plots reproduce the *kind* of
 figures the book shows, not its data.
@@ -114,9 +114,9 @@ print("SOCP:", ctrl.socp.program)""",
         r"""## Closed loops from the book's three initial conditions
 
 The plant is the Euler model with the true parameter plus a uniform disturbance. Alongside,
-`robmpc.RLSRadiusEstimator` (THEORY 4.4, the discrete analogue of the book's radius
+`robmpc.RLSRadiusEstimator` (docs/theory.md §4.4, the discrete analogue of the book's radius
 estimator) is fed the same transitions; with $w \ne 0$ its radius is **not** a valid bound
-(THEORY 4.4 says so), it is shown for the shape of the book's radius plots.""",
+(docs/theory.md §4.4 says so), it is shown for the shape of the book's radius plots.""",
     ),
     (
         "code",
@@ -218,7 +218,7 @@ fig.tight_layout()""",
         "md",
         r"""The controller's set (solid lines in the last panel; dashed: the running OBE set,
 which is not nested) changes only when the running OBE
-ellipsoid is nested in it (THEORY 4.3): a few large steps, not a smooth decay. The largest
+ellipsoid is nested in it (docs/theory.md §4.3): a few large steps, not a smooth decay. The largest
 semi-axis and the RLS radius over time:""",
     ),
     (

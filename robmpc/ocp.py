@@ -121,7 +121,7 @@ class LiftedSet:
     """A set given as a sum of linear images, ``Z = {sum_i G_i w_i : w_i in W}``.
 
     This is the lifted representation of the outer mRPI approximation
-    ``Z = (1 - alpha)^{-1} sum_{i<s} A_K^i W`` (Raković et al. 2005; THEORY.md 2.2): the
+    ``Z = (1 - alpha)^{-1} sum_{i<s} A_K^i W`` (Raković et al. 2005; docs/theory.md §2.2): the
     constraint ``x - z_0 in Z`` becomes ``x - z_0 = sum_i G_i w_i`` with ``H_W w_i <= h_W``,
     so no vertex or facet enumeration is needed (any dimension).
 

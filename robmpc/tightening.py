@@ -24,7 +24,7 @@ feedback tubes (robmpc's sign convention ``u = -K x``, tube law ``u = v - K (x -
 :math:`u_k = \bar u_k` for open-loop tubes (:class:`LipschitzTube`); each class states its
 parametrization in :attr:`input_parametrization`.
 
-Tightening a polytope needs support functions only (THEORY.md, basic fact 1):
+Tightening a polytope needs support functions only (docs/theory.md §0.1):
 :math:`\{x : F x \le f\} \ominus S = \{x : F_j x \le f_j - h_S(F_j^T)\ \forall j\}`, exact for any
 compact :math:`S`. So no Minkowski algebra is ever done here.
 

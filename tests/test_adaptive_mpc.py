@@ -1,6 +1,6 @@
 """Robust adaptive tube MPC (issue 6): oracle, closed loop, conservatism, errors.
 
-Example (``_example``): the 2-state system that THEORY.md 5.1 quotes from a student
+Example (``_example``): the 2-state system that docs/theory.md §5.1 quotes from a student
 reimplementation of Lorenzen, Cannon, Allgöwer (2019): A0 = [[0.85, 0.5], [0.6, 0.6]],
 A1 = diag(0.1, 0.3), A2 = [[0, 0.2], [0, 0]], B0 = [1.5; 0.4], B_i = 0, |w_i| <= 0.05,
 |u| <= 2. Its provenance is unconfirmed ([U] in THEORY): it is *not* a published check, only
@@ -484,7 +484,7 @@ def _cstr_setup():
 
 
 def test_cstr_adaptive_sl_closed_loop():
-    """CSTR (THEORY 4.5), uncertain k0 and (-dH) k0 (+-5 %): constraints, set, estimates."""
+    """CSTR (docs/theory.md §4.5), uncertain k0 and (-dH) k0 (+-5 %): constraints, set, estimates."""
     sysc, target, X, U = _cstr_setup()
     pm = sysc.parameter_model
     w = 0.005
@@ -550,7 +550,7 @@ def test_cstr_adaptive_sl_closed_loop():
 
 
 # ----------------------------------------------------------------------------------------------
-# certified mode (settings.certified): THEORY 6.2-6.3, error model "nominal"
+# certified mode (settings.certified): docs/theory.md §6.2-6.3, error model "nominal"
 # ----------------------------------------------------------------------------------------------
 
 CERT_HALF = 0.6  # region C = x_ref +- 0.6 (scaled): the certified LMI exists there

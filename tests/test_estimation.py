@@ -1,4 +1,4 @@
-"""Tests of robmpc.estimation against closed forms, THEORY.md examples and independent solvers."""
+"""Tests of robmpc.estimation against closed forms, docs/theory.md examples and independent solvers."""
 
 from __future__ import annotations
 
@@ -268,7 +268,7 @@ def test_fusion_update_is_outer_bound(criterion: str) -> None:
         r = obe_fusion_update(E, Phi, y, R, criterion)
         assert r.consistent and (not r.updated or 0 < r.q < 1)
         n_upd += r.updated
-        if r.updated:  # THEORY 3.4b formulas, in absolute (not deviation) form
+        if r.updated:  # docs/theory.md §3.4b formulas, in absolute (not deviation) form
             lam, Pi, Ri = r.q, np.linalg.inv(E.shape), np.linalg.inv(R)
             M = (1 - lam) * Pi + lam * Phi.T @ Ri @ Phi
             th = np.linalg.solve(M, (1 - lam) * Pi @ E.center + lam * Phi.T @ Ri @ y)

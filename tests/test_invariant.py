@@ -19,7 +19,7 @@ from robmpc import (
     mrpi_outer,
 )
 
-# RKKM05 example (THEORY.md 2.3, E1).
+# RKKM05 example (docs/theory.md §2.3).
 A_E1 = np.array([[1.0, 1.0], [0.0, 1.0]])
 B_E1 = np.array([[1.0], [1.0]])
 K_E1 = np.array([[1.17, 1.03]])
@@ -52,7 +52,7 @@ def test_e1_published_s_and_alpha(Z_E1: OuterMRPI) -> None:
     # Published (RKKM05 / Polyhedra.jl docs): s = 10, alpha ~ 1.9e-5.
     assert Z_E1.s == 10
     assert 1.85e-5 <= Z_E1.alpha <= 1.95e-5
-    # Intermediate values of THEORY.md 2.3.
+    # Intermediate values of docs/theory.md §2.3.
     np.testing.assert_allclose(Z_E1.alpha_history[:3], [1.2, 0.27, 0.09], rtol=1e-9)
     assert len(Z_E1.alpha_history) == 10
     assert np.all(np.diff(Z_E1.alpha_history) < 0)

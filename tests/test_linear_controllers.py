@@ -118,7 +118,7 @@ def test_tube_margins_equal_lp_over_Z(tube: TubeMPC) -> None:
 
 
 def test_tube_Z_is_rpi_and_terminal_invariant(tube: TubeMPC) -> None:
-    """THEORY E3: A_K Z + W in Z; Xf invariant for A_K inside the tightened sets."""
+    """docs/theory.md §E3: A_K Z + W in Z; Xf invariant for A_K inside the tightened sets."""
     A_K = SYS.model.A - SYS.model.B @ tube.K
     Hz, hz = tube.Z_polytope.H, tube.Z_polytope.h
     Hw, hw = SYS.disturbance_constraints

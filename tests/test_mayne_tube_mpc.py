@@ -1,4 +1,4 @@
-"""Mayne, Seron, Raković (2005), Section 4.1 example (THEORY.md E2/E3), rigid tube MPC.
+"""Mayne, Seron, Raković (2005), Section 4.1 example (docs/theory.md §2.3), rigid tube MPC.
 
 A = [[1, 1], [0, 1]], B = [0.5, 1]', x2 <= 2 (and |x1| <= 10), |u| <= 1, ||w||_inf <= 0.1,
 Q = I, R = 0.01, N = 9, K = LQR gain, x0 = (-5, -2).
@@ -73,7 +73,7 @@ def test_monte_carlo_vertex_disturbances(tube: TubeMPC) -> None:
         rng=np.random.default_rng(2005),
     )
     assert res.states.shape == (RUNS, T + 1, 2)
-    # robust constraint satisfaction (THEORY E3), to solver accuracy (daqp: ~1e-12)
+    # robust constraint satisfaction (docs/theory.md §E3), to solver accuracy (daqp: ~1e-12)
     v = res.violations(SYS.state_set(), SYS.input_set(), tol=1e-9)
     assert v.n_state == 0 and v.n_input == 0, (v.max_state, v.max_input)
     assert res.states[:, :, 1].max() <= 2 + 1e-9

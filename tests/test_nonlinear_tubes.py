@@ -3,7 +3,7 @@
 Monte Carlo with worst-case (vertex) additive disturbances inside the assumed box, the plant
 being the RK4 model plus the disturbance (the model the tubes are designed for); started inside
 the feasible set, the robust controllers must never violate T <= 351 K or 290 <= T_c <= 330 K.
-Tightening margins are recomputed here from the formulas of THEORY.md 1.2-1.5.
+Tightening margins are recomputed here from the formulas of docs/theory.md §1.2-1.5.
 """
 
 from __future__ import annotations
@@ -158,7 +158,7 @@ def test_contraction_tube_monte_carlo_and_less_conservative() -> None:
     ctrl = ContractionTubeMPC(ocp, W, region=REGION, preset="high")
     assert 0.0 < ctrl.rho < 1.0
     assert "estimate" in ctrl.metric_method
-    # tube s_k = w_bar (1 - rho^k) / (1 - rho), margins ||P^{-1/2} F_j|| s_k (THEORY 1.5)
+    # tube s_k = w_bar (1 - rho^k) / (1 - rho), margins ||P^{-1/2} F_j|| s_k (docs/theory.md §1.5)
     s = ctrl.w_bar * (1 - ctrl.rho ** np.arange(11)) / (1 - ctrl.rho)
     Pinv = np.linalg.inv(ctrl.metric.P)
     F = ctrl.ocp.F
@@ -239,7 +239,7 @@ def test_robust_sl_socp_monte_carlo_nominal_error_model() -> None:
 
 
 def test_robust_sl_socp_theory_error_model() -> None:
-    """THEORY 6.2 bound (remainder at the real xi, c_xi > 0): feasible only for tiny W here."""
+    """docs/theory.md §6.2 bound (remainder at the real xi, c_xi > 0): feasible only for tiny W here."""
     sysc, ocp = _setup(2e-3, 20)
     with pytest.raises(TighteningError, match="no fixed point"):
         RobustSLMPC(ocp, sysc.disturbance_set(), region=REGION, rho=0.9)

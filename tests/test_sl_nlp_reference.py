@@ -1,7 +1,7 @@
 """Converged SQP of SuccessiveLinearizationMPC vs an independent NLP solve of the same problem.
 
 The reference is written here from scratch: the CSTR vector field from the Seborg/Henson
-parameters (THEORY.md 4.5), its own RK4 (dt = 0.1 min, one step per sample), the scaled
+parameters (docs/theory.md §4.5), its own RK4 (dt = 0.1 min, one step per sample), the scaled
 coordinates ((C_A - 0.5)/0.1, (T - 350)/10, (T_c - 300)/10), a single-shooting NLP in the 20
 inputs with the constraints T <= 351 K (stages 1..N) as scipy inequality functions and
 290 <= T_c <= 330 K as bounds, solved by scipy's SLSQP to ftol 1e-13 with exact (complex-step)

@@ -177,7 +177,7 @@ def test_tightening_margins_match_tube_support_sums(di):
 
 
 def test_margin_table_lipschitz_growth_and_contraction_saturation():
-    # THEORY 1.3 / 1.5 tables: r_N / mu = sum_{i<N} L^i ; s_N / w = (1 - rho^N) / (1 - rho)
+    # docs/theory.md §1.3 / 1.5 tables: r_N / mu = sum_{i<N} L^i ; s_N / w = (1 - rho^N) / (1 - rho)
     X = robmpc.Polytope.box([-1.0, -1.0], [1.0, 1.0])
     lip = margin_table(robmpc.LipschitzTube(1.1, 1.0, "2"), 20, X)
     m = lip[(lip["set"] == "state") & (lip["row"] == 0)].set_index("stage")["margin"]

@@ -1,4 +1,4 @@
-"""Example systems against published data (THEORY E2, E6), closed forms and independent
+"""Example systems against published data (docs/theory.md §E2, E6), closed forms and independent
 derivatives."""
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from robmpc.systems.cartpole import CartpoleParameters, cartpole_rhs
 from robmpc.systems.cstr import CSTRParameters, cstr_equilibrium, cstr_rhs
 
 # ------------------------------------------------------------------------------------------
-# double integrator (THEORY E2)
+# double integrator (docs/theory.md §E2)
 # ------------------------------------------------------------------------------------------
 
 
@@ -116,7 +116,7 @@ def test_oscillating_masses_six_masses_wang_boyd_actuators():
 
 
 # ------------------------------------------------------------------------------------------
-# CSTR (THEORY 4.5 / E6)
+# CSTR (docs/theory.md §4.5 / E6)
 # ------------------------------------------------------------------------------------------
 
 
@@ -225,7 +225,7 @@ def test_cstr_parameter_affine_model():
     up = s.to_physical_input(U)
     euler_a = xp + dt * cstr_rhs(xp, up, pa)
     np.testing.assert_allclose(s.to_physical_state(pm.step(X, U, [a, a])), euler_a, rtol=1e-12)
-    # regressor structure: diagonal, with the signs of THEORY 4.5
+    # regressor structure: diagonal, with the signs of docs/theory.md §4.5
     G = pm.regressor(X[0], U[0])
     assert G.shape == (2, 2) and G[0, 1] == 0 and G[1, 0] == 0 and G[0, 0] < 0 < G[1, 1]
     # RK4 version with the nominal theta is the scaled RK4 model

@@ -1,6 +1,6 @@
 """Tests of robmpc.tightening: tubes, margins, emptiness checks, offline design helpers.
 
-Reference values come from outside the module: THEORY.md tables (§1.3, §1.5), LPs solved with
+Reference values come from outside the module: docs/theory.md tables (§1.3, §1.5), LPs solved with
 scipy's HiGHS on lifted problems, closed forms, and sampled maxima.
 """
 
@@ -93,7 +93,7 @@ class SupportSumSet:
         return tot / (1 - self.alpha)
 
 
-# double integrator of Mayne et al. 2005 (THEORY E2) with an LQR-like gain (u = -K x)
+# double integrator of Mayne et al. 2005 (docs/theory.md §E2) with an LQR-like gain (u = -K x)
 A = np.array([[1.0, 1.0], [0.0, 1.0]])
 B = np.array([[0.5], [1.0]])
 K = np.array([[0.6, 1.2]])
@@ -111,7 +111,7 @@ def test_closed_loop_is_schur():
 # THEORY tables
 # --------------------------------------------------------------------------------------------
 
-THEORY_13 = {  # r_N / mu from THEORY.md §1.3
+THEORY_13 = {  # r_N / mu from docs/theory.md §1.3
     0.8: (3.362, 4.463, 4.942, 4.999),
     0.9: (4.095, 6.513, 8.784, 9.852),
     1.0: (5, 10, 20, 40),
@@ -136,7 +136,7 @@ def test_lipschitz_radii_match_theory_table(L):
     assert LipschitzTube(L=L, mu=0.3).radii(10)[-1] == pytest.approx(0.3 * tube.radii(10)[-1])
 
 
-THEORY_15 = {  # s_k / w_bar for k = 1, 5, 10, 20 and the limit, THEORY.md §1.5
+THEORY_15 = {  # s_k / w_bar for k = 1, 5, 10, 20 and the limit, docs/theory.md §1.5
     0.5: (1, 1.9375, 1.9980, 2.0000, 2),
     0.8: (1, 3.3616, 4.4631, 4.9424, 5),
     0.9: (1, 4.0951, 6.5132, 8.7842, 10),
@@ -459,7 +459,7 @@ def test_terminal_condition_validation():
 # models for the offline estimates
 # --------------------------------------------------------------------------------------------
 
-# CSTR of THEORY.md §4.5, written here independently of robmpc.systems
+# CSTR of docs/theory.md §4.5, written here independently of robmpc.systems
 CSTR = dict(
     q=100.0, V=100.0, k0=7.2e10, ER=8750.0, Tf=350.0, dH=-5e4, rho=1000.0, cp=0.239, UA=5e4, CAf=1.0
 )
@@ -493,7 +493,7 @@ def cstr_jacobian_physical(CA, T):
 
 
 def euler_cstr_model(dt=0.05):
-    """Euler step in states scaled by (0.1 mol/L, 10 K), as in THEORY.md §1.3."""
+    """Euler step in states scaled by (0.1 mol/L, 10 K), as in docs/theory.md §1.3."""
 
     def f(xs, u):
         return xs + dt * cstr_rhs_physical(xs * SCALE, u) / SCALE

@@ -9,7 +9,7 @@ Controllers
     \Sigma_t)`, :math:`w \in W` (a box).
 :class:`AdaptiveSLMPC`
     Nonlinear parameter-affine plants :math:`x^+ = f_0(x,u) + G(x,u)\theta + E w`
-    (:class:`robmpc.ParameterAffineModel`, e.g. the CSTR of THEORY.md 4.5), by successive
+    (:class:`robmpc.ParameterAffineModel`, e.g. the CSTR of docs/theory.md §4.5), by successive
     linearization along the previous plan (real-time iteration, Diehl, Bock, Schlöder 2005):
     the linearized model is again parameter-affine, with stage-dependent matrices, and the
     same SOCP is solved.
@@ -22,7 +22,7 @@ complexity and conservatism", IEEE CDC 2019 (scalar tube in a contraction metric
 estimate); Köhler, Soloperto, Müller, Allgöwer, IEEE TAC 66(2), 2021 (contraction tubes);
 Guay, Adetola, DeHaan, *Robust and Adaptive Model Predictive Control of Nonlinear Systems*,
 IET 2015 (set-based adaptive estimation with resets only to nested sets, Algorithm 7.2.1;
-the CSTR study of its discrete-time chapters). The formulation is THEORY.md 5.3 ([R]: derived
+the CSTR study of its discrete-time chapters). The formulation is docs/theory.md §5.3 (derived
 in the project, not copied from the papers) with the changes listed below.
 
 The optimal control problem
@@ -63,9 +63,9 @@ at stage :math:`k` for every :math:`\theta \in E(c, \Sigma)` and :math:`w \in W`
 with :math:`\|A_K(\theta) e\|_P \le \rho \|e\|_P` for every :math:`\theta` of the box used in
 the offline LMI (:func:`robmpc.contraction_metric` at the box vertices; :math:`A_K(\theta)`
 is affine in :math:`\theta`) and :math:`\max_{\theta \in E(c,\Sigma)} \|S D (\theta - c)\| =
-\|S D \Sigma^{1/2}\|_2 \le \|S D \Sigma^{1/2}\|_F` (THEORY 3.5). The next nominal state
+\|S D \Sigma^{1/2}\|_2 \le \|S D \Sigma^{1/2}\|_F` (docs/theory.md §3.5). The next nominal state
 :math:`z_{k+1}` is a free variable, as in Lorenzen et al.'s homothetic tube, and the mismatch
-:math:`r_k` is paid in the tube; this (a change from THEORY 5.3, where
+:math:`r_k` is paid in the tube; this (a change from docs/theory.md §5.3, where
 :math:`z_{k+1} = A(\hat\theta) z_k + B(\hat\theta) v_k`) is what makes the shifted plan
 feasible after the centre of the set moves.
 
@@ -87,7 +87,7 @@ origin has :math:`t_0 = r_0 = 0`.
 Recursive feasibility under set updates
 ---------------------------------------
 If :math:`\Theta_{t+1} = E(c', \Sigma') \subseteq E(c, \Sigma) = \Theta_t` (the nesting rule
-of :class:`robmpc.SetMembershipEstimator`, THEORY 4.3), the shifted plan
+of :class:`robmpc.SetMembershipEstimator`, docs/theory.md §4.3), the shifted plan
 :math:`(z_{k+1}, v_{k+1}, s_{k+1})` completed by the terminal law is feasible at :math:`t+1`:
 the initial constraint holds because :math:`X_1` contains the true successor; the terminal
 step by the invariance of :math:`(X_f, \bar s)`; and each stage because the bound of the new
@@ -246,7 +246,7 @@ class AdaptiveSettings:
         Extra disturbance in the metric added to ``w_bar`` for the linearization error
         (:class:`AdaptiveSLMPC`; 0 = none; not a certified bound).
     certified : bool
-        :class:`AdaptiveSLMPC` only: the certified tube of THEORY 6.2-6.3 (see the class
+        :class:`AdaptiveSLMPC` only: the certified tube of docs/theory.md §6.2-6.3 (see the class
         docstring, "Certified mode"): certified (interval) Jacobian box for the metric LMI,
         certified Hessian bound for the linearization remainder paid as a constant allowance
         in ``w_bar``, a trust region around the linearization point and the region ``C``
@@ -1643,7 +1643,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
     checked by simulation, not guaranteed.
 
     **Certified mode** (``AdaptiveSettings(certified=True, trust_region=tau_bar,
-    interval_subdivisions=...)``; THEORY.md 6.2-6.3, error model "nominal"). Let
+    interval_subdivisions=...)``; docs/theory.md §6.2-6.3, error model "nominal"). Let
     :math:`C` = ``region`` (a box), :math:`U` = ``u_region`` (must contain the box of
     ``input_set``), :math:`\Theta_b` the parameter box, :math:`\bar\xi_k = (\bar z_k,
     \bar v_k)` the linearization point (the shifted previous plan, clipped into

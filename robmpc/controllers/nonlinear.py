@@ -33,18 +33,18 @@ Controllers
 :class:`LipschitzTubeMPC`
     Robust SL-MPC with Lipschitz-based constraint tightening, Limón Marruedo, Álamo, Camacho,
     "Input-to-state stable MPC for constrained discrete-time nonlinear systems with bounded
-    additive uncertainties", Proc. 41st IEEE CDC 2002 (THEORY.md §1.2-1.4), open loop or with a
+    additive uncertainties", Proc. 41st IEEE CDC 2002 (docs/theory.md §1.2-1.4), open loop or with a
     pre-stabilizing feedback ``u = v - K x``, and the terminal conditions (T1)-(T3).
 
 :class:`ContractionTubeMPC`
     Robust SL-MPC with a contraction (incremental-stability) tube, Köhler, Soloperto, Müller,
     Allgöwer, "A computationally efficient robust model predictive control framework for
-    uncertain nonlinear systems", IEEE TAC 66(2):794-801, 2021 (THEORY.md §1.5): metric
+    uncertain nonlinear systems", IEEE TAC 66(2):794-801, 2021 (docs/theory.md §1.5): metric
     ``P``, gain ``K`` and rate ``rho`` from the LMI at Jacobian vertices, tube
     ``s_{k+1} = rho s_k + w_bar``, control ``u = v_0 - K (x - z_0)``.
 
 :class:`RobustSLMPC`
-    The linearization-error tube of THEORY.md §6.2-6.3: the remainder of the linearization is
+    The linearization-error tube of docs/theory.md §6.2-6.3: the remainder of the linearization is
     bounded by a second-order term and added to the tube,
     ``s_{k+1} - rho s_k - w_bar >= 1/2 L (tau_k + c_xi s_k)^2`` (a rotated second-order cone)
     with trust regions ``||(z_k, v_k) - xi_bar_k|| <= tau_k``; one SOCP per sample (RTI
@@ -1502,7 +1502,7 @@ class TerminalDesign:
     :math:`P_{LQR}^{1/2}` and the (real) eigenvector coordinates of :math:`A - B K_f`, the one
     with the smallest :math:`\|T (A - BK_f) T^{-1}\|_\infty`.
 
-    The terminal *cost* is the OCP's :math:`\|x - r\|_{P_f}^2`. Its half of (K1) (THEORY.md
+    The terminal *cost* is the OCP's :math:`\|x - r\|_{P_f}^2`. Its half of (K1) (docs/theory.md
     §1.5), the cost decrease
 
     .. math::
@@ -1526,8 +1526,8 @@ class TerminalDesign:
     Attributes
     ----------
     kind : {"lipschitz", "contraction"}
-        Which conditions were checked: (T1)-(T3) of Limón Marruedo et al. (THEORY.md §1.2) or
-        (K1)-(K3) of Köhler et al. (THEORY.md §1.5).
+        Which conditions were checked: (T1)-(T3) of Limón Marruedo et al. (docs/theory.md §1.2) or
+        (K1)-(K3) of Köhler et al. (docs/theory.md §1.5).
     T : ndarray (nx, nx)
     alpha : float
         Level of :math:`\Phi_\alpha = \{V_f \le \alpha\}` (Lipschitz) / of :math:`X_f`
@@ -2171,7 +2171,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
 
     Limón Marruedo, Álamo, Camacho, "Input-to-state stable MPC for constrained discrete-time
     nonlinear systems with bounded additive uncertainties", Proc. 41st IEEE CDC 2002
-    (THEORY.md §1.2-1.4). For :math:`x^+ = f(x,u) + w`, :math:`\|w\| \le \mu`, the nominal
+    (docs/theory.md §1.2-1.4). For :math:`x^+ = f(x,u) + w`, :math:`\|w\| \le \mu`, the nominal
     prediction from :math:`z_0 = x` stays within :math:`r_k = \mu (L^k-1)/(L-1)` of every
     realization, so the SL QP gets the margins (bounds only: the QP structure is unchanged)
 
@@ -2186,7 +2186,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
     decision variables are the nominal inputs :math:`\bar u_k = v_k - K z_k` (so the QP is
     the same for both), the applied input is :math:`u = \bar u_0` (``z_0 = x``).
 
-    Terminal ingredients (THEORY.md §1.2, checked at construction, :class:`TerminalDesign`):
+    Terminal ingredients (docs/theory.md §1.2, checked at construction, :class:`TerminalDesign`):
     :math:`V_f = \|T(x-r)\|_\infty`, :math:`\Phi_\alpha = \{V_f \le \alpha\}`,
     :math:`X_f = \Omega = \{V_f \le \alpha_v\}` with
     (T1) :math:`\Phi_\alpha \subseteq X_{N-1}`, :math:`\kappa_f(\Phi_\alpha) \subseteq U_{N-1}`
@@ -2802,13 +2802,13 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
 
     Köhler, Soloperto, Müller, Allgöwer, "A computationally efficient robust model predictive
     control framework for uncertain nonlinear systems", IEEE TAC 66(2):794-801, 2021;
-    Bayer, Bürger, Allgöwer, ECC 2013 (THEORY.md §1.5). Offline: a metric :math:`P`, gain
+    Bayer, Bürger, Allgöwer, ECC 2013 (docs/theory.md §1.5). Offline: a metric :math:`P`, gain
     :math:`K` and rate :math:`\rho < 1` with
     :math:`\|f(x, v - K(x - z)) - f(z, v)\|_P \le \rho \|x - z\|_P` on the region, from the LMI
     of :func:`robmpc.tightening.contraction_metric` at Jacobians of the region; the
     disturbance bound :math:`\bar w = \max_{w \in W}\|E w\|_P`. Online the tube is
     :math:`s_{k+1} = \rho s_k + \bar w`, :math:`s_0 = 0` (``z_0 = x``), and the SL QP gets the
-    margins of THEORY.md 1.5
+    margins of docs/theory.md §1.5
 
     .. math::
 
@@ -3052,14 +3052,14 @@ class RobustSLSettings:
         Upper bound ``tau_bar`` of the trust radii ``tau_k`` (Euclidean, in (z, v)).
     scp_iterations : int
         SOCPs per sampling instant (1: RTI style; more: sequential convex programming
-        around the new iterate, THEORY.md 6.3 step 5).
+        around the new iterate, docs/theory.md §6.3 step 5).
     terminal_slack : float
         ``s_bar = (1 + terminal_slack) s_inf``: room for ``tau > 0`` above the fixed point
         ``s_inf`` of ``s = rho s + w_bar + L/2 (c_xi s)^2``.
     tau_weight : float
         Small quadratic weight on ``tau`` (keeps the SOCP strictly convex in ``tau``).
     error_model : {"theory", "nominal"}
-        ``"theory"``: the bound of THEORY.md 6.2, remainder evaluated at the *real*
+        ``"theory"``: the bound of docs/theory.md §6.2, remainder evaluated at the *real*
         :math:`\xi`, :math:`\|\xi - \bar\xi\| \le \tau + c_\xi s`.
         ``"nominal"``: remainder at the nominal :math:`(z, v)` only (``c_xi = 0``). Valid
         because the contraction already bounds the true map along the error:
@@ -3090,7 +3090,7 @@ class RobustSLSettings:
 
 
 class _RobustSOCP:
-    """Fixed-pattern SOCP of THEORY.md 6.2 (see :class:`RobustSLMPC`)."""
+    """Fixed-pattern SOCP of docs/theory.md §6.2 (see :class:`RobustSLMPC`)."""
 
     def __init__(
         self,
@@ -3257,7 +3257,7 @@ class _RobustSOCP:
 class RobustSLMPC(SuccessiveLinearizationMPC):
     r"""Robust successive-linearization MPC with a linearization-error tube (SOCP).
 
-    THEORY.md §6.2-6.3 [R], in the RTI spirit of Diehl, Bock, Schlöder (2005) and with the
+    docs/theory.md §6.2-6.3, in the RTI spirit of Diehl, Bock, Schlöder (2005) and with the
     contraction tube of Köhler et al. (IEEE TAC 2021). With :math:`\xi = (x, u)`, the nominal
     prediction uses the dynamics linearized at the previous solution :math:`\bar\xi_k`,
     :math:`z_{k+1} = F(\bar\xi_k) + J_k((z_k, v_k) - \bar\xi_k)`, and the remainder of the

@@ -1,11 +1,11 @@
 """Set-based parameter estimation (issue 6, "Estimators").
 
 - :func:`obe_update`, :func:`obe_strip_update`, :func:`obe_fusion_update`: optimal bounding
-  ellipsoid updates (Fogel & Huang 1982; THEORY.md 3.2, 3.4).
+  ellipsoid updates (Fogel & Huang 1982; docs/theory.md §3.2, 3.4).
 - :class:`SetMembershipEstimator`: ellipsoidal set membership with the nested acceptance rule
-  (THEORY 4.3; Guay, Adetola & DeHaan 2015, Algorithm 7.2.1).
+  (docs/theory.md §4.3; Guay, Adetola & DeHaan 2015, Algorithm 7.2.1).
 - :class:`RLSRadiusEstimator`: RLS with the radius bound ``z_theta`` and nested ball resets
-  (THEORY 4.4).
+  (docs/theory.md §4.4).
 - :class:`ProjectedLMS`, :class:`RLSPointEstimator`, :func:`project_onto_ellipsoid`: point
   estimates for the cost, kept separate from the robust set.
 """

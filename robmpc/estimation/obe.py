@@ -4,11 +4,11 @@ The measurement model is ``y = G(x, u) theta + w`` with ``theta`` in R^m constan
 bounded. A box bound ``|w_i| <= gamma_i`` turns each output into a *strip*
 ``S = {theta : |y - phi^T theta| <= gamma}``; an ellipsoidal bound ``w in E(0, R)`` gives an
 ellipsoid in parameter space. The functions here compute one outer-bounding ellipsoid of the
-intersection of the current set with that information (THEORY.md sections 3.2 and 3.4) and the
-exact ellipsoid-in-ellipsoid containment test used for nesting (THEORY.md section 4.3).
+intersection of the current set with that information (docs/theory.md §3.2 and §3.4) and the
+exact ellipsoid-in-ellipsoid containment test used for nesting (docs/theory.md §4.3).
 
 Ellipsoids are ``robmpc.Ellipsoid(center, shape)``, i.e. ``{theta : (theta - c)^T shape^{-1}
-(theta - c) <= 1}``. THEORY.md writes the set as ``(theta - theta_hat)^T P^{-1} (theta -
+(theta - c) <= 1}``. docs/theory.md writes the set as ``(theta - theta_hat)^T P^{-1} (theta -
 theta_hat) <= sigma^2``; the input ellipsoid is read with ``sigma^2 = 1, P = shape`` and the
 result has ``shape = sigma2_plus * P_plus``.
 
@@ -17,7 +17,7 @@ References
 E. Fogel and Y. F. Huang, "On the value of information in system identification - bounded
 noise case", Automatica 18(2):229-238, 1982 (the OBE family; cited as in Jaulin & Walter 1993).
 The closed-form coefficients of the minimum-volume weight, the trace criterion, the
-ellipsoidal-noise fusion and the exact containment test are reconstructions of THEORY.md
+ellipsoidal-noise fusion and the exact containment test are reconstructions of docs/theory.md
 (marked [R] there), checked numerically in this package's tests.
 """
 
@@ -49,7 +49,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 Criterion = Literal["volume", "trace"]
 
-#: Relative eigenvalue floor of THEORY 3.4 (numerical hygiene): eig(P) >= FLOOR * tr(P).
+#: Relative eigenvalue floor of docs/theory.md §3.4 (numerical hygiene): eig(P) >= FLOOR * tr(P).
 EIG_FLOOR = 1e-12
 #: Absolute eigenvalue floor: robmpc.Ellipsoid rejects shapes whose smallest eigenvalue is below
 #: 1e-12 * max(1, max|shape|) (robmpc._validation.check_pd), so shrinking sets are kept
@@ -74,8 +74,8 @@ class OBEResult:
         The raw updated set (before any nesting rule). Equal to the input set when
         ``updated`` is False.
     q : float
-        The weight of the strip (``q >= 0``; THEORY 3.2) or ``lambda`` in [0, 1) for the
-        ellipsoidal fusion (THEORY 3.4b). ``nan`` when the update is the exact interval
+        The weight of the strip (``q >= 0``; docs/theory.md §3.2) or ``lambda`` in [0, 1) for the
+        ellipsoidal fusion (docs/theory.md §3.4b). ``nan`` when the update is the exact interval
         intersection of the scalar case ``m = 1``.
     updated : bool
         Whether the set changed (False when the criterion does not improve, e.g.
@@ -171,12 +171,12 @@ def _floor_shape(S: FloatArray, floor: float = EIG_FLOOR) -> tuple[FloatArray, b
 
 
 # ---------------------------------------------------------------------------------------------
-# strip update (THEORY 3.2)
+# strip update (docs/theory.md §3.2)
 # ---------------------------------------------------------------------------------------------
 
 
 def min_volume_weight(m: int, G: float, delta: float, gamma: float) -> float:
-    r"""Closed-form minimum-volume weight ``q*`` of the Fogel-Huang update (THEORY 3.2, [R]).
+    r"""Closed-form minimum-volume weight ``q*`` of the Fogel-Huang update (docs/theory.md §3.2, [R]).
 
     ``q*`` minimizes ``det(sigma2_plus(q) P_plus(q)) = sigma2_plus^m det(P) / (1 + q G)`` over
     ``q >= 0`` (with ``sigma^2 = 1``). It is the positive root of
@@ -311,7 +311,7 @@ def obe_strip_update(
     With the current set ``E_k = {theta : (theta - theta_hat)^T P^{-1} (theta - theta_hat)
     <= sigma^2}`` (here ``sigma^2 = 1``, ``P = ellipsoid.shape``) and the strip
     ``S = {theta : |y - phi^T theta| <= gamma}``, every weight ``q >= 0`` gives an outer bound
-    ``E_{k+1}(q) ⊇ E_k ∩ S`` (THEORY 3.2, [R] derivation):
+    ``E_{k+1}(q) ⊇ E_k ∩ S`` (docs/theory.md §3.2, [R] derivation):
 
     .. math::
         G = \phi^T P \phi,\quad \delta = y - \phi^T\hat\theta,\quad
@@ -337,7 +337,7 @@ def obe_strip_update(
         Choice of the weight.
     scale : array_like (m,) or float, optional
         Nominal parameter magnitudes: the update is carried out in normalized parameters
-        ``theta_i / scale_i`` (THEORY 3.4 hygiene) and mapped back. The minimum-volume update
+        ``theta_i / scale_i`` (docs/theory.md §3.4 hygiene) and mapped back. The minimum-volume update
         is invariant to this scaling (``G`` and ``delta`` are); the trace criterion and the
         eigenvalue floor are not.
     floor : float
@@ -382,7 +382,7 @@ def obe_update(
 
     ``phi`` of shape (m,) with scalar ``y`` and ``gamma`` is one strip
     (:func:`obe_strip_update`); ``phi`` of shape (n, m) with ``y`` (n,) and ``gamma`` scalar
-    or (n,) is box noise, processed one strip after another (THEORY 3.4a: each step is a valid
+    or (n,) is box noise, processed one strip after another (docs/theory.md §3.4a: each step is a valid
     outer bound, so the result is too, in any order). Inconsistent strips are skipped; use
     :func:`obe_strip_update` or :class:`robmpc.SetMembershipEstimator` to see the flags.
 
@@ -422,7 +422,7 @@ def obe_update(
 
 
 # ---------------------------------------------------------------------------------------------
-# ellipsoidal noise fusion (THEORY 3.4b)
+# ellipsoidal noise fusion (docs/theory.md §3.4b)
 # ---------------------------------------------------------------------------------------------
 
 
@@ -453,7 +453,7 @@ def obe_fusion_update(
 ) -> OBEResult:
     r"""Outer ellipsoid of ``E_k`` intersected with ``{theta : y - Phi theta in E(0, R)}``.
 
-    For ``lambda in [0, 1)`` (THEORY 3.4b, [R]),
+    For ``lambda in [0, 1)`` (docs/theory.md §3.4b, [R]),
 
     .. math::
         M = (1-\lambda) P^{-1} + \lambda \Phi^T R^{-1} \Phi,\quad
@@ -585,7 +585,7 @@ def _fusion_core(
 
 
 # ---------------------------------------------------------------------------------------------
-# exact containment (THEORY 4.3)
+# exact containment (docs/theory.md §4.3)
 # ---------------------------------------------------------------------------------------------
 
 

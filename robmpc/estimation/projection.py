@@ -1,7 +1,7 @@
 """Euclidean projection onto an ellipsoid and the projected-LMS point estimator.
 
 The point estimate used in the MPC cost is kept separate from the set used for robustness
-(THEORY.md 4.4 and 5.1; Lorenzen, Cannon & Allgöwer 2019; Köhler et al. 2019): LMS (or RLS)
+(docs/theory.md §4.4 and 5.1; Lorenzen, Cannon & Allgöwer 2019; Köhler et al. 2019): LMS (or RLS)
 gives ``theta_hat`` and it is projected onto the current parameter set so that it stays
 admissible.
 """
@@ -125,7 +125,7 @@ class ProjectedLMS:
         \tilde\theta = \hat\theta_k + \mu\, G_k^T (y_k - G_k\hat\theta_k),\qquad
         \hat\theta_{k+1} = \mathrm{Proj}_{\Theta_k}(\tilde\theta)
 
-    (Lorenzen, Cannon & Allgöwer 2019; Köhler et al. 2019; THEORY 5.1). The projection is the
+    (Lorenzen, Cannon & Allgöwer 2019; Köhler et al. 2019; docs/theory.md §5.1). The projection is the
     exact Euclidean projection onto an ellipsoid (:func:`project_onto_ellipsoid`). The usual
     step-size condition ``0 < mu < 2 / sup ||G||_2^2`` (normalized LMS) is recalled [U] in
     THEORY; with ``normalized=True`` the step is ``mu / (eps + ||G||_F^2)``.

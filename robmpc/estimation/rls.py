@@ -1,9 +1,9 @@
 """Recursive least squares with a computable parameter-error radius and nested resets.
 
-Discrete-time counterpart (THEORY.md 4.4, [R]; identity checked numerically) of the
+Discrete-time counterpart (docs/theory.md §4.4,; identity checked numerically) of the
 continuous-time set-based estimator of Adetola & Guay as described in Guay, Adetola &
 DeHaan, *Robust and Adaptive Model Predictive Control of Nonlinear Systems* (IET, 2015),
-with the nested reset rule of its Algorithm 7.2.1 as THEORY 4.3 reads it (the rule is
+with the nested reset rule of its Algorithm 7.2.1 as docs/theory.md §4.3 reads it (the rule is
 elementary geometry [R]; that the book implements it this way is [U]).
 """
 
@@ -83,7 +83,7 @@ class RLSUpdate:
 class RLSRadiusEstimator:
     r"""RLS with the computable radius bound ``z_theta`` and the nested ball reset.
 
-    Model ``y_k = g_k theta + w_k`` with ``g_k`` of shape (n, m) (THEORY 4.4). Updates
+    Model ``y_k = g_k theta + w_k`` with ``g_k`` of shape (n, m) (docs/theory.md §4.4). Updates
 
     .. math::
         \Sigma_{k+1}^{-1} = \Sigma_k^{-1} + g_k^T g_k,\quad
@@ -99,10 +99,10 @@ class RLSRadiusEstimator:
         z_{\theta,k} = (V_{z,k} / \lambda_{\min}(\Sigma_k^{-1}))^{1/2},
 
     so ``theta in B(theta_hat_k, z_theta_k)`` whenever ``||theta - theta0|| <= z0`` and
-    ``w = 0``. With disturbances this bound is not valid (THEORY 4.4); use
+    ``w = 0``. With disturbances this bound is not valid (docs/theory.md §4.4); use
     :class:`~robmpc.SetMembershipEstimator` for the robust set then.
 
-    Reset (Guay, Adetola & DeHaan 2015, Algorithm 7.2.1, as THEORY 4.3 describes it): the
+    Reset (Guay, Adetola & DeHaan 2015, Algorithm 7.2.1, as docs/theory.md §4.3 describes it): the
     controller's pair ``(theta_c, z_c)`` starts at ``(theta0, z0)`` and is replaced by
     ``(theta_hat, z_theta)`` only when ``||theta_hat - theta_c|| + z_theta <= z_c``, i.e. when
     ``B(theta_hat, z_theta) ⊆ B(theta_c, z_c)``. The controller's balls are therefore nested.

@@ -1,12 +1,12 @@
 """Set-membership parameter estimator with nested ellipsoidal sets.
 
-:class:`SetMembershipEstimator` runs the optimal bounding ellipsoid recursion of THEORY.md
+:class:`SetMembershipEstimator` runs the optimal bounding ellipsoid recursion of docs/theory.md
 3.2 / 3.4 (:mod:`robmpc.estimation.obe`) and hands its set to the controller only when it is
-contained in the controller's current set (the exact containment test of THEORY 4.3);
+contained in the controller's current set (the exact containment test of docs/theory.md §4.3);
 otherwise the controller's set is kept. This is the ellipsoidal form of the reset rule of
-Guay, Adetola & DeHaan (2015), Algorithm 7.2.1 (for balls: THEORY 4.3), needed by robust
+Guay, Adetola & DeHaan (2015), Algorithm 7.2.1 (for balls: docs/theory.md §4.3), needed by robust
 adaptive MPC for recursive feasibility (Lorenzen, Cannon & Allgöwer 2019). The ellipsoidal
-reading of the book's rule is a reconstruction ([R] in THEORY.md).
+reading of the book's rule is a reconstruction ([R] in docs/theory.md).
 """
 
 from __future__ import annotations
@@ -99,8 +99,8 @@ class SetMembershipEstimator:
     Two sets are kept, both containing the true parameter whenever the noise bound holds:
 
     - the running OBE set :attr:`raw_set` ``E_k``: ``E_{k+1}`` is the optimal bounding
-      ellipsoid of ``E_k ∩ S_k`` (strips in sequence for box noise, THEORY 3.2 / 3.4a; the
-      ellipsoid fusion for ellipsoidal noise, THEORY 3.4b). These sets are *not* nested;
+      ellipsoid of ``E_k ∩ S_k`` (strips in sequence for box noise, docs/theory.md §3.2 / 3.4a; the
+      ellipsoid fusion for ellipsoidal noise, docs/theory.md §3.4b). These sets are *not* nested;
     - the controller's set :attr:`set` ``Theta_k``: with ``nested=True``, ``Theta_{k+1} =
       E_{k+1}`` if ``E_{k+1} ⊆ Theta_k`` (exact test, :meth:`robmpc.Ellipsoid.contains_ellipsoid`)
       and ``Theta_{k+1} = Theta_k`` otherwise. So ``Theta_{k+1} ⊆ Theta_k``, as robust adaptive
@@ -108,10 +108,10 @@ class SetMembershipEstimator:
 
     This is the reset rule of Guay, Adetola & DeHaan (2015), Algorithm 7.2.1, for ellipsoids:
     the estimator evolves freely and the controller's set is reset only to nested sets; for
-    balls it is the rule of THEORY 4.3 (the ellipsoidal reading is [R]). Accepting a single OBE
+    balls it is the rule of docs/theory.md §4.3 (the ellipsoidal reading is [R]). Accepting a single OBE
     step only when it is nested would not work: for ``m >= 2`` a Fogel-Huang update whose strip
     boundary crosses ``E_k`` is never nested for any weight (see
-    :func:`~robmpc.estimation.obe.strip_update_nested`; THEORY E4).
+    :func:`~robmpc.estimation.obe.strip_update_nested`; docs/theory.md §E4).
 
     In fact no ellipsoid does better, for any update rule. *If the open strip* ``S`` *meets the
     boundary of* ``Theta``, *the only ellipsoid* ``E'`` *with* ``Theta ∩ S ⊆ E' ⊆ Theta`` *is*
@@ -141,7 +141,7 @@ class SetMembershipEstimator:
         Apply the nesting rule (default). With False, :attr:`set` is the running OBE set.
     scale : float or array_like (m,), optional
         Nominal parameter magnitudes. The estimator works on ``theta_i / scale_i`` internally
-        (THEORY 3.4: essential when parameters differ by orders of magnitude, e.g. the CSTR's
+        (docs/theory.md §3.4: essential when parameters differ by orders of magnitude, e.g. the CSTR's
         ``k0 ~ 7.2e10``); sets are reported in the original parameters.
     floor : float
         Relative eigenvalue floor ``eig >= floor * tr`` of the (normalized) shape.
@@ -158,7 +158,7 @@ class SetMembershipEstimator:
     check is strip by strip against the running set: a flag is never a false alarm, but an
     empty intersection of several strips with the set can go unflagged.
 
-    References: Fogel & Huang (1982); Guay, Adetola & DeHaan (2015), Algorithm 7.2.1; THEORY.md
+    References: Fogel & Huang (1982); Guay, Adetola & DeHaan (2015), Algorithm 7.2.1; docs/theory.md
     3.2, 3.4, 4.3 ([R]).
     """
 
@@ -376,7 +376,7 @@ class SetMembershipEstimator:
         In coordinates where ``Theta`` is the unit ball (``z = W (theta - c_a)``,
         ``W = S_a^{-1/2}``, cached per accepted set) ``E_raw = E(b, Q)``. With ``q_max`` the
         largest eigenvalue of ``Q`` and ``v`` its eigenvector: ``||b|| + sqrt(q_max) <= 1`` is
-        sufficient (THEORY 4.3's cheap test); the support-function bounds in the directions
+        sufficient (docs/theory.md §4.3's cheap test); the support-function bounds in the directions
         ``v`` and ``b`` (``|b^T v| + sqrt(q_max) <= 1``, ``||b|| + sqrt(b^T Q b)/||b|| <= 1``)
         are necessary. Only undecided cases call the exact
         :meth:`robmpc.Ellipsoid.contains_ellipsoid`.

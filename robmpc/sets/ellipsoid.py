@@ -8,7 +8,7 @@ Equivalently :math:`E(c, P) = \\{c + P^{1/2} u : \\|u\\|_2 \\le 1\\}`, so that
   :math:`\\operatorname{vol}(B_n) = \\pi^{n/2} / \\Gamma(n/2 + 1)`.
 
 The containment test :meth:`Ellipsoid.contains_ellipsoid` is exact (S-procedure, solved as a
-one-dimensional trust-region secular equation; THEORY.md 4.3).
+one-dimensional trust-region secular equation; docs/theory.md §4.3).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 * :func:`mrpi_outer`: an RPI outer approximation of the minimal robust positively invariant
   set of :math:`x^+ = A x + w`, :math:`w \\in W` (Raković, Kerrigan, Kouramas, Mayne, IEEE TAC
-  50(3):406-410, 2005; THEORY.md 2.2).
+  50(3):406-410, 2005; docs/theory.md §2.2).
 * :func:`max_positively_invariant`: the maximal constraint-admissible positively invariant set
   of :math:`x^+ = A x` inside a polytope :math:`X` (Gilbert and Tan, IEEE TAC 36(9), 1991).
 * :func:`max_robust_positively_invariant`: its robust version for :math:`x^+ = A x + w`

@@ -7,7 +7,7 @@ Exactness of the operations (for compact operands):
 
 * Pontryagin difference :math:`P \\ominus S = \\{x : x + S \\subseteq P\\}
   = \\{x : H_i x \\le h_i - h_S(H_i^\\top)\\}` is exact for any convex set ``S`` with a support
-  function (THEORY.md, section 0, fact 1). No vertices are needed.
+  function (docs/theory.md §0.1). No vertices are needed.
 * Minkowski sum :math:`P \\oplus Q = \\operatorname{conv}\\{v + w\\}` over the vertices ``v`` of
   ``P`` and ``w`` of ``Q`` is exact, and costs a convex hull (low dimensions).
 * Affine image :math:`M P + t`: exact; by substitution when ``M`` is invertible, by vertices

@@ -1,4 +1,4 @@
-"""The conservatism-vs-horizon study (THEORY.md 5.4): controllers by name, one grid point per call.
+"""The conservatism-vs-horizon study (docs/theory.md §5.4): controllers by name, one grid point per call.
 
 Controllers (all on a linear example plant of :mod:`robmpc.systems`, ``u = -K x`` with the LQR
 gain ``K`` of the plant's ``Q, R``; ``W`` the plant's disturbance box scaled by ``w_scale``):
@@ -18,7 +18,7 @@ gain ``K`` of the plant's ``Q, R``; ``W`` the plant's disturbance box scaled by 
     Riccati solution, ``rho = ||P^{1/2} (A - BK) P^{-1/2}||_2 < 1``, ``w̄ = max_W ||w||_P``).
     For a linear plant these constants are exact (no sampling). The terminal set is the
     maximal positively invariant set of the LQR loop inside the stage-``N`` tightened
-    constraints; the robust terminal conditions of the nonlinear theory (THEORY 1.5 (K3),
+    constraints; the robust terminal conditions of the nonlinear theory (docs/theory.md §1.5 (K3),
     Lipschitz (T3)) are *not* imposed, so these regions compare the tightenings, not
     certified recursive feasibility. (The nonlinear successive-linearization controllers of
     :mod:`robmpc.controllers` are the ones to use on nonlinear plants.)

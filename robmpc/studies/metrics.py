@@ -81,7 +81,7 @@ def margin_table(
     -------
     pandas.DataFrame
         One row per (set, stage, constraint row): ``set, stage, row, H_row, bound, margin,
-        tightened, relative`` (``relative = margin / |bound|``, THEORY 5.4 metric (i)).
+        tightened, relative`` (``relative = margin / |bound|``, docs/theory.md §5.4 metric (i)).
     """
     pd = _pandas()
     rows: list[dict[str, Any]] = []
@@ -159,7 +159,7 @@ def solve_time_stats(times: ArrayLike) -> dict[str, float]:
 
 @dataclass(frozen=True, eq=False)
 class ClosedLoopCost:
-    """Closed-loop cost over Monte Carlo runs (THEORY 5.4 metric (iii)).
+    """Closed-loop cost over Monte Carlo runs (docs/theory.md §5.4 metric (iii)).
 
     Attributes
     ----------

@@ -10,9 +10,9 @@ and boxes), so building one needs nothing beyond
 ======================  ============================================================  =======
 factory                 plant                                                          model
 ======================  ============================================================  =======
-double_integrator()     Mayne, Seron & Raković (2005) tube-MPC example (THEORY E2)     linear
+double_integrator()     Mayne, Seron & Raković (2005) tube-MPC example (docs/theory.md §E2)     linear
 oscillating_masses()    chain of masses and springs (Wang & Boyd 2010 style), ZOH      linear
-cstr()                  exothermic CSTR (Seborg/Henson; THEORY 4.5), scaled, RK4       nonlin.
+cstr()                  exothermic CSTR (Seborg/Henson; docs/theory.md §4.5), scaled, RK4       nonlin.
 cartpole()              pendulum on a cart, upright equilibrium, RK4                   nonlin.
 cstr_physical()         CSTR in physical units, cold start at the low steady state     nonlin.
 zoo_linear              DC motor, aircraft pitch, AFTI-16, quadrotor at hover,         linear

@@ -1,4 +1,4 @@
-r"""Exothermic CSTR (Seborg/Henson), THEORY.md section 4.5, in scaled coordinates.
+r"""Exothermic CSTR (Seborg/Henson), docs/theory.md §4.5, in scaled coordinates.
 
 Physical model (first-order exothermic reaction A -> B, coolant temperature :math:`T_c` as
 input, time in minutes):
@@ -245,7 +245,7 @@ def cstr(
     x0_physical: tuple[float, float] = (0.3, 335.0),
     analytic_jacobian: bool = False,
 ) -> CSTRSystem:
-    r"""The CSTR of THEORY 4.5 as an :class:`ExampleSystem` in scaled coordinates.
+    r"""The CSTR of docs/theory.md §4.5 as an :class:`ExampleSystem` in scaled coordinates.
 
     Parameters
     ----------
@@ -439,7 +439,7 @@ def cstr(
         open_loop_stable=False,
         description="exothermic CSTR, scaled states ((C_A-0.5)/0.1, (T-350)/10), input "
         f"(T_c-300)/10, RK4 dt={dt:g} min; unstable equilibrium (0.5, 350, 300)",
-        reference="Seborg/Henson CSTR (THEORY.md 4.5); Guay, Adetola, DeHaan, Robust and "
+        reference="Seborg/Henson CSTR (docs/theory.md §4.5); Guay, Adetola, DeHaan, Robust and "
         "Adaptive MPC of Nonlinear Systems, IET 2015, ch. 13-14",
         cls=CSTRSystem,
         params=p,

@@ -1,4 +1,4 @@
-"""The double integrator of Mayne, Seron & Raković (2005), Section 4.1 (THEORY.md E2)."""
+"""The double integrator of Mayne, Seron & Raković (2005), Section 4.1 (docs/theory.md §2.3)."""
 
 from __future__ import annotations
 

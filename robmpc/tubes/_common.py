@@ -210,7 +210,7 @@ def dual_norm(C: ArrayLike, norm: NormSpec = "2") -> FloatArray:
 
     :math:`\|c\|_* = \sup_{\|e\| \le 1} c^T e` is the support function of the unit ball, so a
     ball of radius :math:`r` tightens the row :math:`c^T x \le d` by :math:`r \|c\|_*`
-    (THEORY.md, basic fact 2).
+    (docs/theory.md §0.2).
 
     Parameters
     ----------

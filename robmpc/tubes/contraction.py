@@ -1,5 +1,5 @@
 r"""Contraction tubes (Köhler, Soloperto, Müller, Allgöwer, IEEE TAC 2021; Bayer, Bürger,
-Allgöwer, ECC 2013) and the LMI that designs their metric (THEORY.md §1.5).
+Allgöwer, ECC 2013) and the LMI that designs their metric (docs/theory.md §1.5).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ class ContractionTube(_TubeBase):
     Köhler, Soloperto, Müller, Allgöwer, "A computationally efficient robust model predictive
     control framework for uncertain nonlinear systems", IEEE TAC 66(2):794–801, 2021;
     Bayer, Bürger, Allgöwer, "Discrete-time incremental ISS: a framework for robust NMPC",
-    ECC 2013 (THEORY.md §1.5). With the feedback :math:`u = v - K (x - z)` and the contraction
+    ECC 2013 (docs/theory.md §1.5). With the feedback :math:`u = v - K (x - z)` and the contraction
     :math:`\|f(x, v - K(x-z)) - f(z, v)\|_P \le \rho \|x - z\|_P`, :math:`\rho \in [0, 1)`, and
     :math:`\bar w \ge \max_{w \in W} \|w\|_P`, the error obeys
     :math:`\|x_k - z_k\|_P \le s_k` with

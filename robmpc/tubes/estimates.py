@@ -1,5 +1,5 @@
 r"""Offline bounds: Lipschitz constants, Jacobian boxes, disturbance bounds and
-linearization-error (Hessian) bounds (THEORY.md §1.3, §1.5, §6.2).
+linearization-error (Hessian) bounds (docs/theory.md §1.3, §1.5, §6.2).
 
 Two methods for the suprema over a box :math:`C = X \times U`:
 
@@ -616,7 +616,7 @@ def jacobian_polytope(
       contains the box vertices. Use few samples (e.g. ``n_samples=0``, ``grid_points=3``):
       every vertex is one LMI block in :func:`contraction_metric`.
 
-    These are the vertices of the LMI of :func:`contraction_metric` (THEORY.md §1.5:
+    These are the vertices of the LMI of :func:`contraction_metric` (docs/theory.md §1.5:
     "vertices of a polytope containing the Jacobians"). Either is an **estimate**: the true
     extremes may lie between samples (the inflation is meant to cover that; it is no proof).
 
@@ -1004,7 +1004,7 @@ def disturbance_bound(W: Any, norm: Any = "2") -> float:
 def disturbance_bound_P(P: ArrayLike, W: Any) -> float:
     r""":math:`\bar w = \max_{w \in W} \|w\|_P = \max_{v \in \mathrm{vert}(W)} (v^T P v)^{1/2}`.
 
-    The disturbance bound of the contraction tube (THEORY.md §1.5: "for a box, take the max
+    The disturbance bound of the contraction tube (docs/theory.md §1.5: "for a box, take the max
     over its vertices"). See :func:`disturbance_bound` for the accepted forms of ``W``.
     """
     Pm = check_pd("P", as_square("P", P))
@@ -1087,7 +1087,7 @@ def linearization_error_bound(
 ) -> LinearizationErrorEstimate:
     r"""Hessian bounds :math:`H_i` and :math:`L_J` of the discrete map over a region.
 
-    THEORY.md §6.2 [R]: the linearization error of successive-linearization MPC is bounded by
+    docs/theory.md §6.2: the linearization error of successive-linearization MPC is bounded by
     :math:`\tfrac12 H_i \|\xi - \bar\xi\|^2` per component, or :math:`\tfrac12 L_J \|\xi -
     \bar\xi\|^2` in norm. The Hessians :math:`\nabla^2 F_i` are computed by central finite
     differences of the model's **exact** Jacobians,

@@ -1,5 +1,5 @@
 r"""Lipschitz tubes (Limón Marruedo, Álamo, Camacho, CDC 2002) and helpers for their
-terminal conditions (T1), (T3) (THEORY.md §1.2-1.4). See :mod:`robmpc.tightening` for the
+terminal conditions (T1), (T3) (docs/theory.md §1.2-1.4). See :mod:`robmpc.tightening` for the
 margin convention.
 """
 
@@ -46,7 +46,7 @@ class LipschitzTube(_TubeBase):
 
     Limón Marruedo, Álamo, Camacho, "Input-to-state stable MPC for constrained discrete-time
     nonlinear systems with bounded additive uncertainties", Proc. 41st IEEE CDC 2002,
-    pp. 4619–4624 (THEORY.md §1.2). For :math:`x^+ = f(x, u) + w`, :math:`\|w\| \le \mu`, and
+    pp. 4619–4624 (docs/theory.md §1.2). For :math:`x^+ = f(x, u) + w`, :math:`\|w\| \le \mu`, and
     :math:`f` :math:`L`-Lipschitz in :math:`x` (uniformly in :math:`u`), the nominal prediction
     :math:`z_{i+1} = f(z_i, u_i)`, :math:`z_0 = x`, satisfies
     :math:`\|x_i - z_i\| \le r_i = \mu \sum_{j<i} L^j` (:math:`= i \mu` for :math:`L = 1`), so
@@ -106,7 +106,7 @@ class PrestabilizedLipschitzTube(_TubeBase):
     r"""Lipschitz tube of the pre-stabilized loop :math:`u = v - K x`.
 
     Limón Marruedo, Álamo, Camacho (CDC 2002), version with a pre-stabilizing feedback
-    (THEORY.md §1.4, written there with :math:`u = K x + v`). The nominal prediction is
+    (docs/theory.md §1.4, written there with :math:`u = K x + v`). The nominal prediction is
     :math:`z_{i+1} = f(z_i, v_i - K z_i) =: f_K(z_i, v_i)`; with :math:`L_K` the Lipschitz
     constant of :math:`f_K` in :math:`z` (uniformly in :math:`v`), the error radius is
     :math:`r^K_k = \mu (L_K^k - 1)/(L_K - 1)` and the real input deviates from the nominal
@@ -187,7 +187,7 @@ def lipschitz_terminal_condition(
 ) -> float:
     r"""Check the terminal condition (T3) of the Lipschitz tube and return its slack.
 
-    Limón Marruedo, Álamo, Camacho (CDC 2002), THEORY.md §1.2 [R]: with a terminal cost
+    Limón Marruedo, Álamo, Camacho (CDC 2002), docs/theory.md §1.2: with a terminal cost
     :math:`V_f` that is :math:`L_V`-Lipschitz, levels :math:`\alpha > \alpha_v > 0`,
     :math:`\Phi_\alpha = \{V_f \le \alpha\}` and :math:`X_f = \Omega = \{V_f \le \alpha_v\}`,
     the shifted candidate ends in :math:`\Omega \oplus B(L^{N-1}\mu) \subseteq \Phi_\alpha`
@@ -335,7 +335,7 @@ def terminal_level(
 
     For the norm-type terminal cost :math:`V_f(x) = \|x - c\|_{P_f}` the sublevel set
     :math:`\Phi_\alpha = \{x : \|x - c\|_{P_f} \le \alpha\}` is an ellipsoid with support
-    :math:`F_j c + \alpha \|P_f^{-1/2} F_j^T\|_2`, so (THEORY.md §1.2, T1)
+    :math:`F_j c + \alpha \|P_f^{-1/2} F_j^T\|_2`, so (docs/theory.md §1.2, T1)
 
     .. math::
 
