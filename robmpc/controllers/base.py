@@ -73,6 +73,9 @@ OnFailure = Literal["fallback", "raise"]
 #: Number of failed solves (fallbacks) after which a controller warns, once.
 FAILURE_WARNING_AFTER = 3
 
+#: The fields of :class:`ControllerOptions` that controllers take as keyword shortcuts.
+SHORTCUTS = frozenset({"solver", "preset", "on_failure", "form"})
+
 #: Largest number of variables of a condensed QP that ``solver="auto"`` gives to DAQP.
 AUTO_DENSE_MAX_VARIABLES = 60
 
@@ -220,6 +223,68 @@ class ControllerOptions:
             preset=preset,
             solver_options=None if solver_options is None else dict(solver_options),
         )
+
+    @classmethod
+    def resolve(
+        cls,
+        options: ControllerOptions | None = None,
+        *,
+        owner: str = "controller",
+        **keywords: Any,
+    ) -> ControllerOptions:
+        """The options of a controller from ``options=`` and its keyword shortcuts.
+
+        Every controller takes ``options=ControllerOptions(...)`` plus the shortcuts
+        ``solver``, ``preset``, ``on_failure`` (and ``form`` where it has a choice of
+        transcription). A shortcut that is not None overrides the field of ``options``.
+
+        Parameters
+        ----------
+        options : ControllerOptions or None
+            The base options (None: the defaults).
+        owner : str
+            Name of the controller class, used in messages.
+        **keywords
+            Field values; None means "not given". ``solver``, ``preset``, ``on_failure`` and
+            ``form`` are the documented shortcuts. The other fields (``warm_start``,
+            ``eps_abs``, ``eps_rel``, ``max_iter``, ``time_limit``, ``solver_options``) are
+            still accepted as keywords for one release, with a :class:`DeprecationWarning`.
+
+        Returns
+        -------
+        ControllerOptions
+
+        Raises
+        ------
+        OptionError
+            ``options`` is not a ControllerOptions, or a keyword is not a field.
+        """
+        if options is None:
+            options = cls()
+        elif not isinstance(options, ControllerOptions):
+            raise OptionError(
+                f"{owner}: options must be a robmpc.ControllerOptions, got "
+                f"{type(options).__name__}; build one with ControllerOptions(solver=..., ...)"
+            )
+        unknown = sorted(set(keywords) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise OptionError(
+                f"{owner} got unexpected keyword argument(s) {unknown}; solver options go in "
+                f"options=ControllerOptions(...), whose fields are "
+                f"{sorted(cls.__dataclass_fields__)}"
+            )
+        given = {k: v for k, v in keywords.items() if v is not None}
+        legacy = sorted(set(given) - SHORTCUTS)
+        if legacy:
+            warnings.warn(
+                f"{owner}: the keyword(s) {legacy} are deprecated and will be removed in the "
+                f"next release; pass options=ControllerOptions({', '.join(legacy)}=...) instead",
+                DeprecationWarning,
+                stacklevel=3,
+            )
+        if "solver_options" in given:
+            given["solver_options"] = dict(given["solver_options"])
+        return replace(options, **given) if given else options
 
     def solver_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for :class:`robmpc.Solver`."""
