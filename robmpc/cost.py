@@ -1,4 +1,4 @@
-"""Quadratic stage and terminal costs for linear MPC.
+"""Quadratic stage and terminal costs of the MPC problems (linear and nonlinear).
 
 The cost of a predicted trajectory ``x_0..x_N``, ``u_0..u_{N-1}`` with references
 ``r_0..r_N`` (states) and ``s_0..s_{N-1}`` (inputs) is
@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_matrix, as_square, check_pd, check_psd, check_symmetric
 from robmpc.exceptions import ValidationError
+from robmpc.lqr import dlqr
 
 __all__ = ["QuadraticCost", "riccati_terminal_weight"]
 
@@ -37,8 +38,6 @@ def riccati_terminal_weight(
     ``P = A^T P A - (A^T P B + S)(R + B^T P B)^{-1}(B^T P A + S^T) + Q``,
     ``K = (R + B^T P B)^{-1}(B^T P A + S^T)``.
     """
-    from robmpc.lqr import dlqr
-
     try:
         K, P, _ = dlqr(A, B, Q, R, S)
     except (np.linalg.LinAlgError, ValueError) as exc:

@@ -11,13 +11,15 @@ cached data.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_vector
-from robmpc.ocp import OCP
+
+if TYPE_CHECKING:
+    from robmpc.ocp import OCP
 
 __all__ = ["CvxpyOCP", "to_cvxpy"]
 

@@ -1,7 +1,6 @@
-"""Optimal control problem (OCP) description for linear MPC: frozen and solver-free.
+"""The optimal control problem (OCP): one frozen, solver-free problem statement.
 
-An :class:`OCP` describes, for the nominal prediction model
-``x_{k+1} = A x_k + B u_k + c``,
+An :class:`OCP` describes, for a prediction model ``x_{k+1} = F(x_k, u_k)``,
 
 .. math::
 
@@ -11,8 +10,8 @@ An :class:`OCP` describes, for the nominal prediction model
     \\begin{aligned}
       & x_0 = \\hat x \\quad\\text{or}\\quad \\hat x - x_0 \\in \\mathcal Z
          && \\text{(initial condition)}\\\\
-      & x_{k+1} = A x_k + B u_k + c, && k = 0..N-1\\\\
-      & F x_k \\le f - \\mu_k + \\sigma_k && \\text{(state set, stage margins } \\mu_k)\\\\
+      & x_{k+1} = F(x_k, u_k), && k = 0..N-1\\\\
+      & F_X x_k \\le f - \\mu_k + \\sigma_k && \\text{(state set, stage margins } \\mu_k)\\\\
       & G u_k \\le g - \\nu_k && \\text{(input set, stage margins } \\nu_k)\\\\
       & H_f x_N \\le h_f + \\sigma_N^f && \\text{(terminal set)}
     \\end{aligned}
@@ -23,17 +22,36 @@ and ``s`` (N, nu), and slacks ``sigma >= 0`` only when soft state constraints ar
 slacks are zero whenever the hard problem is feasible; Kerrigan & Maciejowski, "Soft
 constraints and exact penalty functions in model predictive control", UKACC 2000).
 
+One statement serves three kinds of model (:attr:`OCP.kind`), with the same checks of the
+horizon, the cost, the sets, the references and the margins:
+
+* ``"linear"``: ``F(x, u) = A x + B u + c`` (:class:`robmpc.LinearModel`, anything with
+  ``A`` and ``B``). The OCP also holds ``A``, ``B``, ``c``; a missing terminal weight is the
+  LQR cost-to-go of ``(A, B)``. The linear controllers, the transcription
+  (:mod:`robmpc.transcribe`) and the cvxpy export (:meth:`OCP.to_cvxpy`) read this.
+* ``"nonlinear"``: :class:`robmpc.NonlinearModel` or anything with ``nx``, ``nu``,
+  ``step(x, u)`` and ``linearize_stages(X, U)``. A missing terminal weight is the LQR
+  cost-to-go of the model linearized at the terminal reference ``(r_N, s_{N-1})``, whose gain
+  is :attr:`OCP.K_terminal` (terminal law ``u = s_{N-1} - K (x - r_N)``). The
+  successive-linearization controllers read this.
+* ``"parameter_affine"``: :class:`robmpc.ParameterAffineModel` or
+  :class:`robmpc.LinearParameterAffineModel` (anything with ``nx``, ``nu``, ``ntheta``,
+  ``step`` and ``regressor``): ``F(x, u) = f_0(x, u) + G(x, u) theta`` with an unknown
+  ``theta``. The cost is kept as given (the adaptive controllers design the terminal
+  ingredients for their parameter set).
+
 State constraints are imposed at stages ``1..N`` when ``x_0`` is the measured state, and at
-``0..N`` when ``x_0`` is a decision variable (``initial_set`` given: rigid tube MPC).
+``0..N`` when ``x_0`` is a decision variable (``initial_set`` given: rigid tube MPC, linear
+models only).
 
 The robust controllers build their tightened OCP from yours with :meth:`OCP.replace`
-(margins, initial set, terminal set); the transcription (:mod:`robmpc.transcribe`) and the
-cvxpy export (:meth:`OCP.to_cvxpy`) read only this description.
+(margins, initial set, terminal set).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -42,7 +60,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_matrix, as_vector
 from robmpc.cost import QuadraticCost, riccati_terminal_weight
-from robmpc.exceptions import DimensionError, OptionError, SetError, ValidationError
+from robmpc.cvxpy_export import to_cvxpy
+from robmpc.exceptions import (
+    DimensionError,
+    OptionError,
+    SetError,
+    TighteningError,
+    ValidationError,
+)
+from robmpc.sets import Polytope, max_positively_invariant, max_robust_positively_invariant
 
 if TYPE_CHECKING:
     from robmpc.cvxpy_export import CvxpyOCP
@@ -50,10 +76,12 @@ if TYPE_CHECKING:
 __all__ = [
     "OCP",
     "LiftedSet",
+    "NonlinearOCP",
     "SoftConstraints",
     "TerminalIngredients",
     "constraint_rows",
     "lqr_terminal_ingredients",
+    "model_kind",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -243,36 +271,100 @@ def soft_constraints(soft: Any) -> SoftConstraints | None:
     return soft
 
 
+def model_kind(model: Any) -> str:
+    """The kind of a prediction model: ``"linear"``, ``"parameter_affine"`` or ``"nonlinear"``.
+
+    Linear: has ``A`` and ``B``. Parameter-affine: has ``nx``, ``nu``, ``ntheta``, ``step`` and
+    ``regressor``. Nonlinear: has ``nx``, ``nu``, ``step`` and ``linearize_stages``. Raises
+    :class:`ValidationError` naming ``model`` for anything else.
+    """
+    if hasattr(model, "A") and hasattr(model, "B"):
+        return "linear"
+    if all(hasattr(model, a) for a in ("nx", "nu", "ntheta", "step", "regressor")):
+        return "parameter_affine"
+    missing = [a for a in ("nx", "nu", "step", "linearize_stages") if not hasattr(model, a)]
+    if not missing:
+        return "nonlinear"
+    raise ValidationError(
+        "model must be a robmpc.LinearModel (with A and B), a robmpc.NonlinearModel (with nx, "
+        "nu, step, linearize_stages) or a parameter-affine model (with nx, nu, ntheta, step, "
+        f"regressor), got {type(model).__name__} without {missing[0]!r}"
+    )
+
+
+def stage_margins(name: str, value: Any, rows: int, m: int) -> FloatArray:
+    """Per-stage margins as ``(rows, m)``: an ``(m,)`` vector is the same margin at every stage."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 1:
+        arr = np.tile(as_vector(name, arr, m), (rows, 1))
+    return as_matrix(name, arr, (rows, m))
+
+
 @dataclass(frozen=True, eq=False)
 class OCP:
-    """Linear-quadratic optimal control problem (see the module docstring for the maths).
+    r"""Optimal control problem of a linear, nonlinear or parameter-affine model.
+
+    The maths is in the module docstring. For a nonlinear model it reads
+
+    .. math::
+
+        \min_{x,u}\ \sum_{k<N} \|x_k - r_k\|_Q^2 + \|u_k - s_k\|_R^2 + \|x_N - r_N\|_P^2
+        \quad\text{s.t.}\quad x_0 = \hat x,\ x_{k+1} = F(x_k, u_k),\
+        F_X x_k \le f - m^x_k\ (k=1..N),\ G u_k \le g - m^u_k,\ x_N \in X_f .
 
     Parameters
     ----------
-    model : LinearModel
-        Prediction model with ``A``, ``B``, ``c`` (``c`` may be None), ``nx``, ``nu``.
+    model : LinearModel, NonlinearModel, ParameterAffineModel or LinearParameterAffineModel
+        Prediction model; its kind is :attr:`kind` (see :func:`model_kind`).
     horizon : int
         Prediction horizon ``N >= 1``.
     cost : QuadraticCost
-        Stage and terminal weights. A missing terminal weight is replaced by the LQR
-        cost-to-go (``dlqr``).
+        Stage and terminal weights. A missing terminal weight ``P`` is the LQR cost-to-go
+        (``dlqr``) of ``(A, B)`` for a linear model, of the model linearized at the terminal
+        reference ``(r_N, s_{N-1})`` for a nonlinear one; it stays missing for a
+        parameter-affine model.
     state_set, input_set, terminal_set : Polytope, optional
         ``X = {x : F x <= f}``, ``U = {u : G u <= g}``, ``X_f = {x : H_f x <= h_f}``.
     state_reference : array_like, optional
         ``(nx,)`` constant or ``(N+1, nx)`` varying over the horizon (default 0).
     input_reference : array_like, optional
-        ``(nu,)`` or ``(N, nu)`` (default 0).
+        ``(nu,)`` or ``(N, nu)`` (default 0). With a target equilibrium pass
+        ``(x_ref, u_ref)``.
     soft_state : SoftConstraints or bool, optional
         Soften the state (and terminal) constraints with an exact l1 penalty. ``True`` means
-        ``SoftConstraints()``.
-    state_margins : (N+1, m_X) array_like, optional
-        Per-stage tightening ``mu_k`` of the rows of ``state_set`` (robust controllers).
-    input_margins : (N, m_U) array_like, optional
+        ``SoftConstraints()``. Keeps the QPs feasible under model mismatch.
+    state_margins : (N+1, m_X) or (m_X,) array_like, optional
+        Per-stage tightening ``mu_k`` of the rows of ``state_set`` (robust controllers); a
+        vector is the same margin at every stage.
+    input_margins : (N, m_U) or (m_U,) array_like, optional
         Per-stage tightening ``nu_k`` of the rows of ``input_set``.
     initial_set : Polytope or LiftedSet, optional
-        If given, ``x_0`` is a decision variable with ``x_hat - x_0`` in this set (rigid tube
-        MPC, Mayne et al. 2005); otherwise ``x_0 = x_hat``. A :class:`LiftedSet` adds the
-        variables ``w_i`` of its lifted representation.
+        Linear models only. If given, ``x_0`` is a decision variable with ``x_hat - x_0`` in
+        this set (rigid tube MPC, Mayne et al. 2005); otherwise ``x_0 = x_hat``. A
+        :class:`LiftedSet` adds the variables ``w_i`` of its lifted representation.
+
+    Attributes
+    ----------
+    kind : {"linear", "nonlinear", "parameter_affine"}
+    nx, nu : int
+    A, B, c : ndarray or None
+        The linear model's matrices (None for the other kinds).
+    F, f, G, g, Hf, hf : ndarray or None
+        Rows of the state, input and terminal sets.
+    Hz, hz, lifted
+        The initial set (linear models).
+    K_terminal : (nu, nx) ndarray or None
+        Nonlinear models: the LQR gain at the terminal reference (terminal law
+        ``u = s_{N-1} - K (x - r_N)``); zero when the linearization there is not stabilizable
+        and ``cost.P`` was given. None for the other kinds.
+
+    Raises
+    ------
+    ValidationError
+        A wrong argument type (naming the argument), a horizon that is not an integer >= 1,
+        margins without their set, an initial set with a model that is not linear.
+    DimensionError
+        A set, reference, margin or cost of the wrong dimension.
     """
 
     model: Any
@@ -281,18 +373,21 @@ class OCP:
     state_set: Any = None
     input_set: Any = None
     terminal_set: Any = None
-    state_reference: FloatArray | None = None
-    input_reference: FloatArray | None = None
+    # the references are (N+1, nx) and (N, nu) arrays after construction
+    state_reference: Any = None
+    input_reference: Any = None
     soft_state: SoftConstraints | None = None
     state_margins: FloatArray | None = None
     input_margins: FloatArray | None = None
     initial_set: Any = None
     # derived (not init)
+    kind: str = field(init=False)
     nx: int = field(init=False)
     nu: int = field(init=False)
-    A: FloatArray = field(init=False, repr=False)
-    B: FloatArray = field(init=False, repr=False)
-    c: FloatArray = field(init=False, repr=False)
+    # A, B, c: arrays for linear models, None for the other kinds
+    A: Any = field(init=False, repr=False)
+    B: Any = field(init=False, repr=False)
+    c: Any = field(init=False, repr=False)
     F: FloatArray | None = field(init=False, repr=False)
     f: FloatArray | None = field(init=False, repr=False)
     G: FloatArray | None = field(init=False, repr=False)
@@ -302,40 +397,52 @@ class OCP:
     Hz: FloatArray | None = field(init=False, repr=False)
     hz: FloatArray | None = field(init=False, repr=False)
     lifted: LiftedSet | None = field(init=False, repr=False)
+    K_terminal: Any = field(init=False, repr=False)  # (nu, nx) array for nonlinear models
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        m = self.model
-        for attr in ("A", "B"):
-            if not hasattr(m, attr):
-                raise ValidationError(
-                    f"model must be a linear model with A and B (robmpc.LinearModel), "
-                    f"got {type(m).__name__}"
-                )
-        A = np.asarray(m.A, dtype=float)
-        if A.ndim != 2 or A.shape[0] != A.shape[1]:
-            raise DimensionError(f"model.A must be square, got shape {A.shape}")
-        nx = A.shape[0]
-        B = as_matrix("model.B", m.B, (nx, None))
-        nu = B.shape[1]
-        c_attr = getattr(m, "c", None)
-        c = _vector_or_zeros("model.c", c_attr, nx)
+        kind = model_kind(self.model)
+        s(self, "kind", kind)
+        A: FloatArray | None = None
+        B: FloatArray | None = None
+        c: FloatArray | None = None
+        K_terminal: FloatArray | None = None
+        if kind == "linear":
+            A, B, c = _linear_matrices(self.model)
+            nx, nu = B.shape
+        else:
+            nx, nu = int(self.model.nx), int(self.model.nu)
         N = check_horizon(self.horizon)
         s(self, "horizon", N)
         check_cost(self.cost, nx, nu)
-        cost = self.cost
-        if cost.P is None:
-            _, P = riccati_terminal_weight(A, B, cost.Q, cost.R, cost.S)
-            cost = QuadraticCost(cost.Q, cost.R, P, cost.S)
-        s(self, "cost", cost)
         s(self, "nx", nx)
         s(self, "nu", nu)
         s(self, "A", A)
         s(self, "B", B)
         s(self, "c", c)
+        xr = stage_reference("state_reference", self.state_reference, N + 1, nx)
+        ur = stage_reference("input_reference", self.input_reference, N, nu)
+        s(self, "state_reference", xr)
+        s(self, "input_reference", ur)
+        cost = self.cost
+        if A is not None and B is not None:  # linear
+            if cost.P is None:
+                _, P = riccati_terminal_weight(A, B, cost.Q, cost.R, cost.S)
+                cost = QuadraticCost(cost.Q, cost.R, P, cost.S)
+        elif kind == "nonlinear":
+            K_terminal, cost = _nonlinear_terminal(self.model, cost, xr[-1], ur[-1])
+        s(self, "cost", cost)
+        s(self, "K_terminal", K_terminal)
         F, f, G, g, Hf, hf = set_rows(self.state_set, self.input_set, self.terminal_set, nx, nu)
+        for k, v in (("F", F), ("f", f), ("G", G), ("g", g), ("Hf", Hf), ("hf", hf)):
+            s(self, k, v)
         Hz = hz = None
         lifted = None
+        if self.initial_set is not None and kind != "linear":
+            raise ValidationError(
+                f"initial_set needs a linear model (x_0 free in an initial set), got a {kind} "
+                f"model {type(self.model).__name__}"
+            )
         if isinstance(self.initial_set, LiftedSet):
             if self.initial_set.dim != nx:
                 raise DimensionError(
@@ -345,31 +452,22 @@ class OCP:
         elif self.initial_set is not None:
             Hz, hz = constraint_rows("initial_set", self.initial_set, nx)
         s(self, "lifted", lifted)
-        for k, v in (("F", F), ("f", f), ("G", G), ("g", g), ("Hf", Hf), ("hf", hf)):
-            s(self, k, v)
         s(self, "Hz", Hz)
         s(self, "hz", hz)
-        s(
-            self,
-            "state_reference",
-            stage_reference("state_reference", self.state_reference, N + 1, nx),
-        )
-        s(self, "input_reference", stage_reference("input_reference", self.input_reference, N, nu))
         s(self, "soft_state", soft_constraints(self.soft_state))
         if self.state_margins is not None:
             if F is None:
                 raise ValidationError("state_margins given without a state_set")
-            mu = np.asarray(self.state_margins, dtype=float)
-            if mu.ndim == 1:
-                mu = np.tile(as_vector("state_margins", mu, F.shape[0]), (N + 1, 1))
-            s(self, "state_margins", as_matrix("state_margins", mu, (N + 1, F.shape[0])))
+            mu = stage_margins("state_margins", self.state_margins, N + 1, F.shape[0])
+            s(self, "state_margins", mu)
         if self.input_margins is not None:
             if G is None:
                 raise ValidationError("input_margins given without an input_set")
-            nu_m = np.asarray(self.input_margins, dtype=float)
-            if nu_m.ndim == 1:
-                nu_m = np.tile(as_vector("input_margins", nu_m, G.shape[0]), (N, 1))
-            s(self, "input_margins", as_matrix("input_margins", nu_m, (N, G.shape[0])))
+            s(
+                self,
+                "input_margins",
+                stage_margins("input_margins", self.input_margins, N, G.shape[0]),
+            )
 
     # -- convenience -------------------------------------------------------------------------
     @property
@@ -383,7 +481,12 @@ class OCP:
         return self.horizon
 
     def replace(self, **changes: Any) -> OCP:
-        """Return a copy with some fields replaced (like :func:`dataclasses.replace`)."""
+        """Return a copy with some fields replaced (like :func:`dataclasses.replace`).
+
+        The derived attributes are computed again. A new horizon keeps the stage-wise arrays
+        (references, margins) that are constant over the stages; one that varies must be
+        passed anew.
+        """
         names = {f.name for f in dataclasses.fields(self) if f.init}
         bad = sorted(set(changes) - names)
         if bad:
@@ -403,6 +506,18 @@ class OCP:
                     )
         kw.update(changes)
         return OCP(**kw)
+
+    def trajectory_cost(
+        self,
+        X: FloatArray,
+        U: FloatArray,
+        xr: FloatArray | None = None,
+        ur: FloatArray | None = None,
+    ) -> float:
+        """Cost of ``X (N+1, nx)``, ``U (N, nu)`` (default references: the OCP's)."""
+        xr = self.state_reference if xr is None else xr
+        ur = self.input_reference if ur is None else ur
+        return self.cost.trajectory_cost(X, U, xr, ur)
 
     def tightened_state_bounds(self) -> FloatArray | None:
         """Right-hand sides ``f - mu_k`` per stage, shape (N+1, m_X) (None without a state set)."""
@@ -435,13 +550,21 @@ class OCP:
         assert xr is not None and ur is not None
         return xr, ur
 
+    def _require_linear(self, what: str) -> None:
+        if self.kind != "linear":
+            raise ValidationError(
+                f"{what} needs an OCP of a linear model (A, B), got a {self.kind} model "
+                f"{type(self.model).__name__}"
+            )
+
     def with_lqr_terminal_set(self, max_iter: int = 200) -> OCP:
-        """Copy with the LQR terminal set (see :func:`lqr_terminal_ingredients`).
+        """Copy with the LQR terminal set (see :func:`lqr_terminal_ingredients`); linear models.
 
         The maximal positively invariant set of ``A - B K`` (``K`` the LQR gain of the cost)
         inside the state set and ``-K x`` in the input set, both tightened by the last-stage
         margins when the OCP has margins.
         """
+        self._require_linear("OCP.with_lqr_terminal_set")
         mu = None if self.state_margins is None else self.state_margins[-1]
         nu_m = None if self.input_margins is None else self.input_margins[-1]
         ti = lqr_terminal_ingredients(
@@ -457,15 +580,104 @@ class OCP:
 
     def to_cvxpy(self) -> CvxpyOCP:
         """Export to a parametrized cvxpy Problem; see :func:`robmpc.cvxpy_export.to_cvxpy`."""
-        from robmpc.cvxpy_export import to_cvxpy
-
+        self._require_linear("OCP.to_cvxpy")
         return to_cvxpy(self)
 
     def transcribe(self, form: str = "sparse") -> Any:
-        """Transcribe to QP data; see :func:`robmpc.transcribe.transcribe`."""
+        """Transcribe to QP data; see :func:`robmpc.transcribe.transcribe` (linear models)."""
+        # robmpc.transcribe sits above this module (it reads an OCP): imported on use
         from robmpc.transcribe import transcribe
 
+        self._require_linear("OCP.transcribe")
         return transcribe(self, form=form)  # type: ignore[arg-type]
+
+
+def _linear_matrices(m: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(A, B, c)`` of a linear model checked (``c`` zeros when absent)."""
+    A = np.asarray(m.A, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise DimensionError(f"model.A must be square, got shape {A.shape}")
+    nx = A.shape[0]
+    B = as_matrix("model.B", m.B, (nx, None))
+    c = _vector_or_zeros("model.c", getattr(m, "c", None), nx)
+    return A, B, c
+
+
+def _nonlinear_terminal(
+    model: Any, cost: QuadraticCost, x_ref: FloatArray, u_ref: FloatArray
+) -> tuple[FloatArray, QuadraticCost]:
+    """``(K_terminal, cost)``: LQR gain at ``(x_ref, u_ref)``, ``P`` filled in when missing.
+
+    Without a stabilizable linearization the given ``cost.P`` is kept with ``K = 0``
+    (terminal law ``u = s``); without one and without ``cost.P`` the error propagates.
+    """
+    nx, nu = cost.nx, cost.nu
+    lin = model.linearize(x_ref, u_ref)
+    try:
+        K, P = riccati_terminal_weight(lin.A, lin.B, cost.Q, cost.R, cost.S)
+    except ValidationError:
+        if cost.P is None:
+            raise
+        K, P = np.zeros((nu, nx)), cost.P
+    if cost.P is None:
+        cost = cost.with_terminal_weight(P)
+    return K, cost
+
+
+class _DeprecatedNonlinearOCP(type):
+    """Metaclass of the :class:`NonlinearOCP` alias: calls build an :class:`OCP`."""
+
+    _ORDER = (
+        "model",
+        "horizon",
+        "cost",
+        "state_set",
+        "input_set",
+        "terminal_set",
+        "state_reference",
+        "input_reference",
+        "state_margins",
+        "input_margins",
+        "soft_state",
+    )
+
+    def __call__(cls, *args: Any, **kwargs: Any) -> OCP:
+        warnings.warn(
+            "robmpc.NonlinearOCP is deprecated and will be removed in the next release; use "
+            "robmpc.OCP, which takes nonlinear models",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        if len(args) > len(cls._ORDER):
+            raise TypeError(f"NonlinearOCP takes at most {len(cls._ORDER)} positional arguments")
+        for name, value in zip(cls._ORDER, args):
+            if name in kwargs:
+                raise TypeError(f"NonlinearOCP got multiple values for argument {name!r}")
+            kwargs[name] = value
+        if "model" in kwargs and model_kind(kwargs["model"]) != "nonlinear":
+            m = kwargs["model"]
+            raise ValidationError(
+                "model must be a robmpc.NonlinearModel (with nx, nu, step, linearize_stages), "
+                f"got {type(m).__name__}; robmpc.OCP takes the other kinds"
+            )
+        return OCP(**kwargs)
+
+    def __instancecheck__(cls, obj: Any) -> bool:
+        return isinstance(obj, OCP) and obj.kind == "nonlinear"
+
+
+if TYPE_CHECKING:  # type checkers see the alias as the class it builds
+    NonlinearOCP = OCP
+else:
+
+    class NonlinearOCP(metaclass=_DeprecatedNonlinearOCP):
+        """Deprecated alias: ``NonlinearOCP(...)`` warns and returns ``OCP(...)``.
+
+        Removed in the next release; :class:`OCP` takes nonlinear models. The positional order
+        of the old class (``..., state_margins, input_margins, soft_state``) is kept, and so is
+        its refusal of models that are not nonlinear.
+        ``isinstance(ocp, NonlinearOCP)`` is true for an :class:`OCP` of a nonlinear model.
+        """
 
 
 @dataclass(frozen=True, eq=False)
@@ -516,9 +728,6 @@ def lqr_terminal_ingredients(
     TighteningError
         If the terminal set is empty (constraints too tight).
     """
-    from robmpc.exceptions import TighteningError
-    from robmpc.sets import Polytope, max_positively_invariant, max_robust_positively_invariant
-
     A = np.asarray(model.A, dtype=float)
     B = np.asarray(model.B, dtype=float)
     nx, nu = B.shape

@@ -140,7 +140,7 @@ def _check_scale(name: str, value: ArrayLike, n: int) -> FloatArray:
 
 
 def variable_scaling(ocp: Any, setting: Any = "auto") -> VariableScaling:
-    """The scaling of a :class:`robmpc.NonlinearOCP` for a setting.
+    """The scaling of a :class:`robmpc.OCP` for a setting.
 
     ``setting``: ``"auto"`` (the rules of the module docstring), ``"none"``,
     ``(x_scale, u_scale)`` (zero offsets) or ``(x_scale, u_scale, x_offset, u_offset)``.

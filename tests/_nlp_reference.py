@@ -1,4 +1,4 @@
-"""An independent NLP solve of a robmpc.NonlinearOCP: multiple shooting + scipy's SLSQP.
+"""An independent NLP solve of a nonlinear robmpc.OCP: multiple shooting + scipy's SLSQP.
 
 Written without robmpc's SQP, QP transcription or Jacobians: the decision vector is
 ``z = (x_1..x_N, u_0..u_{N-1})`` (``x_0`` fixed to the measured state), the dynamics are the

@@ -337,11 +337,11 @@ def test_unbounded_status_unchanged() -> None:
 
 def test_sl_mpc_qp_partition() -> None:
     """The successive-linearization CSTR QP: bounds as simple bounds, few general rows."""
-    from robmpc.controllers.nonlinear import NonlinearOCP, SuccessiveLinearizationMPC
+    from robmpc.controllers.nonlinear import SuccessiveLinearizationMPC
     from robmpc.systems.cstr import cstr
 
     sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         sysc.model,
         10,
         robmpc.QuadraticCost(sysc.Q, sysc.R),

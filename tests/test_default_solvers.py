@@ -13,7 +13,7 @@ import pytest
 
 import robmpc
 from robmpc.controllers.base import resolve_solver
-from robmpc.controllers.nonlinear import NonlinearOCP, SQPSettings, SuccessiveLinearizationMPC
+from robmpc.controllers.nonlinear import SQPSettings, SuccessiveLinearizationMPC
 from robmpc.systems import double_integrator, oscillating_masses
 from robmpc.systems.cstr import cstr
 
@@ -54,7 +54,7 @@ def test_default_tube_mpc_solves_the_lifted_tube_qp() -> None:
 
 def test_default_condensed_sl_mpc_converges_every_step() -> None:
     sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         sysc.model,
         20,
         robmpc.QuadraticCost(sysc.Q, sysc.R),

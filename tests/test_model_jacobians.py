@@ -210,12 +210,12 @@ def test_converged_sqp_on_the_drag_pendulum_equals_an_independent_nlp():
     """
     from scipy.optimize import minimize
 
-    from robmpc.controllers.nonlinear import NonlinearOCP, SuccessiveLinearizationMPC
+    from robmpc.controllers.nonlinear import SuccessiveLinearizationMPC
 
     N = 20
     Q, R = np.eye(2), np.array([[0.1]])
     m = NonlinearModel(drag_pendulum, 2, 1, DT, continuous=True, jacobian="finite-difference")
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         m,
         N,
         robmpc.QuadraticCost(Q, R),

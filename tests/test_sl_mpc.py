@@ -12,7 +12,6 @@ from scipy.integrate import solve_ivp
 
 import robmpc
 from robmpc.controllers.nonlinear import (
-    NonlinearOCP,
     SQPReport,
     SQPSettings,
     SuccessiveLinearizationMPC,
@@ -27,7 +26,7 @@ N = 20
 @pytest.fixture(scope="module")
 def cstr_problem():
     sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         sysc.model,
         N,
         robmpc.QuadraticCost(sysc.Q, sysc.R),
@@ -166,7 +165,7 @@ def test_sqp_report_contents(cstr_problem) -> None:
 
 def test_cartpole_rti_stabilizes_plant() -> None:
     sysc = cartpole()
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         sysc.model,
         sysc.horizon,
         robmpc.QuadraticCost(sysc.Q, sysc.R),
@@ -204,8 +203,9 @@ def test_model_with_wrong_output_shape_is_a_model_error() -> None:
 def test_non_model_is_rejected(cstr_problem) -> None:
     sysc, _ = cstr_problem
     lin = sysc.model.linearize(sysc.x_ref, sysc.u_ref)
-    with pytest.raises(ValidationError, match="NonlinearModel"):
-        NonlinearOCP(lin, N, robmpc.QuadraticCost(sysc.Q, sysc.R))
+    linear_ocp = robmpc.OCP(lin, N, robmpc.QuadraticCost(sysc.Q, sysc.R))
+    with pytest.raises(ValidationError, match="nonlinear model"):
+        SuccessiveLinearizationMPC(linear_ocp)
     with pytest.raises(OptionError):
         SQPSettings(mode="fast")
     with pytest.raises(OptionError):
@@ -225,7 +225,7 @@ def _nan_model() -> robmpc.NonlinearModel:
 
 def test_nan_from_model_gives_failed_status_not_traceback() -> None:
     model = _nan_model()
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         model,
         5,
         robmpc.QuadraticCost(np.eye(2), 1e-3 * np.eye(1), P=np.eye(2)),
@@ -387,7 +387,7 @@ def test_condensed_closed_loop_equals_sparse_cstr_and_rti(cstr_problem) -> None:
 
 def test_condensed_cartpole_iterates_and_closed_loop_equal_sparse() -> None:
     sysc = cartpole()
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         sysc.model,
         sysc.horizon,
         robmpc.QuadraticCost(sysc.Q, sysc.R),
@@ -488,7 +488,7 @@ def _counting_cstr_ocp():
         return discrete_map(X, U)
 
     model._map = counting
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         model,
         N,
         robmpc.QuadraticCost(sysc.Q, sysc.R),

@@ -16,7 +16,7 @@ from _nlp_reference import solve_reference
 from scipy.optimize import minimize
 
 import robmpc
-from robmpc.controllers.nonlinear import NonlinearOCP, SQPSettings, SuccessiveLinearizationMPC
+from robmpc.controllers.nonlinear import SQPSettings, SuccessiveLinearizationMPC
 from robmpc.exceptions import ModelError, OptionError
 from robmpc.systems.cstr import cstr, cstr_equilibrium
 
@@ -133,7 +133,7 @@ def _reference_nlp(x0, xr, ur, P, U0):
 def problem():
     sysc = cstr(dt=DT, T_bounds=(300.0, 351.0))
     cost = robmpc.QuadraticCost(sysc.Q, sysc.R)
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         sysc.model,
         N,
         cost,
@@ -225,7 +225,7 @@ def test_line_search_converges_where_full_steps_cycle() -> None:
 
     sysc = cartpole(phi_max=np.pi, omega_max=20.0, v_max=10.0, p_max=5.0)
     H = 30
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         sysc.model,
         H,
         robmpc.QuadraticCost(sysc.Q, sysc.R),
@@ -267,7 +267,7 @@ def _physical_cstr_ocp(horizon=N, T_bounds=(300.0, 400.0)):
     sysc = cstr(dt=DT, T_bounds=T_bounds)
     eq = cstr_equilibrium(350.0)
     xs, us = sysc.x_scale, sysc.u_scale
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         sysc.physical_model,
         horizon,
         robmpc.QuadraticCost(np.diag(1.0 / xs**2), np.array([[0.1 / us[0] ** 2]])),
@@ -276,7 +276,7 @@ def _physical_cstr_ocp(horizon=N, T_bounds=(300.0, 400.0)):
         state_reference=eq[:2],
         input_reference=eq[2:],
     )
-    scaled = NonlinearOCP(
+    scaled = robmpc.OCP(
         sysc.model,
         horizon,
         robmpc.QuadraticCost(sysc.Q, sysc.R),
@@ -347,7 +347,7 @@ def _inverted_pendulum_ocp():
         return np.stack([x[..., 1], 9.81 * np.sin(x[..., 0]) + u[..., 0] - 0.1 * x[..., 1]], -1)
 
     model = robmpc.NonlinearModel(f, 2, 1, 0.05, continuous=True, name="inverted_pendulum")
-    return NonlinearOCP(
+    return robmpc.OCP(
         model,
         30,
         robmpc.QuadraticCost(np.diag([10.0, 1.0]), np.array([[0.1]])),

@@ -24,7 +24,7 @@ import pytest
 from _nlp_reference import solve_reference
 
 import robmpc
-from robmpc.controllers.nonlinear import NonlinearOCP, SQPSettings, SuccessiveLinearizationMPC
+from robmpc.controllers.nonlinear import SQPSettings, SuccessiveLinearizationMPC
 
 catalog = getattr(robmpc.systems, "catalog", None)
 ENTRIES = [] if catalog is None else [e.name for e in catalog(kind="nonlinear")]
@@ -35,7 +35,7 @@ COLD_LIMIT = 100
 def _problem(name):
     entry = next(e for e in catalog(kind="nonlinear") if e.name == name)
     system = entry.build()
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         system.model,
         system.horizon,
         robmpc.QuadraticCost(system.Q, system.R),

@@ -72,7 +72,7 @@ Notes
   (:class:`TerminalDesign`; the linear conditions, constraint containment, are exact);
   ``terminal_check="interval"`` proves them on the whole terminal level set
   (:mod:`robmpc.tubes.terminal`).
-* Soft state constraints (``NonlinearOCP(soft_state=True)``) keep the QPs feasible under model
+* Soft state constraints (``OCP(soft_state=True)``) keep the QPs feasible under model
   mismatch and at poor linearization points (elastic mode). OSQP may hit its iteration limit on
   the softened QPs at tight tolerances; Clarabel handles them well.
 """
@@ -82,7 +82,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -110,12 +110,10 @@ from robmpc.exceptions import (
 )
 from robmpc.models import NonlinearModel
 from robmpc.ocp import (
+    OCP,
+    NonlinearOCP,
     SoftConstraints,
-    check_cost,
-    check_horizon,
     constraint_rows,
-    set_rows,
-    soft_constraints,
     stage_reference,
 )
 from robmpc.scaling import VariableScaling, variable_scaling
@@ -143,152 +141,6 @@ _Linearization = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
 # ----------------------------------------------------------------------------------------------
 # problem description and settings
 # ----------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class NonlinearOCP:
-    r"""Nonlinear optimal control problem (the OCP ingredients of the linear family).
-
-    .. math::
-
-        \min_{x,u}\ \sum_{k<N} \|x_k - r_k\|_Q^2 + \|u_k - s_k\|_R^2 + \|x_N - r_N\|_P^2
-        \quad\text{s.t.}\quad x_0 = \hat x,\ x_{k+1} = F(x_k, u_k),\
-        F_X x_k \le f - m^x_k\ (k=1..N),\ G u_k \le g - m^u_k,\ x_N \in X_f .
-
-    Parameters
-    ----------
-    model : NonlinearModel
-        Anything with ``nx``, ``nu``, ``step(x, u)`` and ``linearize_stages(X, U)``.
-    horizon : int
-    cost : QuadraticCost
-        ``P = None``: the LQR cost-to-go of the model linearized at the terminal reference
-        ``(r_N, s_{N-1})``.
-    state_set, input_set, terminal_set : Polytope, optional
-    state_reference : (nx,) or (N+1, nx), optional
-        Default 0.
-    input_reference : (nu,) or (N, nu), optional
-        Default 0. With a target equilibrium pass ``(x_ref, u_ref)``.
-    state_margins : (N+1, m_X), optional
-        Per-stage tightening of the state rows (the robust controllers fill it).
-    input_margins : (N, m_U), optional
-    soft_state : SoftConstraints or bool, optional
-        Soften the state (and terminal) rows with an exact l1 penalty (as :class:`robmpc.OCP`);
-        ``True`` means ``SoftConstraints()``. Keeps the QP feasible under model mismatch.
-
-    Attributes
-    ----------
-    nx, nu, F, f, G, g, Hf, hf, K_terminal
-        ``K_terminal`` is the LQR gain at the terminal reference (terminal law
-        ``u = s_{N-1} - K (x - r_N)``); zero when the linearization there is not stabilizable
-        and ``cost.P`` was given.
-    """
-
-    model: Any
-    horizon: int
-    cost: QuadraticCost
-    state_set: Any = None
-    input_set: Any = None
-    terminal_set: Any = None
-    state_reference: Any = None
-    input_reference: Any = None
-    state_margins: Any = None
-    input_margins: Any = None
-    soft_state: Any = None
-    nx: int = field(init=False)
-    nu: int = field(init=False)
-    F: FloatArray | None = field(init=False, repr=False)
-    f: FloatArray | None = field(init=False, repr=False)
-    G: FloatArray | None = field(init=False, repr=False)
-    g: FloatArray | None = field(init=False, repr=False)
-    Hf: FloatArray | None = field(init=False, repr=False)
-    hf: FloatArray | None = field(init=False, repr=False)
-    K_terminal: FloatArray = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        s = object.__setattr__
-        m = self.model
-        for attr in ("nx", "nu", "step", "linearize_stages"):
-            if not hasattr(m, attr):
-                raise ValidationError(
-                    "model must be a robmpc.NonlinearModel (with nx, nu, step, "
-                    f"linearize_stages), got {type(m).__name__} without {attr!r}"
-                )
-        nx, nu = int(m.nx), int(m.nu)
-        N = check_horizon(self.horizon)
-        s(self, "horizon", N)
-        check_cost(self.cost, nx, nu)
-        s(self, "nx", nx)
-        s(self, "nu", nu)
-        xr = stage_reference("state_reference", self.state_reference, N + 1, nx)
-        ur = stage_reference("input_reference", self.input_reference, N, nu)
-        s(self, "state_reference", xr)
-        s(self, "input_reference", ur)
-        from robmpc.cost import riccati_terminal_weight
-
-        lin = m.linearize(xr[-1], ur[-1])
-        try:
-            K, P = riccati_terminal_weight(lin.A, lin.B, self.cost.Q, self.cost.R, self.cost.S)
-        except ValidationError:
-            if self.cost.P is None:
-                raise
-            K, P = np.zeros((nu, nx)), self.cost.P  # no LQR: terminal law u = s (documented)
-        s(self, "K_terminal", K)
-        if self.cost.P is None:
-            s(self, "cost", self.cost.with_terminal_weight(P))
-        F, f, G, g, Hf, hf = set_rows(self.state_set, self.input_set, self.terminal_set, nx, nu)
-        for k, v in (("F", F), ("f", f), ("G", G), ("g", g), ("Hf", Hf), ("hf", hf)):
-            s(self, k, v)
-        s(self, "soft_state", soft_constraints(self.soft_state))
-        if self.state_margins is not None:
-            if F is None:
-                raise ValidationError("state_margins given without a state_set")
-            s(
-                self,
-                "state_margins",
-                as_matrix("state_margins", self.state_margins, (N + 1, F.shape[0])),
-            )
-        if self.input_margins is not None:
-            if G is None:
-                raise ValidationError("input_margins given without an input_set")
-            s(
-                self,
-                "input_margins",
-                as_matrix("input_margins", self.input_margins, (N, G.shape[0])),
-            )
-
-    def replace(self, **changes: Any) -> NonlinearOCP:
-        """A copy with some fields replaced (references and sets as given, derived refreshed)."""
-        names = (
-            "model",
-            "horizon",
-            "cost",
-            "state_set",
-            "input_set",
-            "terminal_set",
-            "state_reference",
-            "input_reference",
-            "state_margins",
-            "input_margins",
-            "soft_state",
-        )
-        bad = sorted(set(changes) - set(names))
-        if bad:
-            raise OptionError(f"unknown NonlinearOCP field(s) {bad}; valid: {list(names)}")
-        kw = {n: getattr(self, n) for n in names}
-        kw.update(changes)
-        return NonlinearOCP(**kw)
-
-    def trajectory_cost(
-        self,
-        X: FloatArray,
-        U: FloatArray,
-        xr: FloatArray | None = None,
-        ur: FloatArray | None = None,
-    ) -> float:
-        """Cost of ``X (N+1, nx)``, ``U (N, nu)`` (default references: the OCP's)."""
-        xr = self.state_reference if xr is None else xr
-        ur = self.input_reference if ur is None else ur
-        return self.cost.trajectory_cost(X, U, xr, ur)
 
 
 @dataclass(frozen=True)
@@ -497,6 +349,13 @@ class SQPReport:
     elastic_iterations: int = 0
 
 
+def _describe_ocp(ocp: Any) -> str:
+    """``ocp``'s type, and its model kind when it is an :class:`OCP` (for error messages)."""
+    if isinstance(ocp, OCP):
+        return f"an OCP of a {ocp.kind} model"
+    return type(ocp).__name__
+
+
 class _Timer:
     __slots__ = ("glue", "lin", "solve", "t0", "upd")
 
@@ -535,7 +394,8 @@ class SuccessiveLinearizationMPC(Controller):
 
     Parameters
     ----------
-    ocp : NonlinearOCP
+    ocp : OCP
+        Of a nonlinear model (``ocp.kind == "nonlinear"``).
     solver : str
         QP backend, or ``"auto"`` (default): clarabel for the sparse form, DAQP for a small
         condensed QP (:func:`robmpc.controllers.base.resolve_solver`); the fast path needs a
@@ -558,7 +418,7 @@ class SuccessiveLinearizationMPC(Controller):
 
     Attributes
     ----------
-    ocp : NonlinearOCP
+    ocp : OCP
     lqp : LinearizedQP
     solver : robmpc.Solver
     last_report : SQPReport or None
@@ -582,8 +442,10 @@ class SuccessiveLinearizationMPC(Controller):
         solver_options: dict[str, Any] | None = None,
         initial_guess: tuple[ArrayLike, ArrayLike] | None = None,
     ) -> None:
-        if not isinstance(ocp, NonlinearOCP):
-            raise ValidationError(f"ocp must be a robmpc.NonlinearOCP, got {type(ocp).__name__}")
+        if not (isinstance(ocp, OCP) and ocp.kind == "nonlinear"):
+            raise ValidationError(
+                f"ocp must be a robmpc.OCP of a nonlinear model, got {_describe_ocp(ocp)}"
+            )
         if settings is None:
             settings = SQPSettings()
         if not isinstance(settings, SQPSettings):

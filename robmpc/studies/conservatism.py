@@ -325,7 +325,6 @@ def build_cstr_controller(
     from robmpc.controllers.nonlinear import (
         ContractionTubeMPC,
         LipschitzTubeMPC,
-        NonlinearOCP,
         SuccessiveLinearizationMPC,
     )
 
@@ -333,7 +332,7 @@ def build_cstr_controller(
         raise OptionError(
             f"unknown controller {name!r}; choose one of {list(NONLINEAR_CONTROLLERS)}"
         )
-    ocp = NonlinearOCP(
+    ocp = robmpc.OCP(
         system.model,
         int(horizon),
         robmpc.QuadraticCost(system.Q, system.R),
