@@ -337,7 +337,7 @@ def test_unbounded_status_unchanged() -> None:
 
 def test_sl_mpc_qp_partition() -> None:
     """The successive-linearization CSTR QP: bounds as simple bounds, few general rows."""
-    from robmpc.controllers.nonlinear import SuccessiveLinearizationMPC
+    from robmpc.controllers.sqp import SuccessiveLinearizationMPC
     from robmpc.systems.cstr import cstr
 
     sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
@@ -350,8 +350,10 @@ def test_sl_mpc_qp_partition() -> None:
         state_reference=sysc.x_ref,
         input_reference=sysc.u_ref,
     )
-    ctrl = SuccessiveLinearizationMPC(ocp, "daqp", eps_abs=1e-9)
-    ref = SuccessiveLinearizationMPC(ocp, "clarabel", eps_abs=1e-9, eps_rel=1e-9)
+    ctrl = SuccessiveLinearizationMPC(ocp, "daqp", options=robmpc.ControllerOptions(eps_abs=1e-9))
+    ref = SuccessiveLinearizationMPC(
+        ocp, "clarabel", options=robmpc.ControllerOptions(eps_abs=1e-9, eps_rel=1e-9)
+    )
     x0 = sysc.to_scaled_state((0.3, 335.0))
     a, r = ctrl.step(x0), ref.step(x0)
     assert a.success and r.success

@@ -13,7 +13,7 @@ import pytest
 
 import robmpc
 from robmpc.controllers.base import resolve_solver
-from robmpc.controllers.nonlinear import SQPSettings, SuccessiveLinearizationMPC
+from robmpc.controllers.sqp import SQPSettings, SuccessiveLinearizationMPC
 from robmpc.systems import double_integrator, oscillating_masses
 from robmpc.systems.cstr import cstr
 

@@ -210,7 +210,7 @@ def test_converged_sqp_on_the_drag_pendulum_equals_an_independent_nlp():
     """
     from scipy.optimize import minimize
 
-    from robmpc.controllers.nonlinear import SuccessiveLinearizationMPC
+    from robmpc.controllers.sqp import SuccessiveLinearizationMPC
 
     N = 20
     Q, R = np.eye(2), np.array([[0.1]])

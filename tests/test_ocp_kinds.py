@@ -198,6 +198,6 @@ def test_nonlinear_ocp_alias_warns_and_returns_an_ocp(models) -> None:
     np.testing.assert_array_equal(old.state_margins, mu)
     assert isinstance(old, NonlinearOCP)
     assert not isinstance(OCP(models["linear"], N, _cost()), NonlinearOCP)
-    assert robmpc.controllers.nonlinear.NonlinearOCP is NonlinearOCP
+    assert robmpc.OCP is OCP
     with pytest.warns(DeprecationWarning), pytest.raises(ValidationError, match="NonlinearModel"):
         NonlinearOCP(models["linear"], N, _cost())

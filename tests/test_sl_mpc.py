@@ -11,7 +11,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import robmpc
-from robmpc.controllers.nonlinear import (
+from robmpc.controllers.base import ControllerOptions
+from robmpc.controllers.sqp import (
     SQPReport,
     SQPSettings,
     SuccessiveLinearizationMPC,
@@ -302,7 +303,10 @@ def _sqp_pair(ocp, solver="daqp", **kw):
     out = {}
     for form in ("sparse", "condensed"):
         out[form] = SuccessiveLinearizationMPC(
-            ocp, solver, eps_abs=1e-10, settings=SQPSettings(step_tol=1e-9, form=form, **kw)
+            ocp,
+            solver,
+            options=ControllerOptions(eps_abs=1e-10),
+            settings=SQPSettings(step_tol=1e-9, form=form, **kw),
         )
     assert out["condensed"].form == "condensed" and out["sparse"].form == "sparse"
     return out
@@ -343,8 +347,8 @@ def test_condensed_dynamics_multipliers_satisfy_sparse_kkt(cstr_problem) -> None
     x0 = sysc.to_scaled_state((0.6, 335.0))
     X = np.tile(x0, (N + 1, 1))
     U = np.tile(sysc.u_ref, (N, 1))
-    A, B, c, _ = ctrl._linearize_values(X, U)
-    q = ctrl._q_refs
+    A, B, c = ocp.model.linearize_stages(X[:-1], U)
+    q = ctrl.lqp.cost_vector(ocp.state_reference, ocp.input_reference)
     Ax = ctrl.cqp.condense(A, B, c, q)
     qz, lo, up = ctrl.cqp.vectors(x0)
     sol = ctrl.solver.solve(q=qz, l=lo, u=up, Ax=Ax)
@@ -375,7 +379,10 @@ def test_condensed_closed_loop_equals_sparse_cstr_and_rti(cstr_problem) -> None:
     np.testing.assert_allclose(X_d, X_s, atol=1e-8)
     r = {
         f: SuccessiveLinearizationMPC(
-            ocp, "daqp", eps_abs=1e-10, settings=SQPSettings(mode="rti", form=f)
+            ocp,
+            "daqp",
+            options=ControllerOptions(eps_abs=1e-10),
+            settings=SQPSettings(mode="rti", form=f),
         )
         for f in ("sparse", "condensed")
     }
@@ -439,7 +446,7 @@ def test_condensed_soft_terminal_and_margins(cstr_problem) -> None:
         f: SuccessiveLinearizationMPC(
             p,
             "daqp",
-            eps_abs=1e-10,
+            options=ControllerOptions(eps_abs=1e-10),
             settings=SQPSettings(step_tol=1e-9, form=f),
         )
         for f in ("sparse", "condensed")
@@ -510,14 +517,19 @@ def test_rate_stop_reuses_last_batch_as_next_linearization() -> None:
     W = rng.uniform(-2e-3, 2e-3, (25, 2))
     runs = {}
     for name, cls in (("reuse", SuccessiveLinearizationMPC), ("eager", _EagerShiftSLMPC)):
-        ctrl = cls(ocp, "daqp", eps_abs=1e-9, settings=SQPSettings(step_tol=1e-6))
+        ctrl = cls(
+            ocp,
+            "daqp",
+            options=ControllerOptions(eps_abs=1e-9),
+            settings=SQPSettings(step_tol=1e-6),
+        )
         calls["n"] = 0
         x = sysc.to_scaled_state((0.3, 335.0))
         us, reused = [], 0
         for t in range(25):
             st = ctrl.step(x)
             assert st.success and st.info["sqp"].converged
-            reused += ctrl._pending_lin is not None
+            reused += st.info["shift_linearized"]
             us.append(st.u.copy())
             x = model.step(x, st.u) + W[t]
         runs[name] = (np.array(us), calls["n"], reused)

@@ -16,7 +16,7 @@ from _nlp_reference import solve_reference
 from scipy.optimize import minimize
 
 import robmpc
-from robmpc.controllers.nonlinear import SQPSettings, SuccessiveLinearizationMPC
+from robmpc.controllers.sqp import SQPSettings, SuccessiveLinearizationMPC
 from robmpc.exceptions import ModelError, OptionError
 from robmpc.systems.cstr import cstr, cstr_equilibrium
 

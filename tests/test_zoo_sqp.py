@@ -24,7 +24,7 @@ import pytest
 from _nlp_reference import solve_reference
 
 import robmpc
-from robmpc.controllers.nonlinear import SQPSettings, SuccessiveLinearizationMPC
+from robmpc.controllers.sqp import SQPSettings, SuccessiveLinearizationMPC
 
 catalog = getattr(robmpc.systems, "catalog", None)
 ENTRIES = [] if catalog is None else [e.name for e in catalog(kind="nonlinear")]
