@@ -237,7 +237,7 @@ class SuccessiveLinearizationMPC(Controller):
         self.cqp: CondensedLinearizedQP | None = None
         form = self.settings.form
         if form == "auto":
-            form = "sparse"  # measured faster at the sizes tried (see SQPSettings.form)
+            form = "sparse"  # condensing costs more than it saves (see SQPSettings.form)
         elif form == "condensed":
             self.cqp = CondensedLinearizedQP(self.lqp)
         self.form = form
@@ -250,15 +250,6 @@ class SuccessiveLinearizationMPC(Controller):
         self.solver = Solver(program, name, **kwargs)
         self._refs = (ocp.state_reference, ocp.input_reference)
         self._q_refs = self.lqp.cost_vector(*self._refs)
-        self._sub = SQPSubproblem(
-            lqp=self.lqp,
-            solve_qp=self._qp,
-            linearize=self._linearize_values,
-            linearize_rows=self._linearize_rows,
-            step=self.model.step,
-            terminal_law=self.terminal_law,
-            elastic_qp=self._elastic_solver if self._elastic_possible() else None,
-        )
 
     def _linearized_qp(self, soft: SoftConstraints | None) -> LinearizedQP:
         """The SQP subproblem's pattern for this OCP, in the controller's variable scaling,
@@ -295,8 +286,8 @@ class SuccessiveLinearizationMPC(Controller):
 
         Solvers that equilibrate the data at setup and keep that scaling through in-place
         updates (Clarabel, OSQP) then equilibrate a linearization of the model instead of a
-        program without dynamics coupling (on the soft CSTR the latter left Clarabel at its
-        iteration limit on QPs it solves in 15 iterations from a fresh setup).
+        program without dynamics coupling, whose scaling can be so wrong for the later QPs
+        that the solver reaches its iteration limit on them.
         """
         ocp = self.ocp
         try:
@@ -469,7 +460,7 @@ class SuccessiveLinearizationMPC(Controller):
         of the shifted plan when the iteration handed one on.
         """
         out = sqp_iterate(
-            self._sub,
+            self._subproblem(),
             self.settings,
             x0,
             q,
@@ -493,6 +484,18 @@ class SuccessiveLinearizationMPC(Controller):
             return False
         return (ocp.F is not None and ocp.F.shape[0] > 0) or (
             ocp.Hf is not None and ocp.Hf.shape[0] > 0
+        )
+
+    def _subproblem(self) -> SQPSubproblem:
+        """This controller's pieces of the SQP iteration (bound to this object)."""
+        return SQPSubproblem(
+            lqp=self.lqp,
+            solve_qp=self._qp,
+            linearize=self._linearize_values,
+            linearize_rows=self._linearize_rows,
+            step=self.model.step,
+            terminal_law=self.terminal_law,
+            elastic_qp=self._elastic_solver if self._elastic_possible() else None,
         )
 
     def _elastic_solver(self) -> tuple[LinearizedQP, Any]:
