@@ -8,6 +8,8 @@ Modules, in the order the data flows:
   merit function (docs/theory.md §6.4);
 * :mod:`~robmpc.controllers.sqp.iteration`: the SQP iteration over a linearized QP
   (:func:`sqp_iterate`);
+* :mod:`~robmpc.controllers.sqp.rti`: the preparation and feedback phases of the real-time
+  iteration;
 * :mod:`~robmpc.controllers.sqp.controller`: :class:`SuccessiveLinearizationMPC` (converged
   SQP and RTI on an :class:`robmpc.OCP` of a nonlinear model).
 """
@@ -23,12 +25,14 @@ from robmpc.controllers.sqp.iteration import (
     merit,
     sqp_iterate,
 )
+from robmpc.controllers.sqp.rti import RTIPreparation, rti_feedback, rti_prepare
 from robmpc.controllers.sqp.scaling import VariableScaling, box_half_widths, variable_scaling
 from robmpc.controllers.sqp.settings import SQPReport, SQPSettings
 
 __all__ = [
     "Linearization",
     "PhaseTimer",
+    "RTIPreparation",
     "SQPOutcome",
     "SQPReport",
     "SQPSettings",
@@ -39,6 +43,8 @@ __all__ = [
     "elastic_step",
     "elastic_weight",
     "merit",
+    "rti_feedback",
+    "rti_prepare",
     "sqp_iterate",
     "update_penalties",
     "variable_scaling",

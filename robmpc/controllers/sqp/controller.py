@@ -10,11 +10,12 @@ nonlinear model (docs/theory.md §6.1), in two modes (:class:`SQPSettings`):
   The QPs are solved in variables scaled by the constraint sets
   (:mod:`robmpc.controllers.sqp.scaling`), so the iteration does not depend on the units of
   the model;
-* ``mode="rti"``: the real-time iteration of Diehl, Bock, Schlöder (*SIAM J. Control Optim.*
-  43(5):1714-1736, 2005): one QP per sampling instant. :meth:`~SuccessiveLinearizationMPC.prepare`
-  linearizes along the *shifted previous solution* before the measurement arrives and loads
-  the new matrix values into the solver; :meth:`~SuccessiveLinearizationMPC.feedback` only
-  writes the measured state into the bounds and solves. ``step(x)`` is ``feedback(x)``
+* ``mode="rti"``: the real-time iteration (:mod:`robmpc.controllers.sqp.rti`; Diehl, Bock,
+  Schlöder 2005; Gros et al. 2020): one QP per sampling instant.
+  :meth:`~SuccessiveLinearizationMPC.prepare` linearizes along the *shifted previous
+  solution* before the measurement arrives and loads the new matrix values into the solver;
+  :meth:`~SuccessiveLinearizationMPC.feedback` only writes the measured state into the
+  bounds and solves. ``step(x)`` is ``feedback(x)``
   followed by ``prepare()`` for the next instant.
 
 The QP (:class:`robmpc.sl_transcribe.LinearizedQP`) is built once; per iteration only the
@@ -47,6 +48,7 @@ from robmpc.controllers.sqp.iteration import (
     SQPSubproblem,
     sqp_iterate,
 )
+from robmpc.controllers.sqp.rti import RTIPreparation, rti_feedback, rti_prepare
 from robmpc.controllers.sqp.scaling import VariableScaling, variable_scaling
 from robmpc.controllers.sqp.settings import SQPReport, SQPSettings
 from robmpc.exceptions import (
@@ -310,7 +312,7 @@ class SuccessiveLinearizationMPC(Controller):
         # (plan states, v_N, (A, B, c, F) of the shifted plan): SQPOutcome.shift_linearization
         self._pending_lin: tuple[FloatArray, FloatArray, Linearization] | None = None
         self._shift_lin: tuple[FloatArray, Linearization] | None = None
-        self._prepared: dict[str, Any] | None = None
+        self._prepared: RTIPreparation | None = None
         self.last_report: SQPReport | None = None
         self.preparation_time = float("nan")
         self._penalty: FloatArray | float = 0.0  # per-row penalties once a step has run
@@ -525,7 +527,7 @@ class SuccessiveLinearizationMPC(Controller):
         failed status at the next :meth:`feedback`.
         """
         t0 = time.perf_counter()
-        xr, ur, q = self._references(state_reference, input_reference)
+        q = self._references(state_reference, input_reference)[2]
         self._prepared = None
         lazy = self._pending is not None and self._guess is None and self._lazy_shift()
         if lazy:
@@ -541,104 +543,31 @@ class SuccessiveLinearizationMPC(Controller):
                 self.preparation_time = time.perf_counter() - t0
                 return
             X, U = guess
-        tm = PhaseTimer()
-        lo: FloatArray | None
-        up: FloatArray | None
-        w_bar: FloatArray | None = None
-        try:
-            ta = time.perf_counter()
-            A, B, c, F = self._linearize_values(X, U)
-            if lazy:
-                X[-1] = F[-1]
-                self._guess = (X, U)
-            tb = time.perf_counter()
-            if self.cqp is None:
-                Ax = self.lqp.constraint_values(A, B)
-                lo, up = self.lqp.bounds(X[0], c, A, B)
-                self.solver.update(q=q, Ax=Ax)
-            else:
-                # condensed: the x0-dependent parts of q, l, u are affine maps applied at the
-                # feedback (CondensedLinearizedQP.vectors), centred at the guess's inputs
-                Ax = self.cqp.condense(A, B, c, q)
-                self.solver.update(Ax=Ax)
-                lo = up = None
-                w_bar = self.lqp.pack(X, U)[self.cqp.n_states :]
-            tc = time.perf_counter()
-            tm.lin, tm.upd = tb - ta, tc - tb
-            self._prepared = {
-                "lo": lo,
-                "up": up,
-                "q": q,
-                "refs": (xr, ur),
-                "timer": tm,
-                "w_bar": w_bar,
-            }
-        except ModelError as exc:
-            self._prepared = {"error": f"model evaluation failed: {exc}", "refs": (xr, ur)}
-        except np.linalg.LinAlgError as exc:
-            self._prepared = {
-                "error": f"condensed QP: Hessian not positive definite ({exc})",
-                "refs": (xr, ur),
-            }
+        self._prepared = rti_prepare(
+            self.lqp, self.cqp, self.solver, self._linearize_values, X, U, q, fill_last=lazy
+        )
+        if lazy and self._prepared.linearized:
+            self._guess = (X, U)
         self.preparation_time = time.perf_counter() - t0
 
     def _rti_feedback(self, x0: FloatArray) -> tuple[Status, FloatArray, FloatArray, SQPReport]:
         prep = self._prepared
         assert prep is not None
-        tm: PhaseTimer = prep["timer"]
-        tm.t0 = time.perf_counter()
-        cqp = self.cqp
-        if cqp is None:
-            lo, up = prep["lo"], prep["up"]
-            rows = self.lqp.rows.init
-            x0s = self.lqp.initial_state(x0)
-            lo[rows] = x0s
-            up[rows] = x0s
-            ts = time.perf_counter()
-            sol = self.solver.solve(l=lo, u=up, warm_start=self.options.warm_start)
-        else:
-            qz, lo, up = cqp.vectors(x0, prep["w_bar"])
-            ts = time.perf_counter()
-            sol = self.solver.solve(q=qz, l=lo, u=up, warm_start=self.options.warm_start)
-        tm.solve = time.perf_counter() - ts
         self._prepared = None
-        ok = sol.status.is_success and sol.x is not None
-        if ok:
-            xs = np.asarray(sol.x)
-            ys = xs if cqp is None else cqp.expand(xs, None, x0)[0]
-            X, U = self.lqp.unpack(ys)
-            X, U = X.copy(), U.copy()
-            self._last_slacks = self.lqp.slacks(ys)
-        else:
-            X = np.zeros((self.horizon + 1, self.nx))
-            U = np.zeros((self.horizon, self.nu))
-        total = tm.total()
-        rep = SQPReport(
-            mode="rti",
-            iterations=1,
-            converged=False,
-            step_norms=(),
-            step_sizes=(1.0,),
-            qp_statuses=(sol.status,),
-            qp_iterations=(int(sol.iterations),),
-            merit=(math.nan,),
-            violation=math.nan,
-            penalty=math.nan,
-            time_linearize=tm.lin,
-            time_update=tm.upd,
-            time_solve=tm.solve,
-            time_glue=max(total - tm.solve, 0.0),
-            message="rti step" if ok else f"QP ended with status {sol.status.value}",
+        status, X, U, rep, slacks = rti_feedback(
+            prep, self.lqp, self.cqp, self.solver, x0, warm_start=self.options.warm_start
         )
-        return sol.status, X, U, rep
+        if slacks is not None:
+            self._last_slacks = slacks
+        return status, X, U, rep
 
     # -- Controller interface ------------------------------------------------------------------
     def _solve(self, x: FloatArray, state_reference: Any, input_reference: Any) -> _Outcome:
         xr, ur, q = self._references(state_reference, input_reference)
         self._last_refs = (xr, ur)
         st = self.settings
-        if st.mode == "rti" and self._prepared is not None and "error" in self._prepared:
-            err = self._prepared["error"]
+        if st.mode == "rti" and self._prepared is not None and self._prepared.error is not None:
+            err = self._prepared.error
             self._prepared = None
             self._guess = self._pending = None
             return _Outcome(Status.NUMERICAL_ERROR, None, float("nan"), {"error": err})
@@ -673,9 +602,9 @@ class SuccessiveLinearizationMPC(Controller):
             if st.mode == "rti" and st.rti_initialization == "none":
                 self._guess = (X0, U0)
                 self.prepare(state_reference=state_reference, input_reference=input_reference)
-                if self._prepared is None or "error" in self._prepared:
+                if self._prepared is None or self._prepared.error is not None:
                     err = "model evaluation failed" if self._prepared is None else ""
-                    err = err or self._prepared["error"]  # type: ignore[index]
+                    err = err or str(self._prepared.error)  # type: ignore[union-attr]
                     self._prepared = None
                     self._guess = None
                     return _Outcome(Status.NUMERICAL_ERROR, None, float("nan"), {"error": err})
