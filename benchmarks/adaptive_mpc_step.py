@@ -55,7 +55,7 @@ W_BAR = 0.05
 def build(horizon: int) -> robmpc.AdaptiveTubeMPC:
     m = robmpc.LinearParameterAffineModel(A0, B0, A_LIST, [np.zeros((2, 1))] * 2)
     th = np.array(list(itertools.product([-1.0, 1.0], repeat=2)))
-    metric = robmpc.contraction_metric(
+    metric = robmpc.tubes.contraction_metric(
         np.stack([m.A_of(t) for t in th]), np.stack([m.B_of(t) for t in th]), rho=0.7
     )
     return robmpc.AdaptiveTubeMPC(

@@ -180,7 +180,7 @@ def table_horizon(steps: int, seed: int, horizons: list[int]) -> None:
     s = oscillating_masses()
     Wset = s.disturbance_set()
     rng = np.random.default_rng(seed)
-    W = robmpc.UniformDisturbance(Wset).sample(rng, (steps,))
+    W = robmpc.disturbances.UniformDisturbance(Wset).sample(rng, (steps,))
     x0 = 0.5 * s.x0
     print(
         f"\nTable 2. Nominal MPC on oscillating masses (nx = 8, nu = 2) vs horizon; "

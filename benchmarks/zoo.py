@@ -51,13 +51,13 @@ from robmpc import (
     LinearModel,
     LinearParameterAffineModel,
     LipschitzTubeMPC,
-    NonlinearOCP,
     QuadraticCost,
     RobustSLMPC,
     SQPSettings,
     SuccessiveLinearizationMPC,
     TubeMPC,
 )
+from robmpc.controllers import NonlinearOCP
 from robmpc.systems import ExampleSystem, box_constraints
 
 REGION_FRACTION = 0.1
@@ -618,7 +618,7 @@ def _closed_loop(
         return {"runs": 0, "note": "no feasible start"}
     X0 = np.array(starts)
     W = system.disturbance_set()
-    samplers = [robmpc.VertexDisturbance(W), robmpc.UniformDisturbance(W)]
+    samplers = [robmpc.VertexDisturbance(W), robmpc.disturbances.UniformDisturbance(W)]
     wall, fallbacks, viol, worst, n = [], 0, 0, 0.0, 0
     for i, sampler in enumerate(samplers):
         k = max(1, runs // len(samplers))

@@ -304,7 +304,7 @@ cost.round(3)"""
 
 docs/theory.md §1.3: the Lipschitz tube radius is `r_k = mu (L^k - 1)/(L - 1)` (geometric for `L > 1`);
 docs/theory.md §1.5: the contraction tube `s_k = w̄ (1 - ρ^k)/(1 - ρ)` saturates. The margins of the
-constraint `x2 <= 2`, straight from `robmpc.tightening`:"""
+constraint `x2 <= 2`, straight from `robmpc.tubes`:"""
     ),
     code(
         """from robmpc.studies import margin_table
@@ -316,13 +316,13 @@ w, V = np.linalg.eigh(P)
 rho = float(np.linalg.norm((V * np.sqrt(w)) @ V.T @ A_K @ (V / np.sqrt(w)) @ V.T, 2))
 tubes = {
     "lipschitz (L=%.2f)" % np.linalg.norm(di.model.A, 2):
-        robmpc.LipschitzTube(np.linalg.norm(di.model.A, 2), robmpc.disturbance_bound(W), "2"),
+        robmpc.tubes.LipschitzTube(np.linalg.norm(di.model.A, 2), robmpc.tubes.disturbance_bound(W), "2"),
     "lipschitz pre-stab. (L_K=%.2f)" % np.linalg.norm(A_K, 2):
-        robmpc.PrestabilizedLipschitzTube(np.linalg.norm(A_K, 2), robmpc.disturbance_bound(W), K, "2"),
+        robmpc.tubes.PrestabilizedLipschitzTube(np.linalg.norm(A_K, 2), robmpc.tubes.disturbance_bound(W), K, "2"),
     "contraction (rho=%.3f)" % rho:
-        robmpc.ContractionTube(P, K, rho, robmpc.disturbance_bound_P(P, W)),
-    "reachable sets (Chisci)": robmpc.ReachableSetTube(A_K, K, W),
-    "rigid tube (mRPI)": robmpc.RigidTube(A_K, K, W),
+        robmpc.tubes.ContractionTube(P, K, rho, robmpc.tubes.disturbance_bound_P(P, W)),
+    "reachable sets (Chisci)": robmpc.tubes.ReachableSetTube(A_K, K, W),
+    "rigid tube (mRPI)": robmpc.tubes.RigidTube(A_K, K, W),
 }
 Nmax = 25 if FULL else 12
 X2 = robmpc.Polytope(np.array([[0.0, 1.0]]), np.array([2.0]))
@@ -335,7 +335,7 @@ ax.text(0.5, 1.1, "margin = bound: empty set", fontsize="small")
 ax.set_xlabel("stage k"); ax.set_ylabel("margin / bound of x2 <= 2")
 ax.legend(fontsize="small"); ax.grid(True, alpha=0.3)
 # docs/theory.md §1.3 check: the Lipschitz margin is ||e2|| mu sum_{i<k} L^i
-L = np.linalg.norm(di.model.A, 2); mu = robmpc.disturbance_bound(W)
+L = np.linalg.norm(di.model.A, 2); mu = robmpc.tubes.disturbance_bound(W)
 t = margin_table(next(iter(tubes.values())), Nmax, X2)
 assert np.allclose(t.margin, mu * np.array([sum(L**i for i in range(k)) for k in range(Nmax + 1)]))"""
     ),
@@ -458,7 +458,7 @@ Companion of `01_conservatism_vs_horizon.ipynb`. The exothermic CSTR (docs/theor
 `robmpc.systems.cstr`, scaled coordinates) is open-loop unstable at its operating point, so the
 Lipschitz constant of its discrete map exceeds one (docs/theory.md §1.3). Two parts:
 
-1. the **margins** against the stage, straight from `robmpc.tightening` (Lipschitz open loop,
+1. the **margins** against the stage, straight from `robmpc.tubes` (Lipschitz open loop,
    Lipschitz pre-stabilized in the LQR P-norm, contraction metric from the LMI of docs/theory.md §1.5);
 2. the **nonlinear closed loops**: successive-linearization MPC (converged SQP) without tube,
    with Lipschitz tubes (open loop, pre-stabilized) and with a contraction tube
@@ -487,7 +487,7 @@ open-loop unstable at its operating point. Over a neighbourhood of the equilibri
 * the open-loop Lipschitz constant `L` of the discrete map (Euclidean norm),
 * `L_K`, the Lipschitz constant of the LQR pre-stabilized loop in the LQR `P`-norm,
 * a contraction metric and rate `ρ` from the LMI of docs/theory.md §1.5 at the vertices of a polytope
-  containing the Jacobians (`robmpc.contraction_metric`).
+  containing the Jacobians (`robmpc.tubes.contraction_metric`).
 
 Then the margins of the temperature bound against the horizon. Over the large region (C_A in
 [0.3, 0.7], T in [340, 360] K) no single linear feedback makes the loop contractive: the LMI is
@@ -499,12 +499,12 @@ rng = np.random.default_rng(0)
 K_c, P_c, _ = cstr.lqr()
 def constants(box):
     lo, hi = cstr.to_scaled_state(np.array(box[0])), cstr.to_scaled_state(np.array(box[1]))
-    L = robmpc.lipschitz_constant(cstr.model, lo, hi, cstr.u_lb, cstr.u_ub, n_samples=300, rng=rng)
-    LK = robmpc.lipschitz_constant(cstr.model, lo, hi, cstr.u_lb, cstr.u_ub, norm=P_c, K=K_c,
+    L = robmpc.tubes.lipschitz_constant(cstr.model, lo, hi, cstr.u_lb, cstr.u_ub, n_samples=300, rng=rng)
+    LK = robmpc.tubes.lipschitz_constant(cstr.model, lo, hi, cstr.u_lb, cstr.u_ub, norm=P_c, K=K_c,
                                    n_samples=300, rng=rng)
     try:
-        jp = robmpc.jacobian_polytope(cstr.model, lo, hi, cstr.u_lb, cstr.u_ub, 200, rng)
-        metric = robmpc.contraction_metric(jp.A_vertices, jp.B_vertices)
+        jp = robmpc.tubes.jacobian_polytope(cstr.model, lo, hi, cstr.u_lb, cstr.u_ub, 200, rng)
+        metric = robmpc.tubes.contraction_metric(jp.A_vertices, jp.B_vertices)
     except robmpc.TighteningError as exc:
         print("   contraction metric:", str(exc)[:140], "...")
         metric = None
@@ -519,11 +519,11 @@ for box in (([0.3, 340.0], [0.7, 360.0]), ([0.45, 347.0], [0.55, 353.0])):
         """W_c = cstr.disturbance_set()
 T_row = robmpc.Polytope(np.array([[0.0, 1.0]]), np.array([cstr.to_scaled_state(np.array([0.5, 353.0]))[1]]))
 cstr_tubes = {
-    f"Lipschitz, open loop (L={L:.2f})": robmpc.LipschitzTube(L, robmpc.disturbance_bound(W_c), "2"),
+    f"Lipschitz, open loop (L={L:.2f})": robmpc.tubes.LipschitzTube(L, robmpc.tubes.disturbance_bound(W_c), "2"),
     f"Lipschitz, pre-stabilized, P-norm (L_K={LK:.2f})":
-        robmpc.PrestabilizedLipschitzTube(LK, robmpc.disturbance_bound(W_c, P_c), K_c, P_c),
+        robmpc.tubes.PrestabilizedLipschitzTube(LK, robmpc.tubes.disturbance_bound(W_c, P_c), K_c, P_c),
     f"contraction (rho={metric.rho:.2f})":
-        robmpc.ContractionTube.from_metric(metric, robmpc.disturbance_bound_P(metric.P, W_c)),
+        robmpc.tubes.ContractionTube.from_metric(metric, robmpc.tubes.disturbance_bound_P(metric.P, W_c)),
 }
 Nmax = 40 if FULL else 25
 fig, ax = plt.subplots(figsize=(6.5, 4))

@@ -34,7 +34,7 @@ PRIOR = robmpc.Ellipsoid(np.zeros(2), np.eye(2))
 
 
 @pytest.fixture(scope="module")
-def metric() -> robmpc.ContractionMetric:
+def metric() -> robmpc.tubes.ContractionMetric:
     """P, K, rho from the LMI at the vertices of [-1, 1]^2 (contains the prior)."""
     import itertools
 
@@ -42,7 +42,7 @@ def metric() -> robmpc.ContractionMetric:
     th = np.array(list(itertools.product([-1.0, 1.0], repeat=2)))
     Av = np.stack([m.A_of(t) for t in th])
     Bv = np.stack([m.B_of(t) for t in th])
-    return robmpc.contraction_metric(Av, Bv, rho=0.7)
+    return robmpc.tubes.contraction_metric(Av, Bv, rho=0.7)
 
 
 def _controller(metric, **kw) -> AdaptiveTubeMPC:
@@ -257,7 +257,7 @@ def test_monte_carlo_no_violations_recursive_feasibility(metric):
     runs, T = 100, 20
     thetas = _theta_in_prior(rng, runs)
     x0 = np.array([1.0, 1.5])
-    uni = robmpc.UniformDisturbance(robmpc.Polytope.box([-W_BAR] * 2, [W_BAR] * 2))
+    uni = robmpc.disturbances.UniformDisturbance(robmpc.Polytope.box([-W_BAR] * 2, [W_BAR] * 2))
     ver = robmpc.VertexDisturbance(robmpc.Polytope.box([-W_BAR] * 2, [W_BAR] * 2))
     n_viol = n_fallback = n_fail = 0
     contains_truth = True
@@ -376,22 +376,22 @@ def test_conservatism_shrinks_with_the_set(metric):
 
 def test_bad_inputs(metric):
     m = _model()
-    with pytest.raises(robmpc.DimensionError, match="ntheta"):
+    with pytest.raises(robmpc.exceptions.DimensionError, match="ntheta"):
         AdaptiveTubeMPC(m, robmpc.Ellipsoid(np.zeros(3), np.eye(3)), W_BAR, metric=metric)
-    with pytest.raises(robmpc.ValidationError, match="positive definite"):
+    with pytest.raises(robmpc.exceptions.ValidationError, match="positive definite"):
         AdaptiveTubeMPC(m, (np.zeros(2), np.diag([1.0, 0.0])), W_BAR, metric=metric)
-    with pytest.raises(robmpc.ValidationError, match="positive definite"):
+    with pytest.raises(robmpc.exceptions.ValidationError, match="positive definite"):
         AdaptiveTubeMPC(m, (np.zeros(2), np.diag([1.0, -1.0])), W_BAR, metric=metric)
     for bad in (0.0, -0.05, [0.05, 0.0], np.inf):
-        with pytest.raises(robmpc.ValidationError, match="w_bound"):
+        with pytest.raises(robmpc.exceptions.ValidationError, match="w_bound"):
             AdaptiveTubeMPC(m, PRIOR, bad, metric=metric)
-    with pytest.raises(robmpc.DimensionError, match="w_bound"):
+    with pytest.raises(robmpc.exceptions.DimensionError, match="w_bound"):
         AdaptiveTubeMPC(m, PRIOR, [0.05, 0.05, 0.05], metric=metric)
-    with pytest.raises(robmpc.ModelError):
+    with pytest.raises(robmpc.exceptions.ModelError):
         AdaptiveTubeMPC(m.model(), PRIOR, W_BAR, metric=metric)
-    with pytest.raises(robmpc.OptionError):
+    with pytest.raises(robmpc.exceptions.OptionError):
         AdaptiveSettings(point_estimate="kalman")
-    with pytest.raises(robmpc.OptionError):
+    with pytest.raises(robmpc.exceptions.OptionError):
         AdaptiveSettings(lms_gain=3.0)
     # no terminal set: disturbance too large for the constraints
     with pytest.raises(robmpc.TighteningError):
@@ -400,7 +400,7 @@ def test_bad_inputs(metric):
 
 def test_references_rejected(metric):
     ctrl = _controller(metric)
-    with pytest.raises(robmpc.OptionError):
+    with pytest.raises(robmpc.exceptions.OptionError):
         ctrl.step([0.0, 0.0], state_reference=[1.0, 0.0])
 
 

@@ -21,8 +21,9 @@ import pytest
 import scipy.sparse as sp
 
 import robmpc
-from robmpc import SOCP, SecondOrderCone, Solver
+from robmpc import Solver
 from robmpc.controllers.adaptive import AdaptiveTubeMPC, StageModel
+from robmpc.programs import SOCP, SecondOrderCone
 
 A0 = np.array([[0.85, 0.5], [0.6, 0.6]])
 A_LIST = [np.diag([0.1, 0.3]), np.array([[0.0, 0.2], [0.0, 0.0]])]
@@ -33,7 +34,7 @@ B0 = np.array([[1.5], [0.4]])
 def ctrl() -> AdaptiveTubeMPC:
     m = robmpc.LinearParameterAffineModel(A0, B0, A_LIST, [np.zeros((2, 1))] * 2)
     th = np.array(list(itertools.product([-1.0, 1.0], repeat=2)))
-    metric = robmpc.contraction_metric(
+    metric = robmpc.tubes.contraction_metric(
         np.stack([m.A_of(t) for t in th]), np.stack([m.B_of(t) for t in th]), rho=0.7
     )
     return AdaptiveTubeMPC(

@@ -14,7 +14,9 @@ import pytest
 import scipy.sparse as sp
 
 import robmpc
-from robmpc import QP, SOCP, SecondOrderCone, Solver, Status, ValidationError
+from robmpc import QP, Solver, Status
+from robmpc.exceptions import ValidationError
+from robmpc.programs import SOCP, SecondOrderCone
 
 BACKENDS = robmpc.available_solvers()
 
@@ -46,9 +48,9 @@ INFEASIBLE_QUIRKS: dict[str, tuple[set[Status] | type[Exception], str]] = {
 }
 UNBOUNDED_QUIRKS: dict[str, tuple[set[Status] | type[Exception], str]] = {
     **{n: ({Status.NOT_SOLVED}, "qpsolvers reports only found=False") for n in _QPS},
-    "qpsolvers:quadprog": (robmpc.BackendError, "quadprog needs a positive definite P"),
-    "qpsolvers:ecos": (robmpc.BackendError, "qpsolvers' ECOS interface needs a PD P"),
-    "qpsolvers:cvxopt": (robmpc.BackendError, "CVXOPT: Rank([P; A; G]) < n"),
+    "qpsolvers:quadprog": (robmpc.exceptions.BackendError, "quadprog needs a positive definite P"),
+    "qpsolvers:ecos": (robmpc.exceptions.BackendError, "qpsolvers' ECOS interface needs a PD P"),
+    "qpsolvers:cvxopt": (robmpc.exceptions.BackendError, "CVXOPT: Rank([P; A; G]) < n"),
     "qpsolvers:highs": (
         {Status.OPTIMAL},
         "HiGHS stops at x1 = 1e7 and reports optimal (no unboundedness detection for QPs)",
@@ -79,7 +81,7 @@ def check_status(name, qp, expected, quirks):
     return sol
 
 
-SOC_BACKENDS = [n for n in BACKENDS if robmpc.backend_capabilities(n).soc]
+SOC_BACKENDS = [n for n in BACKENDS if robmpc.backends.backend_capabilities(n).soc]
 QP_ONLY = [n for n in BACKENDS if n not in SOC_BACKENDS]
 
 
@@ -267,7 +269,7 @@ def _socp(seed: int = 5) -> SOCP:
     # 2 * (1 + x0) * (1 - x1) >= x2^2 + x3^2
     Gr = np.zeros((4, n))
     Gr[0, 0], Gr[1, 1], Gr[2, 2], Gr[3, 3] = 1.0, -1.0, 1.0, 1.0
-    rot = robmpc.RotatedSecondOrderCone(Gr, [1.0, 1.0, 0.0, 0.0])
+    rot = robmpc.programs.RotatedSecondOrderCone(Gr, [1.0, 1.0, 0.0, 0.0])
     return SOCP(np.eye(n), q, np.ones((1, n)), [-1.0], [1.0], cones=[ball, rot])
 
 
@@ -478,7 +480,7 @@ def test_unconstrained_and_timing_fields(name):
 
 
 def test_capabilities_declared():
-    caps = robmpc.backend_capabilities
+    caps = robmpc.backends.backend_capabilities
     assert caps("clarabel").soc and caps("clarabel").matrix_update
     assert not caps("osqp").soc and caps("osqp").warm_start and caps("osqp").matrix_update
     if "daqp" in BACKENDS:
@@ -498,7 +500,7 @@ def test_unconstrained_qp_has_the_closed_form(name):
     P = M @ M.T + 3 * np.eye(3)
     q = rng.standard_normal(3)
     if name == "cvxpy:SCS":  # quirk: cvxpy hands SCS an empty A, which SCS rejects
-        with pytest.raises(robmpc.BackendError, match="cvxpy:SCS"):
+        with pytest.raises(robmpc.exceptions.BackendError, match="cvxpy:SCS"):
             robmpc.solve(robmpc.QP(P, q), name)
         return
     sol = robmpc.solve(robmpc.QP(P, q), name)

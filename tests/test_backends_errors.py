@@ -6,21 +6,10 @@ import numpy as np
 import pytest
 
 import robmpc
-from robmpc import (
-    QP,
-    SOCP,
-    BackendError,
-    BackendNotFound,
-    DimensionError,
-    InfeasibleError,
-    OptionError,
-    SecondOrderCone,
-    SolveError,
-    Solver,
-    Status,
-    ValidationError,
-)
+from robmpc import QP, BackendNotFound, InfeasibleError, SolveError, Solver, Status
 from robmpc.backends.base import make_settings
+from robmpc.exceptions import BackendError, DimensionError, OptionError, ValidationError
+from robmpc.programs import SOCP, SecondOrderCone
 
 
 @pytest.fixture
@@ -317,7 +306,7 @@ def test_iteration_limit_maps_to_max_iter(name):
 def test_time_limit_maps_to_time_limit(name):
     sol = robmpc.solve(_big_qp(), name, time_limit=1e-7)
     assert sol.status is Status.TIME_LIMIT, sol
-    assert robmpc.backend_capabilities(name).time_limit
+    assert robmpc.backends.backend_capabilities(name).time_limit
 
 
 def test_new_P_pattern_with_raw_A_data_applies_both() -> None:

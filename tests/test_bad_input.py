@@ -226,7 +226,7 @@ def test_simulate_shapes(mpc: MPC) -> None:
             mpc,
             np.zeros(2),
             3,
-            disturbance=robmpc.UniformDisturbance(Polytope.box([-1] * 3, [1] * 3)),
+            disturbance=robmpc.disturbances.UniformDisturbance(Polytope.box([-1] * 3, [1] * 3)),
         )
     with pytest.raises(OptionError, match="controller"):
         robmpc.simulate(SYS.model, "ctrl", np.zeros(2), 3)
@@ -277,9 +277,9 @@ def test_feasible_region_needs_plane_above_2d() -> None:
         solver="daqp",
     )
     with pytest.raises(DimensionError, match="plane"):
-        robmpc.feasible_region(ctrl)
+        robmpc.studies.feasible_region(ctrl)
     with pytest.raises(OptionError, match="method"):
-        robmpc.feasible_region(ctrl, method="xyz")  # type: ignore[arg-type]
+        robmpc.studies.feasible_region(ctrl, method="xyz")  # type: ignore[arg-type]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -292,9 +292,9 @@ def test_set_arguments_of_the_wrong_type() -> None:
     with pytest.raises(SetError, match="W must be a Polytope"):
         robmpc.mrpi_outer(A_cl, np.ones(2))
     with pytest.raises(SetError, match="X must be a Polytope"):
-        robmpc.max_positively_invariant(A_cl, "X")
+        robmpc.sets.max_positively_invariant(A_cl, "X")
     with pytest.raises(SetError, match="X must be a Polytope"):
-        robmpc.max_robust_positively_invariant(A_cl, "X", box)
+        robmpc.sets.max_robust_positively_invariant(A_cl, "X", box)
     with pytest.raises(SetError, match="other must be a Polytope"):
         box.intersect(3)  # type: ignore[arg-type]
     with pytest.raises(SetError, match="S must be a ConvexSet"):
@@ -315,9 +315,9 @@ def test_sweep_fixed_and_max_workers() -> None:
 def test_feasible_region_bounds_not_a_pair(mpc: MPC) -> None:
     # was ValueError: too many values to unpack (expected 2)
     with pytest.raises(DimensionError, match="bounds"):
-        robmpc.feasible_region(mpc, bounds=np.zeros(5))
+        robmpc.studies.feasible_region(mpc, bounds=np.zeros(5))
     with pytest.raises(DimensionError, match="bounds"):
-        robmpc.feasible_region(mpc, bounds=3)
+        robmpc.studies.feasible_region(mpc, bounds=3)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -369,7 +369,7 @@ def test_interval_f_must_be_callable() -> None:
     from robmpc.tubes.estimates import lipschitz_constant
 
     s = cstr(dt=0.1)
-    with pytest.raises(robmpc.ValidationError, match="interval_f must be a callable"):
+    with pytest.raises(robmpc.exceptions.ValidationError, match="interval_f must be a callable"):
         lipschitz_constant(
             s.model, [-0.5, -0.5], [0.5, 0.1], s.u_lb, s.u_ub, method="interval", interval_f=3
         )

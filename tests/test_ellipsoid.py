@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from robmpc import DimensionError, Ellipsoid, SetError, ValidationError
+from robmpc import Ellipsoid
+from robmpc.exceptions import DimensionError, SetError, ValidationError
 
 
 def random_pd(rng: np.random.Generator, n: int, floor: float = 0.05) -> np.ndarray:

@@ -461,8 +461,8 @@ def test_cstr_certified_hull_contains_every_jacobian_and_lies_in_the_box(cstr_ca
 
 
 def test_cstr_certified_hull_admits_a_contraction_metric(cstr_case, cstr_hull) -> None:
-    from robmpc import contraction_metric
     from robmpc.exceptions import TighteningError
+    from robmpc.tubes import contraction_metric
 
     sysc, _ = cstr_case
     box, hull = cstr_hull

@@ -7,17 +7,9 @@ import pytest
 from scipy.linalg import solve_discrete_are
 
 import robmpc
-from robmpc import (
-    DimensionError,
-    Ellipsoid,
-    OuterMRPI,
-    Polytope,
-    SetError,
-    ValidationError,
-    max_positively_invariant,
-    max_robust_positively_invariant,
-    mrpi_outer,
-)
+from robmpc import Ellipsoid, Polytope, mrpi_outer
+from robmpc.exceptions import DimensionError, SetError, ValidationError
+from robmpc.sets import OuterMRPI, max_positively_invariant, max_robust_positively_invariant
 
 # RKKM05 example (docs/theory.md §2.3).
 A_E1 = np.array([[1.0, 1.0], [0.0, 1.0]])

@@ -114,7 +114,7 @@ def test_tube_margins_equal_lp_over_Z(tube: TubeMPC) -> None:
     for S in (tube.tightened_state_set, tube.tightened_input_set, tube.terminal_set):
         assert not S.is_empty()
     np.testing.assert_allclose(tube.tightened_state_set.h, f - tube.state_margins[0])
-    assert robmpc.check_nonempty(F, f, tube.state_margins).min() > 0
+    assert robmpc.tubes.check_nonempty(F, f, tube.state_margins).min() > 0
 
 
 def test_tube_Z_is_rpi_and_terminal_invariant(tube: TubeMPC) -> None:
@@ -265,7 +265,7 @@ def test_lifted_initial_constraint_equals_hrep(tube: TubeMPC) -> None:
     lifted = TubeMPC(
         di_ocp(), SYS.disturbance_set(), solver="clarabel", initial_constraint="lifted"
     )
-    assert isinstance(lifted.initial_set, robmpc.LiftedSet) and lifted.Z_polytope is None
+    assert isinstance(lifted.initial_set, robmpc.ocp.LiftedSet) and lifted.Z_polytope is None
     d = np.random.default_rng(0).normal(size=(20, 2))
     np.testing.assert_allclose(lifted.initial_set.support(d), tube.Z.support(d), rtol=1e-9)
     for form in ("sparse", "condensed"):
@@ -282,7 +282,7 @@ def test_tube_oscillating_masses_lifted_closed_loop() -> None:
     s = oscillating_masses()
     ocp = OCP(s.model, 15, QuadraticCost(s.Q, s.R), s.state_set(), s.input_set())
     ctrl = TubeMPC(ocp, s.disturbance_set(), solver="piqp", eps=1e-3)
-    assert isinstance(ctrl.initial_set, robmpc.LiftedSet)
+    assert isinstance(ctrl.initial_set, robmpc.ocp.LiftedSet)
     rng = np.random.default_rng(8)
     for _ in range(2):
         tr = robmpc.simulate(

@@ -49,8 +49,8 @@ def test_gain_is_lqr_and_sets_nonempty(tube: TubeMPC) -> None:
     np.testing.assert_allclose(tube.K, K, rtol=1e-8)
     F, f = SYS.state_constraints
     G, g = SYS.input_constraints
-    assert robmpc.check_nonempty(F, f, tube.state_margins).min() > 0
-    assert robmpc.check_nonempty(G, g, tube.input_margins).min() > 0
+    assert robmpc.tubes.check_nonempty(F, f, tube.state_margins).min() > 0
+    assert robmpc.tubes.check_nonempty(G, g, tube.input_margins).min() > 0
     assert not tube.terminal_set.is_empty()
     assert tube.terminal_set.contains(np.zeros(2))
 

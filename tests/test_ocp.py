@@ -7,9 +7,10 @@ import pytest
 import scipy.linalg
 
 import robmpc
-from robmpc import OCP, QuadraticCost, SoftConstraints
+from robmpc import OCP, QuadraticCost
 from robmpc.exceptions import DimensionError, OptionError, TighteningError, ValidationError
 from robmpc.models import LinearModel
+from robmpc.ocp import SoftConstraints
 from robmpc.sets import Polytope
 
 A = np.array([[1.0, 1.0], [0.0, 1.0]])
@@ -148,7 +149,8 @@ def test_with_lqr_terminal_set_recursive_feasibility(
 def test_lifted_set_from_a_flat_mrpi_keeps_e_and_the_inflation() -> None:
     """LiftedSet.from_mrpi of mrpi_outer's set for a flat E W (E of shape (3, 1)) is the
     inflated sum (1 - alpha)^-1 sum_i A^i (E W + delta B_inf), by its closed-form support."""
-    from robmpc import LiftedSet, Polytope, mrpi_outer
+    from robmpc import Polytope, mrpi_outer
+    from robmpc.ocp import LiftedSet
 
     A = np.array([[0.6, 0.2, 0.0], [0.0, 0.5, 0.1], [0.1, 0.0, 0.4]])
     E = np.array([[1.0], [0.5], [0.0]])
@@ -170,5 +172,5 @@ def test_lifted_set_from_a_flat_mrpi_keeps_e_and_the_inflation() -> None:
     )
     np.testing.assert_allclose(lifted.support(D), closed, rtol=1e-10, atol=1e-15)
     np.testing.assert_allclose(lifted.support(D), Z.support(D), rtol=1e-10, atol=1e-15)
-    with pytest.raises(robmpc.SetError, match="un-mapped"):
+    with pytest.raises(robmpc.exceptions.SetError, match="un-mapped"):
         LiftedSet.from_mrpi(Z.affine_map(np.eye(3), np.ones(3)))

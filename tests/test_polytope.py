@@ -7,7 +7,8 @@ import pytest
 from scipy.optimize import linprog
 
 import robmpc
-from robmpc import DimensionError, Ellipsoid, Polytope, SetError, ValidationError
+from robmpc import Ellipsoid, Polytope
+from robmpc.exceptions import DimensionError, SetError, ValidationError
 
 
 def lp_support(H: np.ndarray, h: np.ndarray, d: np.ndarray) -> float:

@@ -6,15 +6,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from robmpc import (
-    QP,
-    SOCP,
-    DimensionError,
-    Layout,
-    RotatedSecondOrderCone,
-    SecondOrderCone,
-    ValidationError,
-)
+from robmpc import QP
+from robmpc.exceptions import DimensionError, ValidationError
+from robmpc.programs import SOCP, Layout, RotatedSecondOrderCone, SecondOrderCone
 
 qpsolvers = pytest.importorskip("qpsolvers")
 
@@ -222,7 +216,7 @@ def test_load_npz_never_drops_a_pickled_sparse_matrix(tmp_path) -> None:
     qpsolvers.Problem(
         np.eye(2), np.array([-1.0, -1.0]), sp.csc_matrix(np.ones((1, 2))), np.array([1.0])
     ).save(str(path))
-    with pytest.raises(robmpc.ValidationError, match="allow_pickle=True"):
+    with pytest.raises(robmpc.exceptions.ValidationError, match="allow_pickle=True"):
         robmpc.QP.load_npz(path)
     qp = robmpc.QP.load_npz(path, allow_pickle=True)
     assert qp.m == 1
@@ -234,7 +228,7 @@ def test_cone_values_order_and_round_trip():
     """cone_values() = concatenated CSC data / offsets per cone; with_cone_values inverts it."""
     import scipy.sparse as sp
 
-    from robmpc import SOCP, SecondOrderCone
+    from robmpc.programs import SOCP, SecondOrderCone
 
     G1 = sp.csc_matrix(np.array([[0.0, 1.0, 0.0], [2.0, 0.0, 0.0], [0.0, 0.0, 3.0]]))
     G2 = sp.csc_matrix(np.array([[1.0, 0.0, 0.0], [0.0, 4.0, 5.0]]))

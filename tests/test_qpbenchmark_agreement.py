@@ -171,11 +171,11 @@ def test_highs_verdicts_equal_qpsolvers_highs(problems, settings):
 
 
 def test_qpbenchmark_settings_errors():
-    with pytest.raises(robmpc.OptionError, match="mid_accuracy"):
+    with pytest.raises(robmpc.exceptions.OptionError, match="mid_accuracy"):
         qpbenchmark_options("osqp", "mid")
-    with pytest.raises(robmpc.OptionError, match="no settings for solver"):
+    with pytest.raises(robmpc.exceptions.OptionError, match="no settings for solver"):
         qpbenchmark_options("cvxpy:OSQP", "mid_accuracy")
-    with pytest.raises(robmpc.OptionError, match="criterion"):
+    with pytest.raises(robmpc.exceptions.OptionError, match="criterion"):
         compare_solvers([], ["osqp"], "default", criterion="nope")
 
 

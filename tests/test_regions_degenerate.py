@@ -156,7 +156,7 @@ def _double_integrator_sl():
     A = np.array([[1.0, 1.0], [0.0, 1.0]])
     Bd = np.array([[0.5], [1.0]])
     model = robmpc.NonlinearModel(lambda x, u: x @ A.T + u @ Bd.T, 2, 1)
-    ocp = robmpc.NonlinearOCP(
+    ocp = robmpc.controllers.NonlinearOCP(
         model,
         3,
         robmpc.QuadraticCost(np.eye(2), np.eye(1)),
@@ -202,5 +202,5 @@ def test_ray_oracle_counts_a_raising_step_as_uncertain_and_infeasible():
 
 def test_ray_center_where_the_step_raises_says_why():
     ctrl = _double_integrator_sl()
-    with pytest.raises(robmpc.SetError, match="ModelError"):
+    with pytest.raises(robmpc.exceptions.SetError, match="ModelError"):
         feasible_region(ctrl, method="rays", bounds=([-2.0, -2.0], [2.0, 2.0]), center=[1.0, 1.0])

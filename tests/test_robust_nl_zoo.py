@@ -56,12 +56,12 @@ def test_working_set_metric_contracts_every_vertex() -> None:
         s.model, region_box(s), _input_box(ocp), 5, 256, np.random.default_rng(1)
     )
     assert A.shape[0] <= 256
-    m = robmpc.contraction_metric(A, B, max_lmis=8, rho_tol=5e-3)
+    m = robmpc.tubes.contraction_metric(A, B, max_lmis=8, rho_tol=5e-3)
     assert m.n_lmis < A.shape[0] and m.n_vertices == A.shape[0]
     worst = float(np.max(_rates(A, B, m.P, m.K)))
     assert worst <= m.rate + 1e-6, (worst, m.rate)
     with pytest.raises(ValidationError, match="max_lmis"):
-        robmpc.contraction_metric(A, B, max_lmis=0)
+        robmpc.tubes.contraction_metric(A, B, max_lmis=0)
 
 
 def test_interval_subdivisions_are_bounded() -> None:
@@ -130,7 +130,7 @@ def test_lipschitz_refusal_gives_the_stage_and_the_horizon_that_works() -> None:
     assert f"stage {k_star} " in msg and f"N <= {k_star - 1}" in msg, msg
     # with that horizon the tube fits (the construction may still refuse the terminal set)
     try:
-        short = robmpc.NonlinearOCP(
+        short = robmpc.controllers.NonlinearOCP(
             s.model,
             k_star - 1,
             robmpc.QuadraticCost(s.Q, s.R),
@@ -191,7 +191,7 @@ def test_contraction_refusal_names_the_first_empty_stage() -> None:
     ocp = nonlinear_ocp(s)
     box = region_box(s)
     A, B, _ = _jacobian_samples(s.model, box, _input_box(ocp), 3, 64, np.random.default_rng(2))
-    m = robmpc.contraction_metric(A, B, rho_tol=1e-2)
+    m = robmpc.tubes.contraction_metric(A, B, rho_tol=1e-2)
     S = scipy.linalg.sqrtm(m.P).real
     E = np.asarray(getattr(s.model, "E", np.eye(s.nx)), float)
     Wv = np.array(list(itertools.product(*[(-b, b) for b in np.asarray(s.w_bound, float)])))

@@ -8,7 +8,8 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from robmpc import DimensionError, Ellipsoid, Polytope, RobMPCError, ValidationError
+from robmpc import Ellipsoid, Polytope, RobMPCError
+from robmpc.exceptions import DimensionError, ValidationError
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -13,15 +13,8 @@ import numpy as np
 import pytest
 
 import robmpc
-from robmpc import (
-    MPC,
-    OCP,
-    FixedDisturbance,
-    QuadraticCost,
-    UniformDisturbance,
-    VertexDisturbance,
-    ZeroDisturbance,
-)
+from robmpc import MPC, OCP, QuadraticCost, VertexDisturbance
+from robmpc.disturbances import FixedDisturbance, UniformDisturbance, ZeroDisturbance
 from robmpc.exceptions import DimensionError, OptionError, ValidationError
 from robmpc.models import LinearModel
 from robmpc.sets import Polytope

@@ -138,7 +138,7 @@ def test_region_in_a_plane_of_a_higher_dimensional_state():
     assert reg.area > 0
     assert abs(rays.area - reg.area) <= 1e-3 * reg.area
     assert reg.states.shape == (reg.vertices.shape[0], nx)
-    with pytest.raises(robmpc.DimensionError, match="plane"):
+    with pytest.raises(robmpc.exceptions.DimensionError, match="plane"):
         feasible_region(ctrl)
 
 
@@ -156,7 +156,7 @@ def test_unbounded_region_needs_bounds(di):
     # N = 1 without a terminal set: x1 is only constrained through x1 + x2 + u/2
     ocp = robmpc.OCP(di.model, 1, cost, state_set=di.state_set(), input_set=di.input_set())
     mpc = robmpc.MPC(ocp, solver="clarabel")
-    with pytest.raises(robmpc.SetError, match="bounds="):
+    with pytest.raises(robmpc.exceptions.SetError, match="bounds="):
         feasible_region(mpc)
     reg = feasible_region(mpc, bounds=([-20.0, -20.0], [20.0, 20.0]))
     assert reg.area > 0
@@ -179,10 +179,10 @@ def test_tightening_margins_match_tube_support_sums(di):
 def test_margin_table_lipschitz_growth_and_contraction_saturation():
     # docs/theory.md §1.3 / 1.5 tables: r_N / mu = sum_{i<N} L^i ; s_N / w = (1 - rho^N) / (1 - rho)
     X = robmpc.Polytope.box([-1.0, -1.0], [1.0, 1.0])
-    lip = margin_table(robmpc.LipschitzTube(1.1, 1.0, "2"), 20, X)
+    lip = margin_table(robmpc.tubes.LipschitzTube(1.1, 1.0, "2"), 20, X)
     m = lip[(lip["set"] == "state") & (lip["row"] == 0)].set_index("stage")["margin"]
     assert m[20] == pytest.approx(57.27, rel=1e-3)
-    ct = robmpc.ContractionTube(np.eye(2), np.zeros((1, 2)), 0.9, 1.0)
+    ct = robmpc.tubes.ContractionTube(np.eye(2), np.zeros((1, 2)), 0.9, 1.0)
     c = margin_table(ct, 20, X).query("set == 'state' and row == 0").set_index("stage")["margin"]
     assert c[20] == pytest.approx(8.7842, rel=1e-4)
 
@@ -191,7 +191,7 @@ def test_shifted_geometric_mean_and_time_stats():
     assert shifted_geometric_mean([1.0, 1.0, 1.0]) == pytest.approx(1.0)
     v = np.array([1.0, 10.0, 100.0])
     assert shifted_geometric_mean(v, shift=1.0) == pytest.approx(np.exp(np.mean(np.log(v + 1))) - 1)
-    with pytest.raises(robmpc.ValidationError):
+    with pytest.raises(robmpc.exceptions.ValidationError):
         shifted_geometric_mean([-1.0])
     st = solve_time_stats([1.0, 2.0, 3.0, np.nan])
     assert st["n"] == 3 and st["median"] == 2.0 and st["max"] == 3.0
@@ -200,7 +200,7 @@ def test_shifted_geometric_mean_and_time_stats():
 def test_closed_loop_cost_matches_simulation(di):
     ctrl = build_controller("tube", di, 10)
     W = di.disturbance_set()
-    res = robmpc.closed_loop_cost(
+    res = robmpc.studies.closed_loop_cost(
         di.model,
         ctrl,
         di.x0,
@@ -222,9 +222,9 @@ def test_closed_loop_cost_matches_simulation(di):
 def test_example_system_scaling_and_unknown_names():
     s = example_system("double_integrator", 2.0)
     assert np.allclose(s.w_bound, 0.2)
-    with pytest.raises(robmpc.OptionError, match="unknown controller"):
+    with pytest.raises(robmpc.exceptions.OptionError, match="unknown controller"):
         build_controller("nope", s, 3)
-    with pytest.raises(robmpc.OptionError, match="unknown system"):
+    with pytest.raises(robmpc.exceptions.OptionError, match="unknown system"):
         example_system("nope")
 
 
@@ -246,7 +246,7 @@ def test_region_by_controller_steps_matches_exact_projection(di):
     )
     assert abs(by_steps.area - exact.area) <= 2e-3 * exact.area
     assert by_steps.n_problems == feas.count
-    with pytest.raises(robmpc.ValidationError, match="bounds="):
+    with pytest.raises(robmpc.exceptions.ValidationError, match="bounds="):
         feasible_region(feas, method="rays", plane=(np.zeros(2), np.eye(2)))
 
 

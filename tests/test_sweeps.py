@@ -119,11 +119,11 @@ def test_resume_tolerates_a_truncated_last_line(tmp_path: Path):
 
 
 def test_bad_arguments_are_clear():
-    with pytest.raises(robmpc.OptionError, match="executor"):
+    with pytest.raises(robmpc.exceptions.OptionError, match="executor"):
         robmpc.sweep(counting, {"a": [1], "b": ["x"]}, "gpu")
-    with pytest.raises(robmpc.ValidationError, match="list of values"):
+    with pytest.raises(robmpc.exceptions.ValidationError, match="list of values"):
         robmpc.sweep(counting, {"a": 1, "b": ["x"]}, "serial")
-    with pytest.raises(robmpc.ValidationError, match="JSON scalar"):
+    with pytest.raises(robmpc.exceptions.ValidationError, match="JSON scalar"):
         grid_points([{"a": object()}])
-    with pytest.raises(robmpc.ValidationError, match="duplicate"):
+    with pytest.raises(robmpc.exceptions.ValidationError, match="duplicate"):
         robmpc.sweep(counting, [{"a": 1, "b": "x"}, {"a": 1, "b": "x"}], "serial")

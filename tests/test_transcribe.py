@@ -14,9 +14,11 @@ import scipy.linalg
 from scipy.optimize import linprog
 
 import robmpc
-from robmpc import MPC, OCP, QuadraticCost, SoftConstraints, transcribe
+from robmpc import MPC, OCP, QuadraticCost, transcribe
 from robmpc.models import LinearModel
+from robmpc.ocp import SoftConstraints
 from robmpc.sets import Polytope
+from robmpc.transcribe import Transcription
 
 A2 = np.array([[1.0, 1.0], [0.0, 1.0]])
 B2 = np.array([[0.5], [1.0]])
@@ -60,7 +62,7 @@ def random_ocp(seed: int, N: int = 8, terminal: bool = True) -> OCP:
     )
 
 
-def solve_qp_cvxpy(tr: robmpc.Transcription, q, l, u):  # type: ignore[no-untyped-def]
+def solve_qp_cvxpy(tr: Transcription, q, l, u):  # type: ignore[no-untyped-def]
     """Solve the transcribed QP with cvxpy/Clarabel (independent of the backends)."""
     z = cp.Variable(tr.n)
     Am = tr.A.toarray()
@@ -278,7 +280,7 @@ def test_box_rows_are_merged() -> None:
 
 
 def test_bad_form() -> None:
-    with pytest.raises(robmpc.OptionError):
+    with pytest.raises(robmpc.exceptions.OptionError):
         transcribe(di_ocp(), "dense")  # type: ignore[arg-type]
 
 

@@ -24,16 +24,8 @@ import scipy.linalg
 from scipy.optimize import linprog
 
 import robmpc
-from robmpc import (
-    OCP,
-    LinearModel,
-    Polytope,
-    QuadraticCost,
-    SetError,
-    TighteningError,
-    TubeMPC,
-    mrpi_outer,
-)
+from robmpc import OCP, LinearModel, Polytope, QuadraticCost, TighteningError, TubeMPC, mrpi_outer
+from robmpc.exceptions import SetError
 from robmpc.systems import double_integrator
 from robmpc.tightening import contraction_metric
 
@@ -89,7 +81,7 @@ def directions(n: int, k: int, seed: int) -> np.ndarray:
     return np.vstack([I, -I, rng.normal(size=(k, n))])
 
 
-def our_generators(Z: robmpc.OuterMRPI) -> np.ndarray:
+def our_generators(Z: robmpc.sets.OuterMRPI) -> np.ndarray:
     """``G_i = (1 - alpha)^{-1} A^i E`` rebuilt from the recursion's s, alpha, A, E."""
     A = Z.A_cl
     E = np.eye(A.shape[0]) if Z.E is None else Z.E
@@ -111,7 +103,7 @@ def test_dc_motor_builds_in_bounded_time(dc_tube: tuple[TubeMPC, float]) -> None
     # The H-representation of this Z has about 14 000 facets (48 terms); the default
     # switches to the lifted x - z0 in Z instead of enumerating them.
     assert tube.Z.s >= 40
-    assert isinstance(tube.initial_set, robmpc.LiftedSet) and tube.Z_polytope is None
+    assert isinstance(tube.initial_set, robmpc.ocp.LiftedSet) and tube.Z_polytope is None
     assert seconds < 60.0
 
 

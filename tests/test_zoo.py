@@ -343,7 +343,7 @@ def test_robust_closed_loop_never_violates(plant: str, family: str) -> None:
     W = system.disturbance_set()
     for sampler, runs, seed in (
         (robmpc.VertexDisturbance(W), VERTEX_RUNS, 1),
-        (robmpc.UniformDisturbance(W), UNIFORM_RUNS, 2),
+        (robmpc.disturbances.UniformDisturbance(W), UNIFORM_RUNS, 2),
     ):
         res = robmpc.monte_carlo(
             fam.plant,

@@ -145,12 +145,12 @@ def build_controller(
     E = getattr(model, "E", None)
     Wx = W if E is None else W.affine_map(np.asarray(E, dtype=float))
     if name == "lipschitz":
-        tube: Any = robmpc.LipschitzTube(
+        tube: Any = robmpc.tubes.LipschitzTube(
             float(np.linalg.norm(model.A, 2)), disturbance_bound(Wx, "2"), "2"
         )
         return _margin_mpc(system, ocp0, tube, K, solver, tighten_inputs=False)
     if name == "lipschitz_prestab":
-        tube = robmpc.PrestabilizedLipschitzTube(
+        tube = robmpc.tubes.PrestabilizedLipschitzTube(
             float(np.linalg.norm(A_K, 2)), disturbance_bound(Wx, "2"), K, "2"
         )
         return _margin_mpc(system, ocp0, tube, K, solver, tighten_inputs=True)
@@ -159,7 +159,7 @@ def build_controller(
     Ph = (V * np.sqrt(w_eig)) @ V.T
     Pih = (V / np.sqrt(w_eig)) @ V.T
     rho = float(np.linalg.norm(Ph @ A_K @ Pih, 2))
-    tube = robmpc.ContractionTube(P, K, rho, robmpc.disturbance_bound_P(P, Wx))
+    tube = robmpc.tubes.ContractionTube(P, K, rho, robmpc.tubes.disturbance_bound_P(P, Wx))
     return _margin_mpc(system, ocp0, tube, K, solver, tighten_inputs=True)
 
 
