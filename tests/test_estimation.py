@@ -659,5 +659,5 @@ def test_public_exports() -> None:
         "EstimatorUpdate",
         "OBEResult",
     ):
-        assert name in robmpc.__all__ and hasattr(robmpc, name)
+        assert name in robmpc.estimation.__all__ and hasattr(robmpc.estimation, name)
     assert robmpc.obe_update is obe_update

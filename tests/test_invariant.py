@@ -257,4 +257,5 @@ def test_mrpi_robust_with_ellipsoid_and_too_large() -> None:
 
 def test_exported() -> None:
     for name in ("mrpi_outer", "max_positively_invariant", "max_robust_positively_invariant"):
-        assert name in robmpc.__all__ and hasattr(robmpc, name)
+        assert name in robmpc.sets.__all__ and hasattr(robmpc.sets, name)
+    assert "mrpi_outer" in robmpc.__all__
