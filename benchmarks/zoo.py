@@ -57,7 +57,7 @@ from robmpc import (
     SuccessiveLinearizationMPC,
     TubeMPC,
 )
-from robmpc.controllers import NonlinearOCP
+from robmpc.ocp import NonlinearOCP
 from robmpc.systems import ExampleSystem, box_constraints
 
 REGION_FRACTION = 0.1

@@ -222,12 +222,12 @@ _MOVED: dict[str, str] = {
     "terminal_norm_lipschitz": "robmpc.tubes:terminal_norm_lipschitz",
     # controllers
     "Controller": "robmpc.controllers:Controller",
-    "NonlinearOCP": "robmpc.controllers:NonlinearOCP",
     "SQPReport": "robmpc.controllers:SQPReport",
     "StageModel": "robmpc.controllers:StageModel",
     "TerminalDesign": "robmpc.controllers:TerminalDesign",
     "TubeDesign": "robmpc.controllers:TubeDesign",
     # OCP and transcription
+    "NonlinearOCP": "robmpc.ocp:NonlinearOCP",
     "LiftedSet": "robmpc.ocp:LiftedSet",
     "SoftConstraints": "robmpc.ocp:SoftConstraints",
     "TerminalIngredients": "robmpc.ocp:TerminalIngredients",

@@ -156,7 +156,7 @@ def _double_integrator_sl():
     A = np.array([[1.0, 1.0], [0.0, 1.0]])
     Bd = np.array([[0.5], [1.0]])
     model = robmpc.NonlinearModel(lambda x, u: x @ A.T + u @ Bd.T, 2, 1)
-    ocp = robmpc.controllers.NonlinearOCP(
+    ocp = robmpc.OCP(
         model,
         3,
         robmpc.QuadraticCost(np.eye(2), np.eye(1)),

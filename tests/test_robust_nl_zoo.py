@@ -130,7 +130,7 @@ def test_lipschitz_refusal_gives_the_stage_and_the_horizon_that_works() -> None:
     assert f"stage {k_star} " in msg and f"N <= {k_star - 1}" in msg, msg
     # with that horizon the tube fits (the construction may still refuse the terminal set)
     try:
-        short = robmpc.controllers.NonlinearOCP(
+        short = robmpc.OCP(
             s.model,
             k_star - 1,
             robmpc.QuadraticCost(s.Q, s.R),

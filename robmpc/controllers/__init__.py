@@ -8,7 +8,7 @@ Zappa 2001), :class:`TubeMPC` (Mayne, Seron, Raković 2005), their base :class:`
 Nonlinear family: :class:`SuccessiveLinearizationMPC` (SQP / real-time iteration) with
 :class:`SQPSettings` and the per-step :class:`SQPReport`; the robust controllers
 :class:`RobustSLMPC` (:class:`RobustSLSettings`), :class:`LipschitzTubeMPC`,
-:class:`ContractionTubeMPC` and their :class:`TerminalDesign`; :class:`NonlinearOCP`.
+:class:`ContractionTubeMPC` and their :class:`TerminalDesign`.
 
 Robust adaptive family: :class:`AdaptiveTubeMPC`, :class:`AdaptiveSLMPC`,
 :class:`AdaptiveSettings`, :class:`TubeDesign`, :class:`StageModel`.
@@ -29,7 +29,6 @@ from robmpc.controllers.linear import MPC, ConstraintTighteningMPC, LinearMPCBas
 from robmpc.controllers.nonlinear import (
     ContractionTubeMPC,
     LipschitzTubeMPC,
-    NonlinearOCP,
     RobustSLMPC,
     RobustSLSettings,
     SQPReport,
@@ -50,7 +49,6 @@ __all__ = [
     "ControllerOptions",
     "LinearMPCBase",
     "LipschitzTubeMPC",
-    "NonlinearOCP",
     "Plan",
     "RobustSLMPC",
     "RobustSLSettings",
