@@ -291,7 +291,7 @@ def _as_update_vector(name: str, v: Any, n: int, *, allow_inf: bool = False) -> 
     Always a copy: the Solver (current_program, Solution.program) and the backends (DAQP's
     bounds, the ProxQP / PIQP re-setup on a new equality pattern) keep the array, so a caller
     reusing its buffer must not change them. Fast path for the usual float64 (n,) ndarray;
-    the value check is one ufunc and a byte search (about 1 us at a few hundred entries).
+    the value check is one ufunc and a byte search.
     """
     if v.__class__ is np.ndarray and v.dtype is _F64 and v.shape == (n,):
         arr: FloatArray = v.copy()

@@ -344,8 +344,8 @@ class RowPartition:
         self.lo = np.flatnonzero(self.lo_fin)
         self._eq_bytes = self.eq_mask.tobytes()
 
-    # bytes of the new mask against the setup's: one comparison and a memcmp, about half of
-    # count_nonzero((l == u) != eq_mask) (array_equal is ~5x slower)
+    # bytes of the new mask against the setup's: one comparison and a memcmp, cheaper than
+    # count_nonzero((l == u) != eq_mask) or array_equal
     def same_eq(self, l: FloatArray, u: FloatArray) -> bool:
         """True when the equality rows are unchanged."""
         return (l == u).tobytes() == self._eq_bytes

@@ -188,8 +188,8 @@ class ClarabelBackend(Backend):
         an ``(indices, values)`` update when they are fewer than half); vectors are sent whole
         (cheaper than finding their changes).
         """
-        # Python lists, not arrays: clarabel 0.11 reads an ndarray element by element
-        # (~70 ns each: 40 us for a 558-entry A), a list about 4x faster including tolist()
+        # Python lists, not arrays: clarabel 0.11 reads an ndarray element by element, a
+        # list much faster even counting tolist() (docs/performance.md)
         send: dict[str, Any] = {}
         if Gx is not None:
             self._cone_data = Gx
@@ -205,7 +205,7 @@ class ClarabelBackend(Backend):
                 self._l = l
             if u is not None:
                 self._u = u
-            if self._row_kinds() != self._kinds:  # not RowPartition.same: 3x faster
+            if self._row_kinds() != self._kinds:  # cheaper than RowPartition.same
                 self._build(self._Px_cur if Px is None else Px, self._Ax_cur if Ax is None else Ax)
                 return
             send["b"] = self._b().tolist()

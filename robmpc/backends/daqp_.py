@@ -14,13 +14,13 @@ A singular ``H`` (e.g. an LP) is handled by DAQP's proximal-point iterations
 
 A positive definite ``H = R'R`` (Cholesky) is passed to DAQP in the variables ``z = R x``, as
 ``H = I``, ``f = R^{-T} q``, ``A R^{-1}`` (same rows, so the same bounds, duals and objective;
-``x = R^{-1} z``). DAQP's update of ``A`` is about 3x cheaper with an identity ``H`` than with a
-nearly diagonal one (162 x 62 successive-linearization QP: ~90 + 30 us for the product vs ~300
-us), which matters when ``Ax`` changes every solve. Singular or badly conditioned ``H``, or an
+``x = R^{-1} z``). DAQP's update of ``A`` is several times cheaper with an identity ``H`` than
+with a nearly diagonal one, even counting the product ``A R^{-1}`` (measurements in
+docs/performance.md), which matters when ``Ax`` changes every solve. Singular or badly conditioned ``H``, or an
 explicit ``eps_prox >= 0``, keep the original form. The switch to this form happens at the first
 ``Ax`` update (one new setup, the working set is lost once): a solver whose ``A`` never changes
 keeps the original form and saves the two products ``R^{-T} q`` and ``R^{-1} z`` per solve
-(about 2 us of a ~10 us DAQP re-solve of a condensed MPC QP).
+(a noticeable part of a warm DAQP re-solve of a small condensed MPC QP).
 
 From the first ``Ax`` update on (the same new setup; with ``A`` fixed every row stays a general
 row, which measured as fast for vector-only updates), rows with one structural entry ``a x_j``
@@ -37,8 +37,8 @@ without calling DAQP (whose setup rejects a bound with lower > upper). A bound c
 updated to 0 re-partitions (new setup); one changing sign carries the working set over per row.
 In the ``z = R x`` form the general rows ``A[G] R^-1`` are a fixed linear map of ``Ax``,
 precomputed (rebuilt with ``Px``) as a gather, a product and, where several entries meet, a
-bincount, instead of a dense product per update (and without scipy's sparse dispatch, 5-10 us
-per call at these sizes).
+bincount, instead of a dense product per update (and, for small maps, without scipy's sparse
+dispatch, whose fixed cost per call dominates at these sizes).
 
 Per update only what changed is redone, each check exact (bytes of the inputs): DAQP's ``f``
 when ``q`` changed; the variables' bounds (intersection, ties, conflicts, the per-row dual
@@ -47,10 +47,8 @@ rows do, once per sampling instant), else only the general rows' bounds are gath
 most two rows per variable (an upper / lower pair) the intersection is one ``np.minimum`` and
 the duals are ``lam[src] * factor`` per row (``factor = 1 / c_r`` at the active end, else 0);
 ties (two rows at one end) and three or more rows per variable take the general mapping.
-On the 162 x 62 CSTR SQP QP (n = 62, 40 dynamics equalities) DAQP's own update of ``A`` (the
-product with ``R^-1`` and the refactorization of the ~43-row working set) is about 33 us, its
-re-solve about 4 us; the Python around them (Solver checks and copies, bounds, ``A R^-1``,
-duals, DAQP's wrapper, the Solution) about 35 us.
+(Where the time of an update goes, DAQP's own work against the Python around it, is measured in
+docs/performance.md.)
 """
 
 from __future__ import annotations
@@ -240,7 +238,7 @@ class DAQPBackend(Backend):
         ok = self._Ax[ent] != 0
         if not self._transform:
             # A has not changed yet: all rows stay general (bounds would add a gather and a
-            # dual mapping to every vector-only update and measured no faster there)
+            # dual mapping to every vector-only update without making it faster)
             ok[:] = False
         elif Ri is not None:
             ok &= np.count_nonzero(Ri, axis=1)[var] == 1
@@ -336,8 +334,8 @@ class DAQPBackend(Backend):
             )
             # small maps: T @ Ax as a gather, a product and a bincount over the positions T
             # reaches, in T's CSC order (the order of scipy's csc_matvec, so the same bits);
-            # large ones: scipy's matvec, whose per-entry cost is lower (measured crossover
-            # about 900 entries: 165 entries 4 vs 7 us, 2400 entries 15 vs 8 us)
+            # large ones: scipy's matvec, whose per-entry cost is lower (the crossover,
+            # _GATHER_MAX, was measured: docs/performance.md)
             self._T = True
             self._T_mat = T if T.nnz > _GATHER_MAX else None
             self._T_perm = None

@@ -17,8 +17,8 @@ References
 E. Fogel and Y. F. Huang, "On the value of information in system identification - bounded
 noise case", Automatica 18(2):229-238, 1982 (the OBE family; cited as in Jaulin & Walter 1993).
 The closed-form coefficients of the minimum-volume weight, the trace criterion, the
-ellipsoidal-noise fusion and the exact containment test are reconstructions of docs/theory.md
-(marked [R] there), checked numerically in this package's tests.
+ellipsoidal-noise fusion and the exact containment test are derived in docs/theory.md §3.2-3.4
+and §4.3 (not taken from the papers), and checked numerically in this package's tests.
 """
 
 from __future__ import annotations
@@ -84,9 +84,9 @@ class OBEResult:
         False when the data contradict the bounds: the strip does not meet the ellipsoid,
         the fused ``k <= 0``, or the intersection is empty.
     sigma2 : float
-        ``sigma^2`` of the new set in THEORY's form, with the input read as ``sigma^2 = 1``.
+        ``sigma^2`` of the new set in the form of docs/theory.md §3.2, with the input read as ``sigma^2 = 1``.
     P : ndarray (m, m)
-        ``P`` of the new set in THEORY's form (``shape = sigma2 * P``).
+        ``P`` of the new set in the form of docs/theory.md §3.2 (``shape = sigma2 * P``).
     """
 
     ellipsoid: Ellipsoid
@@ -176,7 +176,7 @@ def _floor_shape(S: FloatArray, floor: float = EIG_FLOOR) -> tuple[FloatArray, b
 
 
 def min_volume_weight(m: int, G: float, delta: float, gamma: float) -> float:
-    r"""Closed-form minimum-volume weight ``q*`` of the Fogel-Huang update (docs/theory.md §3.2, [R]).
+    r"""Closed-form minimum-volume weight ``q*`` of the Fogel-Huang update (docs/theory.md §3.2).
 
     ``q*`` minimizes ``det(sigma2_plus(q) P_plus(q)) = sigma2_plus^m det(P) / (1 + q G)`` over
     ``q >= 0`` (with ``sigma^2 = 1``). It is the positive root of
@@ -311,7 +311,7 @@ def obe_strip_update(
     With the current set ``E_k = {theta : (theta - theta_hat)^T P^{-1} (theta - theta_hat)
     <= sigma^2}`` (here ``sigma^2 = 1``, ``P = ellipsoid.shape``) and the strip
     ``S = {theta : |y - phi^T theta| <= gamma}``, every weight ``q >= 0`` gives an outer bound
-    ``E_{k+1}(q) ⊇ E_k ∩ S`` (docs/theory.md §3.2, [R] derivation):
+    ``E_{k+1}(q) ⊇ E_k ∩ S`` (docs/theory.md §3.2, derived there):
 
     .. math::
         G = \phi^T P \phi,\quad \delta = y - \phi^T\hat\theta,\quad
@@ -453,7 +453,7 @@ def obe_fusion_update(
 ) -> OBEResult:
     r"""Outer ellipsoid of ``E_k`` intersected with ``{theta : y - Phi theta in E(0, R)}``.
 
-    For ``lambda in [0, 1)`` (docs/theory.md §3.4b, [R]),
+    For ``lambda in [0, 1)`` (docs/theory.md §3.4b),
 
     .. math::
         M = (1-\lambda) P^{-1} + \lambda \Phi^T R^{-1} \Phi,\quad
@@ -600,7 +600,7 @@ def _contains(
 def strip_update_nested(
     G: float, q: float, delta: float, sigma2: float, m: int, tol: float = 1e-9
 ) -> bool:
-    r"""Exact containment ``E_{k+1}(q) ⊆ E_k`` for a strip update, in closed form ([R]).
+    r"""Exact containment ``E_{k+1}(q) ⊆ E_k`` for a strip update, in closed form (derived here).
 
     In coordinates where ``E_k`` is the unit ball, ``E_{k+1}`` has centre ``beta u`` with
     ``beta = q delta sqrt(G)/(1+qG)`` along the unit vector ``u = P^{1/2}phi/sqrt(G)``, squared
@@ -608,7 +608,7 @@ def strip_update_nested(
     ``||z||^2 = beta^2 + s + 2 beta sqrt(a) c + (a - s) c^2`` with ``c = cos t in [-1, 1]``,
     a concave quadratic in ``c`` (``a <= s``), maximized in closed form.
 
-    Consequence ([R], derived here): when the maximizer is interior (``|delta| < sqrt(G)``
+    Consequence (derived here): when the maximizer is interior (``|delta| < sqrt(G)``
     roughly, i.e. a strip boundary crosses ``E_k``) the maximum simplifies to exactly
     ``1 + q gamma^2 > 1``, so **no** ``q > 0`` gives a nested update. The points of ``∂E_k`` on
     the strip boundary lie on ``∂E_{k+1}(q)`` for every ``q`` and the two boundaries cross

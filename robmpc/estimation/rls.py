@@ -4,7 +4,8 @@ Discrete-time counterpart (docs/theory.md §4.4,; identity checked numerically) 
 continuous-time set-based estimator of Adetola & Guay as described in Guay, Adetola &
 DeHaan, *Robust and Adaptive Model Predictive Control of Nonlinear Systems* (IET, 2015),
 with the nested reset rule of its Algorithm 7.2.1 as docs/theory.md §4.3 reads it (the rule is
-elementary geometry [R]; that the book implements it this way is [U]).
+elementary geometry; that the book implements it this way is our reading, not checked against
+the book).
 """
 
 from __future__ import annotations

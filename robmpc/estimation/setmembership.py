@@ -1,12 +1,12 @@
 """Set-membership parameter estimator with nested ellipsoidal sets.
 
 :class:`SetMembershipEstimator` runs the optimal bounding ellipsoid recursion of docs/theory.md
-3.2 / 3.4 (:mod:`robmpc.estimation.obe`) and hands its set to the controller only when it is
+§3.2-3.4 (:mod:`robmpc.estimation.obe`) and hands its set to the controller only when it is
 contained in the controller's current set (the exact containment test of docs/theory.md §4.3);
 otherwise the controller's set is kept. This is the ellipsoidal form of the reset rule of
 Guay, Adetola & DeHaan (2015), Algorithm 7.2.1 (for balls: docs/theory.md §4.3), needed by robust
 adaptive MPC for recursive feasibility (Lorenzen, Cannon & Allgöwer 2019). The ellipsoidal
-reading of the book's rule is a reconstruction ([R] in docs/theory.md).
+reading of the book's rule is our reconstruction (docs/theory.md §4.3).
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ class SetMembershipEstimator:
 
     This is the reset rule of Guay, Adetola & DeHaan (2015), Algorithm 7.2.1, for ellipsoids:
     the estimator evolves freely and the controller's set is reset only to nested sets; for
-    balls it is the rule of docs/theory.md §4.3 (the ellipsoidal reading is [R]). Accepting a single OBE
+    balls it is the rule of docs/theory.md §4.3 (the ellipsoidal reading is ours). Accepting a single OBE
     step only when it is nested would not work: for ``m >= 2`` a Fogel-Huang update whose strip
     boundary crosses ``E_k`` is never nested for any weight (see
     :func:`~robmpc.estimation.obe.strip_update_nested`; docs/theory.md §E4).
@@ -159,7 +159,7 @@ class SetMembershipEstimator:
     empty intersection of several strips with the set can go unflagged.
 
     References: Fogel & Huang (1982); Guay, Adetola & DeHaan (2015), Algorithm 7.2.1; docs/theory.md
-    3.2, 3.4, 4.3 ([R]).
+    §3.2, §3.4, §4.3.
     """
 
     def __init__(

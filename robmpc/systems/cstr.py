@@ -268,10 +268,10 @@ def cstr(
     analytic_jacobian : bool
         Give ``model`` the analytic Jacobian of the scaled vector field
         (:attr:`CSTRSystem.vector_field_jacobian`), propagated through RK4 by the chain rule,
-        instead of complex-step Jacobians of the RK4 map. Both are exact to rounding; on
-        N = 20 stages the complex-step batch is the faster of the two in numpy (4 vector
-        field calls on 3 k complex points vs. 4 field and 4 Jacobian calls plus the
-        sensitivity products on k points), so it is the default.
+        instead of complex-step Jacobians of the RK4 map. Both are exact to rounding; the
+        complex-step batch is the faster of the two in numpy (4 vector-field calls on 3 k
+        complex points, against 4 field and 4 Jacobian calls plus the sensitivity products on
+        k points), so it is the default.
 
     Returns
     -------
