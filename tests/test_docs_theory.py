@@ -114,7 +114,11 @@ def test_theory_document_has_the_cited_structure() -> None:
     ids, _ = _sections()
     chapters = {str(k) for k in range(8)}
     assert chapters <= ids
-    expected = {"0.1", "0.2"} | {f"{c}.{k}" for c, n in ((1, 6), (2, 3), (3, 5), (4, 5), (5, 5), (6, 4)) for k in range(1, n + 1)}
+    expected = {"0.1", "0.2"} | {
+        f"{c}.{k}"
+        for c, n in ((1, 6), (2, 3), (3, 5), (4, 5), (5, 5), (6, 4))
+        for k in range(1, n + 1)
+    }
     assert expected <= ids, sorted(expected - ids)
     assert {f"E{k}" for k in range(1, 9)} <= ids
 
@@ -164,6 +168,9 @@ def test_range_expansion(item: str, ids: list[str]) -> None:
 
 
 def test_pattern_reads_lists_and_line_breaks() -> None:
-    text = "see (docs/theory.md\n    §1.3, §1.5 and 6.2) and docs/theory.md §E2, E6; docs/theory.md tables (§2.3)"
+    text = (
+        "see (docs/theory.md\n    §1.3, §1.5 and 6.2) and docs/theory.md §E2, E6;"
+        " docs/theory.md tables (§2.3)"
+    )
     found = [m.group(1) for m in CITATION.finditer(text)]
     assert found == ["1.3, §1.5 and 6.2", "E2, E6", "2.3"]

@@ -38,6 +38,7 @@ from robmpc.backends.base import (
     Settings,
     make_settings,
 )
+from robmpc.backends.qpsolvers_ import QpsolversBackend
 from robmpc.exceptions import (
     BackendError,
     BackendNotFound,
@@ -46,7 +47,7 @@ from robmpc.exceptions import (
     RobMPCError,
     ValidationError,
 )
-from robmpc.programs import QP, _as_csc
+from robmpc.programs import QP, SOCP, _as_csc, _ConeValuesSOCP
 from robmpc.solution import Solution
 
 __all__ = [
@@ -188,8 +189,6 @@ def _lookup(name: str) -> Callable[[], Backend]:
             known = sub in _PIP or hasattr(getattr(qpsolvers, "solvers", None), f"{sub}_solve_qp")
             why = "is not installed" if known else "is not a qpsolvers solver"
             raise _not_found(name, why, _PIP.get(sub) if known else None)
-        from robmpc.backends.qpsolvers_ import QpsolversBackend
-
         return lambda: QpsolversBackend(sub)
     if name.startswith("cvxpy:"):
         sub = name.split(":", 1)[1]
@@ -472,8 +471,6 @@ class Solver:
         newA = cur.A if A is None else A
         prog = QP(newP, cur.q, newA, cur.l, cur.u)
         if cur.cones:
-            from robmpc.programs import SOCP
-
             prog = SOCP(prog.P, prog.q, prog.A, prog.l, prog.u, cur.cones)
         self.program = prog
         self._P_nnz, self._A_nnz = prog.P.nnz, prog.A.nnz
@@ -527,8 +524,6 @@ class Solver:
 
     def _commit_cones(self, Gx: FloatArray | None, g: FloatArray | None) -> None:
         """Record the loaded cone values; solutions get a program with them (built lazily)."""
-        from robmpc.programs import _ConeValuesSOCP
-
         if Gx is not None:
             self._Gx = Gx
         if g is not None:

@@ -16,11 +16,11 @@ A positive definite ``H = R'R`` (Cholesky) is passed to DAQP in the variables ``
 ``H = I``, ``f = R^{-T} q``, ``A R^{-1}`` (same rows, so the same bounds, duals and objective;
 ``x = R^{-1} z``). DAQP's update of ``A`` is several times cheaper with an identity ``H`` than
 with a nearly diagonal one, even counting the product ``A R^{-1}`` (measurements in
-docs/performance.md), which matters when ``Ax`` changes every solve. Singular or badly conditioned ``H``, or an
-explicit ``eps_prox >= 0``, keep the original form. The switch to this form happens at the first
-``Ax`` update (one new setup, the working set is lost once): a solver whose ``A`` never changes
-keeps the original form and saves the two products ``R^{-T} q`` and ``R^{-1} z`` per solve
-(a noticeable part of a warm DAQP re-solve of a small condensed MPC QP).
+docs/performance.md), which matters when ``Ax`` changes every solve. Singular or badly
+conditioned ``H``, or an explicit ``eps_prox >= 0``, keep the original form. The switch to this
+form happens at the first ``Ax`` update (one new setup, the working set is lost once): a solver
+whose ``A`` never changes keeps the original form and saves the two products ``R^{-T} q`` and
+``R^{-1} z`` per solve (a noticeable part of a warm DAQP re-solve of a small condensed MPC QP).
 
 From the first ``Ax`` update on (the same new setup; with ``A`` fixed every row stays a general
 row, which measured as fast for vector-only updates), rows with one structural entry ``a x_j``

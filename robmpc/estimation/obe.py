@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,9 +33,7 @@ from scipy.optimize import minimize_scalar
 
 from robmpc._validation import as_matrix, as_vector
 from robmpc.exceptions import DimensionError, EstimationError, OptionError
-
-if TYPE_CHECKING:  # pragma: no cover
-    from robmpc.sets.ellipsoid import Ellipsoid
+from robmpc.sets.ellipsoid import Ellipsoid
 
 __all__ = [
     "OBEResult",
@@ -58,12 +56,6 @@ EIG_FLOOR = 1e-12
 ABS_FLOOR = 2e-12
 
 
-def _ellipsoid_cls() -> type[Ellipsoid]:
-    from robmpc.sets.ellipsoid import Ellipsoid
-
-    return Ellipsoid
-
-
 @dataclass(frozen=True)
 class OBEResult:
     """Outcome of one OBE update.
@@ -84,7 +76,8 @@ class OBEResult:
         False when the data contradict the bounds: the strip does not meet the ellipsoid,
         the fused ``k <= 0``, or the intersection is empty.
     sigma2 : float
-        ``sigma^2`` of the new set in the form of docs/theory.md §3.2, with the input read as ``sigma^2 = 1``.
+        ``sigma^2`` of the new set in the form of docs/theory.md §3.2, with the input read as
+        ``sigma^2 = 1``.
     P : ndarray (m, m)
         ``P`` of the new set in the form of docs/theory.md §3.2 (``shape = sigma2 * P``).
     """
@@ -337,8 +330,8 @@ def obe_strip_update(
         Choice of the weight.
     scale : array_like (m,) or float, optional
         Nominal parameter magnitudes: the update is carried out in normalized parameters
-        ``theta_i / scale_i`` (docs/theory.md §3.4 hygiene) and mapped back. The minimum-volume update
-        is invariant to this scaling (``G`` and ``delta`` are); the trace criterion and the
+        ``theta_i / scale_i`` (docs/theory.md §3.4 hygiene) and mapped back. The minimum-volume
+        update is invariant to this scaling (``G`` and ``delta`` are); the trace criterion and the
         eigenvalue floor are not.
     floor : float
         Relative eigenvalue floor ``eig >= floor * tr`` applied to the normalized shape
@@ -365,7 +358,7 @@ def obe_strip_update(
     if s is not None:
         cn, Sn = cn * s, Sn * np.outer(s, s)
         P = P * np.outer(s, s)
-    E = _ellipsoid_cls()(cn, Sn) if updated else ellipsoid
+    E = Ellipsoid(cn, Sn) if updated else ellipsoid
     return OBEResult(E, q, updated, consistent, sigma2, P)
 
 
@@ -382,8 +375,8 @@ def obe_update(
 
     ``phi`` of shape (m,) with scalar ``y`` and ``gamma`` is one strip
     (:func:`obe_strip_update`); ``phi`` of shape (n, m) with ``y`` (n,) and ``gamma`` scalar
-    or (n,) is box noise, processed one strip after another (docs/theory.md §3.4a: each step is a valid
-    outer bound, so the result is too, in any order). Inconsistent strips are skipped; use
+    or (n,) is box noise, processed one strip after another (docs/theory.md §3.4a: each step is
+    a valid outer bound, so the result is too, in any order). Inconsistent strips are skipped; use
     :func:`obe_strip_update` or :class:`robmpc.SetMembershipEstimator` to see the flags.
 
     Returns
@@ -500,7 +493,7 @@ def obe_fusion_update(
     cn, Sn, lam, updated, consistent, k, Minv = _fusion_core(c, S, A, yv, R, criterion, floor=floor)
     if s is not None:
         cn, Sn, Minv = cn * s, Sn * np.outer(s, s), Minv * np.outer(s, s)
-    E = _ellipsoid_cls()(cn, Sn) if updated else ellipsoid
+    E = Ellipsoid(cn, Sn) if updated else ellipsoid
     return OBEResult(E, lam, updated, consistent, k, Minv)
 
 
@@ -593,8 +586,7 @@ def _contains(
     outer: tuple[FloatArray, FloatArray], inner: tuple[FloatArray, FloatArray], tol: float = 1e-9
 ) -> bool:
     """Exact ``inner ⊆ outer`` on (center, shape) pairs via robmpc.Ellipsoid.contains_ellipsoid."""
-    E = _ellipsoid_cls()
-    return bool(E(*outer).contains_ellipsoid(E(*inner), tol=tol))
+    return bool(Ellipsoid(*outer).contains_ellipsoid(Ellipsoid(*inner), tol=tol))
 
 
 def strip_update_nested(

@@ -125,10 +125,11 @@ class ProjectedLMS:
         \tilde\theta = \hat\theta_k + \mu\, G_k^T (y_k - G_k\hat\theta_k),\qquad
         \hat\theta_{k+1} = \mathrm{Proj}_{\Theta_k}(\tilde\theta)
 
-    (Lorenzen, Cannon & Allgöwer 2019; Köhler et al. 2019; docs/theory.md §5.1). The projection is the
-    exact Euclidean projection onto an ellipsoid (:func:`project_onto_ellipsoid`). The usual
-    step-size condition ``0 < mu < 2 / sup ||G||_2^2`` (normalized LMS; docs/theory.md §5.1 gives it
-    as we recall it, not from the paper); with ``normalized=True`` the step is ``mu / (eps + ||G||_F^2)``.
+    (Lorenzen, Cannon & Allgöwer 2019; Köhler et al. 2019; docs/theory.md §5.1). The projection
+    is the exact Euclidean projection onto an ellipsoid (:func:`project_onto_ellipsoid`). The
+    usual step-size condition ``0 < mu < 2 / sup ||G||_2^2`` (normalized LMS; docs/theory.md
+    §5.1 gives it as we recall it, not from the paper); with ``normalized=True`` the step is
+    ``mu / (eps + ||G||_F^2)``.
 
     Parameters
     ----------

@@ -12,17 +12,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_matrix, as_vector
-from robmpc.estimation.obe import _ellipsoid_cls
 from robmpc.exceptions import DimensionError, EstimationError
-
-if TYPE_CHECKING:  # pragma: no cover
-    from robmpc.sets.ellipsoid import Ellipsoid
+from robmpc.sets.ellipsoid import Ellipsoid
 
 __all__ = ["RLSPointEstimator", "RLSRadiusEstimator", "RLSUpdate"]
 
@@ -185,11 +181,8 @@ class RLSRadiusEstimator:
         The radius is raised to at least ``1.5e-6`` (the smallest ball ``robmpc.Ellipsoid``
         accepts: its shape check has an absolute tolerance of 1e-12); this only enlarges it.
         """
-        E = _ellipsoid_cls()
         r = max(self._radius_c, 1.5e-6)
-        if hasattr(E, "ball"):
-            return E.ball(self._center_c, r)
-        return E(self._center_c, r**2 * np.eye(self._m))
+        return Ellipsoid.ball(self._center_c, r)
 
     @property
     def history(self) -> dict[str, FloatArray]:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -27,16 +26,13 @@ from robmpc.estimation.obe import (
     _check_ellipsoid,
     _check_noise_shape,
     _contains,
-    _ellipsoid_cls,
     _floor_shape,
     _fusion_core,
     _scale_vector,
     _strip_core,
 )
 from robmpc.exceptions import DimensionError, EstimationError
-
-if TYPE_CHECKING:  # pragma: no cover
-    from robmpc.sets.ellipsoid import Ellipsoid
+from robmpc.sets.ellipsoid import Ellipsoid
 
 __all__ = ["EstimatorUpdate", "SetMembershipEstimator"]
 
@@ -108,9 +104,9 @@ class SetMembershipEstimator:
 
     This is the reset rule of Guay, Adetola & DeHaan (2015), Algorithm 7.2.1, for ellipsoids:
     the estimator evolves freely and the controller's set is reset only to nested sets; for
-    balls it is the rule of docs/theory.md §4.3 (the ellipsoidal reading is ours). Accepting a single OBE
-    step only when it is nested would not work: for ``m >= 2`` a Fogel-Huang update whose strip
-    boundary crosses ``E_k`` is never nested for any weight (see
+    balls it is the rule of docs/theory.md §4.3 (the ellipsoidal reading is ours). Accepting a
+    single OBE step only when it is nested would not work: for ``m >= 2`` a Fogel-Huang update
+    whose strip boundary crosses ``E_k`` is never nested for any weight (see
     :func:`~robmpc.estimation.obe.strip_update_nested`; docs/theory.md §E4).
 
     In fact no ellipsoid does better, for any update rule. *If the open strip* ``S`` *meets the
@@ -141,8 +137,8 @@ class SetMembershipEstimator:
         Apply the nesting rule (default). With False, :attr:`set` is the running OBE set.
     scale : float or array_like (m,), optional
         Nominal parameter magnitudes. The estimator works on ``theta_i / scale_i`` internally
-        (docs/theory.md §3.4: essential when parameters differ by orders of magnitude, e.g. the CSTR's
-        ``k0 ~ 7.2e10``); sets are reported in the original parameters.
+        (docs/theory.md §3.4: essential when parameters differ by orders of magnitude, e.g. the
+        CSTR's ``k0 ~ 7.2e10``); sets are reported in the original parameters.
     floor : float
         Relative eigenvalue floor ``eig >= floor * tr`` of the (normalized) shape.
     tol : float
@@ -262,13 +258,13 @@ class SetMembershipEstimator:
     def set(self) -> Ellipsoid:
         """The controller's (nested) parameter set as a :class:`robmpc.Ellipsoid`."""
         if self._set_cache is None:
-            self._set_cache = _ellipsoid_cls()(*self._to_orig(self._ca, self._Sa))
+            self._set_cache = Ellipsoid(*self._to_orig(self._ca, self._Sa))
         return self._set_cache
 
     @property
     def raw_set(self) -> Ellipsoid:
         """The running OBE set (not nested over time) as a :class:`robmpc.Ellipsoid`."""
-        return _ellipsoid_cls()(*self._to_orig(self._cr, self._Sr))
+        return Ellipsoid(*self._to_orig(self._cr, self._Sr))
 
     @property
     def volume(self) -> float:

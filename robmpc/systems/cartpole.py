@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from robmpc.models import NonlinearModel
-from robmpc.systems import ExampleSystem, _make
+from robmpc.systems.base import ExampleSystem, _make
 
 __all__ = ["CartpoleParameters", "cartpole", "cartpole_rhs"]
 

@@ -62,7 +62,7 @@ from numpy.typing import ArrayLike, NDArray
 from robmpc.exceptions import ValidationError
 from robmpc.interval import Interval, Jet
 from robmpc.models import NonlinearModel, ParameterAffineModel
-from robmpc.systems import ExampleSystem, _make
+from robmpc.systems.base import ExampleSystem, _make
 
 _INTERVAL_TYPES = (Interval, Jet)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from robmpc.models import LinearModel
-from robmpc.systems import ExampleSystem, _make
+from robmpc.systems.base import ExampleSystem, _make
 
 __all__ = ["double_integrator"]
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from robmpc.exceptions import ValidationError
 from robmpc.models import LinearModel
-from robmpc.systems import ExampleSystem, _make
+from robmpc.systems.base import ExampleSystem, _make
 
 __all__ = ["default_actuators", "oscillating_masses"]
 

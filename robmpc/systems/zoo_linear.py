@@ -37,7 +37,8 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc.models import LinearModel
-from robmpc.systems import ExampleSystem, _make
+from robmpc.systems.base import ExampleSystem, _make
+from robmpc.systems.cartpole import CartpoleParameters
 
 __all__ = [
     "afti16",
@@ -423,8 +424,6 @@ def cartpole_linear(
     upright rest position is a steady state at ``F = 0``; the cold start is
     :math:`p = -0.8` m.
     """
-    from robmpc.systems.cartpole import CartpoleParameters
-
     Ac, Bc = CartpoleParameters().linearization()
     return _linear(
         name="cartpole_linear",

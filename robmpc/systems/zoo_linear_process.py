@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from robmpc.models import LinearModel, LinearParameterAffineModel
-from robmpc.systems import ExampleSystem
+from robmpc.systems.base import ExampleSystem
 from robmpc.systems.zoo_linear import _linear, steady_state, zoh
 
 __all__ = ["building_thermal", "paper_machine", "quadruple_tank"]

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from robmpc.models import NonlinearModel, ParameterAffineModel
-from robmpc.systems import ExampleSystem, _make
+from robmpc.systems.base import ExampleSystem, _make
 
 __all__ = [
     "bioreactor",
