@@ -43,6 +43,8 @@ LAYERS: dict[str, int] = {
     # L2 models
     "robmpc.models": 2,
     "robmpc.lqr": 2,
+    "robmpc.casadi_model": 2,
+    "robmpc.casadi_graph": 2,
     # L3 sets
     "robmpc.sets": 3,
     # L4 tubes and estimation (robmpc.tightening: deprecated alias of robmpc.tubes)
