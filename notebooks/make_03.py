@@ -27,8 +27,8 @@ $x^+ - f_{0,d}(x,u) = G_d(x,u)\theta + w$ is exact.
 This is the setting of Guay, Adetola & DeHaan, *Robust and Adaptive Model Predictive Control of
 Nonlinear Systems* (IET 2015), whose discrete-time chapters run robust adaptive MPC on this
 reactor from $(C_A, T) = (0.3, 335), (0.6, 335), (0.3, 363)$. We could not read the book: its
-uncertain-parameter ranges, $T_c$ bounds and sampling time are unknown to us (docs/theory.md §4.5/8
-[U]), so the numbers below (prior $\pm 5\%$ ball, $250 \le T_c \le 350$ K,
+uncertain-parameter ranges, $T_c$ bounds and sampling time are unknown to us (docs/theory.md §4.5),
+so the numbers below (prior $\pm 5\%$ ball, $250 \le T_c \le 350$ K,
 $|w_i| \le 0.005$ in scaled units) are **our** choices, and the plots reproduce the *kind* of
 figures the book shows, not its data.
 

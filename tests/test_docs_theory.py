@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-THEORY = ROOT / "docs" / "theory.md"
+THEORY_MD = ROOT / "docs" / "theory.md"
 SCANNED = ("robmpc", "tests", "benchmarks", "notebooks", "docs")
 SUFFIXES = {".py", ".md", ".ipynb", ".rst", ".txt", ".toml", ".cfg"}
 
@@ -30,6 +30,8 @@ CITATION = re.compile(
     rf"docs/theory\.md[\s#\"(]*(?:tables?\s*\(\s*|sections?\s*)?§\s*({_ITEM}(?:{_SEP}§?\s*{_ITEM})*)"
 )
 UNMARKED = re.compile(r"docs/theory\.md[\s#\"(]*\d")  # a section number without its §
+# the status markers and the name of the private note the document was written from
+MARKER = re.compile(r"\[(?:R|U|V-num|V-src[^\]]*)\]|\b" + "THEORY" + r"\b(?!_)")
 
 
 def _text(path: Path) -> str:
@@ -56,7 +58,7 @@ def _files() -> list[Path]:
 
 def _sections() -> tuple[set[str], dict[str, str]]:
     """Section ids of docs/theory.md (``"1"``, ``"1.5"``, ``"E2"``) and each §N.M's text."""
-    text = THEORY.read_text(encoding="utf-8")
+    text = THEORY_MD.read_text(encoding="utf-8")
     ids: set[str] = set()
     bodies: dict[str, str] = {}
     current = None
@@ -100,7 +102,7 @@ def _citations() -> list[tuple[str, str, str]]:
     """(file, cited text, section id) for every citation in the scanned files."""
     out = []
     for path in _files():
-        if path == THEORY:
+        if path == THEORY_MD:
             continue
         rel = str(path.relative_to(ROOT))
         for m in CITATION.finditer(_text(path)):
@@ -142,10 +144,21 @@ def test_citations_carry_the_section_sign() -> None:
     bad = [
         f"{p.relative_to(ROOT)}: {m.group(0)!r}"
         for p in _files()
-        if p != THEORY
+        if p != THEORY_MD
         for m in UNMARKED.finditer(_text(p))
     ]
     assert not bad, "write docs/theory.md §N.M:\n" + "\n".join(bad)
+
+
+def test_no_status_markers() -> None:
+    """Where a statement is a reconstruction, the text says so in words (docs/theory.md too)."""
+    bad = [
+        f"{p.relative_to(ROOT)}:{_text(p)[: m.start()].count(chr(10)) + 1}: {m.group(0)}"
+        for p in _files()
+        if p != Path(__file__).resolve()
+        for m in MARKER.finditer(_text(p))
+    ]
+    assert not bad, "status markers or the private note's name:\n" + "\n".join(bad)
 
 
 @pytest.mark.parametrize("needle", FORBIDDEN)
