@@ -1,4 +1,5 @@
-"""Tests of robmpc.estimation against closed forms, docs/theory.md examples and independent solvers."""
+"""Tests of robmpc.estimation against closed forms, the examples of docs/theory.md §7 and
+independent solvers."""
 
 from __future__ import annotations
 
@@ -160,7 +161,8 @@ def test_strip_nesting_closed_form_matches_exact_test() -> None:
 
 
 def test_strip_update_never_nested_when_strip_boundary_crosses() -> None:
-    # identity (derived in robmpc.estimation.obe): max ||z||^2 = 1 + q gamma^2 when the maximizer is interior
+    # identity (derived in robmpc.estimation.obe): max ||z||^2 = 1 + q gamma^2 when the
+    # maximizer is interior
     rng = np.random.default_rng(4)
     for _ in range(25):
         m = int(rng.integers(2, 5))
