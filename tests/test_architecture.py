@@ -21,6 +21,7 @@ from __future__ import annotations
 import ast
 import functools
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -159,8 +160,8 @@ def _import_nodes(tree: ast.Module) -> list[tuple[ast.Import | ast.ImportFrom, b
 
     def visit(node: ast.AST, local: bool) -> None:
         if isinstance(node, ast.If) and _is_type_checking(node.test):
-            for child in node.orelse:
-                visit(child, local)
+            for stmt in node.orelse:
+                visit(stmt, local)
             return
         if isinstance(node, (ast.Import, ast.ImportFrom)):
             out.append((node, local))
@@ -426,7 +427,7 @@ def test_layer_table() -> None:
 
 
 # ---------------------------------------------------------------------------- command line
-def _table(title: str, header: tuple[str, ...], rows: list[tuple[object, ...]]) -> str:
+def _table(title: str, header: tuple[str, ...], rows: Sequence[tuple[object, ...]]) -> str:
     lines = [f"## {title}: {len(rows)} offender(s)"]
     if rows:
         cells = [tuple(map(str, header))] + [tuple(map(str, r)) for r in rows]

@@ -95,7 +95,9 @@ def _resolves(sid: str, ids: set[str], bodies: dict[str, str]) -> bool:
     if sid in ids:
         return True
     m = re.fullmatch(r"(\d+\.\d+)([a-z])", sid)  # an item "(b)" of a section
-    return bool(m) and m.group(1) in ids and f"({m.group(2)})" in bodies.get(m.group(1), "")
+    if m is None:
+        return False
+    return m.group(1) in ids and f"({m.group(2)})" in bodies.get(m.group(1), "")
 
 
 def _citations() -> list[tuple[str, str, str]]:
