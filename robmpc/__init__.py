@@ -68,7 +68,7 @@ from robmpc.solution import Solution
 
 # isort: split
 # Tightening and tubes
-from robmpc.tightening import (
+from robmpc.tubes import (
     ContractionMetric,
     ContractionTube,
     JacobianPolytope,

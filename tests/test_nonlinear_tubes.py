@@ -139,7 +139,7 @@ def test_prestabilized_lipschitz_monte_carlo_no_violations() -> None:
     K = ctrl.K
     G = ctrl.ocp.G
     r = ctrl.tube.radii(10)
-    from robmpc.tightening import dual_norm
+    from robmpc.tubes import dual_norm
 
     np.testing.assert_allclose(
         ctrl.ocp.input_margins, np.outer(r[:-1], dual_norm(G @ K, ctrl.tube.norm)), rtol=1e-12

@@ -24,7 +24,7 @@ from robmpc.controllers.nonlinear import (
     _jacobian_samples,
 )
 from robmpc.exceptions import ModelError, TighteningError, ValidationError
-from robmpc.tubes.estimates import _budget_points
+from robmpc.tubes.estimates import budget_points as _budget_points
 
 
 def _rates(A: np.ndarray, B: np.ndarray, P: np.ndarray, K: np.ndarray) -> np.ndarray:

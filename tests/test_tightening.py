@@ -1,4 +1,4 @@
-"""Tests of robmpc.tightening: tubes, margins, emptiness checks, offline design helpers.
+"""Tests of robmpc.tubes: tubes, margins, emptiness checks, offline design helpers.
 
 Reference values come from outside the module: docs/theory.md tables (§1.3, §1.5), LPs solved with
 scipy's HiGHS on lifted problems, closed forms, and sampled maxima.
@@ -12,7 +12,7 @@ from scipy.optimize import linprog
 
 from robmpc.exceptions import DimensionError, TighteningError, ValidationError
 from robmpc.models import LinearModel, NonlinearModel
-from robmpc.tightening import (
+from robmpc.tubes import (
     ContractionTube,
     LipschitzTube,
     PrestabilizedLipschitzTube,
@@ -834,7 +834,7 @@ def test_real_cstr_contraction_metric_hull_vs_box():
 
 
 def test_terminal_level_ellipsoid_touches_the_tightened_box():
-    from robmpc.tightening import terminal_level, terminal_norm_lipschitz
+    from robmpc.tubes import terminal_level, terminal_norm_lipschitz
 
     Pf = np.array([[2.0, 0.5], [0.5, 1.0]])
     Fb = np.vstack([np.eye(2), -np.eye(2)])
@@ -929,3 +929,18 @@ def test_contraction_metric_tightening_objective_beats_the_round_metric():
     assert w_tight < 0.5 * worst(round_)[0]  # and by a lot on this example
     with pytest.raises(ValidationError, match="tightening"):
         contraction_metric(A, B, rho=0.7, objective="tightening")
+
+
+def test_tightening_is_a_deprecated_alias_of_tubes():
+    """``robmpc.tightening`` warns at import and re-exports the objects of ``robmpc.tubes``."""
+    import importlib
+    import sys
+
+    import robmpc.tubes
+
+    sys.modules.pop("robmpc.tightening", None)
+    with pytest.warns(DeprecationWarning, match="robmpc.tubes"):
+        shim = importlib.import_module("robmpc.tightening")
+    assert shim.__all__ == robmpc.tubes.__all__
+    for name in robmpc.tubes.__all__:
+        assert getattr(shim, name) is getattr(robmpc.tubes, name)

@@ -35,7 +35,7 @@ from robmpc import (
     mrpi_outer,
 )
 from robmpc.systems import double_integrator
-from robmpc.tightening import contraction_metric
+from robmpc.tubes import contraction_metric
 
 
 # ----------------------------------------------------------------------------- helpers

@@ -404,7 +404,7 @@ class ConstraintTighteningMPC(LinearMPCBase):
         solver_options: dict[str, Any] | None = None,
         max_iter_terminal: int = 200,
     ) -> None:
-        from robmpc.tightening import ReachableSetTube, check_nonempty
+        from robmpc.tubes import ReachableSetTube, check_nonempty
 
         _require_ocp(ocp)
         opts = ControllerOptions.from_keywords(
@@ -546,7 +546,7 @@ class TubeMPC(LinearMPCBase):
         max_iter_terminal: int = 200,
     ) -> None:
         from robmpc.sets import Polytope
-        from robmpc.tightening import RigidTube, check_nonempty
+        from robmpc.tubes import RigidTube, check_nonempty
 
         _require_ocp(ocp)
         opts = ControllerOptions.from_keywords(

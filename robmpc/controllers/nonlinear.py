@@ -1988,7 +1988,7 @@ def _design_terminal(
 
 def _disturbance_vertices(model: Any, W: Any) -> FloatArray:
     """Vertices of ``E W`` in state coordinates."""
-    from robmpc.tubes.estimates import _set_vertices
+    from robmpc.tubes.estimates import set_vertices as _set_vertices
 
     V = _set_vertices("disturbance_set", W, None)
     if V is None or V.size == 0:
@@ -2116,7 +2116,7 @@ def _lipschitz_nonempty(
     that works and the remedies that shrink :math:`L^k \mu`. ``first`` is the stage of
     ``margins[0]``.
     """
-    from robmpc.tightening import check_nonempty
+    from robmpc.tubes import check_nonempty
 
     try:
         check_nonempty(F, f, margins[first:], name=what)
@@ -2281,7 +2281,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
         preset: str | None = None,
         solver_options: dict[str, Any] | None = None,
     ) -> None:
-        from robmpc.tightening import (
+        from robmpc.tubes import (
             LipschitzTube,
             PrestabilizedLipschitzTube,
             disturbance_bound,
@@ -2449,7 +2449,8 @@ def _jacobian_samples(
     Sobol' cover (:func:`robmpc.tubes.estimates._budget_points`): the count, and so the
     metric LMI, no longer grows like ``grid_points^(nx + nu)``.
     """
-    from robmpc.tubes.estimates import _budget_points, _region_jacobians
+    from robmpc.tubes.estimates import budget_points as _budget_points
+    from robmpc.tubes.estimates import region_jacobians as _region_jacobians
 
     lo = np.concatenate([box[0], u_box[0]])
     hi = np.concatenate([box[1], u_box[1]])
@@ -2540,7 +2541,7 @@ def _design_metric(
     ``INTERVAL_BOXES`` sub-boxes) or a :class:`~robmpc.tubes.estimates.JacobianPolytope`
     (checked to contain the exact Jacobians at those points).
     """
-    from robmpc.tightening import contraction_metric
+    from robmpc.tubes import contraction_metric
     from robmpc.tubes.estimates import JacobianPolytope, jacobian_polytope
 
     if metric is not None:
@@ -2703,7 +2704,7 @@ def _contraction_nonempty(
     and the metric's condition number. ``margins`` holds stages ``0..N``; the message
     names the first empty stage (``1..N``) and what shrinks the margins.
     """
-    from robmpc.tightening import check_nonempty
+    from robmpc.tubes import check_nonempty
 
     try:
         check_nonempty(F, f, margins[1:], name="state")
@@ -2938,12 +2939,12 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         preset: str | None = None,
         solver_options: dict[str, Any] | None = None,
     ) -> None:
-        from robmpc.tightening import (
+        from robmpc.tubes import (
             ContractionTube,
             check_nonempty,
             disturbance_bound,
         )
-        from robmpc.tubes._common import _inv_sqrt_apply
+        from robmpc.tubes.norms import inv_sqrt_apply as _inv_sqrt_apply
 
         if not isinstance(ocp, NonlinearOCP):
             raise ValidationError(f"ocp must be a robmpc.NonlinearOCP, got {type(ocp).__name__}")
@@ -3372,8 +3373,8 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
     ) -> None:
         from robmpc.backends import Solver
         from robmpc.sets import Polytope
-        from robmpc.tightening import disturbance_bound
-        from robmpc.tubes._common import _inv_sqrt_apply
+        from robmpc.tubes import disturbance_bound
+        from robmpc.tubes.norms import inv_sqrt_apply as _inv_sqrt_apply
 
         if not isinstance(ocp, NonlinearOCP):
             raise ValidationError(f"ocp must be a robmpc.NonlinearOCP, got {type(ocp).__name__}")
@@ -3443,7 +3444,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         cG = None if ocp.G is None else _inv_sqrt_apply(P, ocp.G @ K)
         mX = None if cF is None else np.outer(s0, cF)
         mU = None if cG is None else np.outer(s0[:N], cG)
-        from robmpc.tightening import check_nonempty
+        from robmpc.tubes import check_nonempty
 
         if F is not None and f is not None and mX is not None:
             _contraction_nonempty(self, F, f, mX, P)

@@ -83,7 +83,7 @@ def _margin_mpc(
 ) -> Any:
     from robmpc.controllers import MPC
     from robmpc.ocp import lqr_terminal_ingredients
-    from robmpc.tightening import check_nonempty
+    from robmpc.tubes import check_nonempty
 
     N = ocp0.horizon
     mu = tube.state_margins(ocp0.F, N)
@@ -360,7 +360,7 @@ def build_cstr_controller(
 def _cstr_metric(ocp: Any, region: tuple[np.ndarray, np.ndarray]) -> Any:
     """The contraction metric ContractionTubeMPC computes by default (LMI at the exact
     Jacobians of a 5-per-dimension grid of region x input box), computed once."""
-    from robmpc.tightening import contraction_metric
+    from robmpc.tubes import contraction_metric
 
     try:  # the controller module's own sampling, so that the metric is the default one
         from robmpc.controllers.nonlinear import _input_box, _sampled_jacobians

@@ -1,16 +1,67 @@
-"""Implementation of :mod:`robmpc.tightening` (tubes, margins and offline tube design).
+r"""Tubes and constraint tightening: per-stage margins from support functions.
 
-Import the public names from :mod:`robmpc.tightening` or :mod:`robmpc`.
+Every robust controller in robmpc tightens the constraints of a *nominal* prediction so that the
+real (disturbed) trajectory satisfies the original ones. Constraints are rows
+
+.. math::
+
+    F x \le f \quad\text{(states)}, \qquad G u \le g \quad\text{(inputs)},
+
+and a tube returns the margins of each row at each prediction stage:
+
+* ``tube.state_margins(F, horizon)`` -> array ``(N+1, m_x)``,
+* ``tube.input_margins(G, horizon)`` -> array ``(N, m_u)``,
+
+so that the tightened nominal constraints are
+
+.. math::
+
+    F z_k \le f - m^x_k \quad (k = 0..N), \qquad G \bar u_k \le g - m^u_k \quad (k = 0..N-1).
+
+Here :math:`z_k` is the nominal state and :math:`\bar u_k` the *nominal input* (the input the
+nominal model is driven with). The real input is :math:`u_k = \bar u_k - K (x_k - z_k)` for the
+feedback tubes (robmpc's sign convention ``u = -K x``, tube law ``u = v - K (x - z)``) and
+:math:`u_k = \bar u_k` for open-loop tubes (:class:`LipschitzTube`); each class states its
+parametrization in :attr:`input_parametrization`.
+
+Tightening a polytope needs support functions only (docs/theory.md §0.1):
+:math:`\{x : F x \le f\} \ominus S = \{x : F_j x \le f_j - h_S(F_j^T)\ \forall j\}`, exact for any
+compact :math:`S`. So no Minkowski algebra is ever done here.
+
+Tubes
+-----
+:class:`RigidTube`
+    Mayne, Seron, Raković (2005): constant margins :math:`h_Z(F_j^T)` for an RPI set :math:`Z`.
+:class:`ReachableSetTube`
+    Chisci, Rossiter, Zappa (2001): margins :math:`h_{\mathcal F_k}(F_j^T)`,
+    :math:`\mathcal F_k = \bigoplus_{i<k} A_K^i W`.
+:class:`LipschitzTube`, :class:`PrestabilizedLipschitzTube`
+    Limón Marruedo, Álamo, Camacho (CDC 2002): norm-ball tubes of radius
+    :math:`r_k = \mu (L^k - 1)/(L - 1)`.
+:class:`ContractionTube`
+    Köhler, Soloperto, Müller, Allgöwer (IEEE TAC 2021); Bayer, Bürger, Allgöwer (ECC 2013):
+    scalar tube :math:`s_{k+1} = \rho s_k + \bar w` in a contraction metric :math:`\|\cdot\|_P`.
+
+Offline design (estimates, not certificates, wherever sampling is involved):
+:func:`contraction_metric`, :func:`jacobian_polytope`, :func:`disturbance_bound_P`,
+:func:`lipschitz_constant`, :func:`linearization_error_bound`; emptiness checks
+:func:`check_nonempty`; terminal conditions :func:`lipschitz_terminal_condition`,
+:func:`lipschitz_max_horizon`, and the interval-arithmetic proof of terminal invariance and
+cost decrease :func:`certify_terminal`.
+
+Modules
+-------
+:mod:`~robmpc.tubes.base` (the :class:`Tube` contract, :func:`check_nonempty`),
+:mod:`~robmpc.tubes.norms` (dual norms), :mod:`~robmpc.tubes.linear`,
+:mod:`~robmpc.tubes.lipschitz`, :mod:`~robmpc.tubes.contraction`,
+:mod:`~robmpc.tubes.terminal` and the offline bounds :mod:`robmpc.tubes.estimates`. Import the
+public names from here. ``robmpc.tightening`` is a deprecated alias of this package.
 """
+
 
 from __future__ import annotations
 
-from robmpc.tubes._common import (
-    SupportSet,
-    Tube,
-    check_nonempty,
-    dual_norm,
-)
+from robmpc.tubes.base import SupportSet, Tube, check_nonempty
 from robmpc.tubes.contraction import (
     ContractionMetric,
     ContractionTube,
@@ -39,6 +90,7 @@ from robmpc.tubes.lipschitz import (
     terminal_level,
     terminal_norm_lipschitz,
 )
+from robmpc.tubes.norms import dual_norm
 from robmpc.tubes.terminal import (
     TerminalCertificate,
     certify_terminal,

@@ -8,23 +8,24 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_square, check_pd
 from robmpc.exceptions import DimensionError, TighteningError, ValidationError
 from robmpc.lqr import is_stabilizable
-from robmpc.tubes._common import (
+from robmpc.tubes.base import (
     FloatArray,
     _as_gain,
     _check_horizon,
     _check_positive,
     _check_rate,
     _geometric_sums,
-    _inv_sqrt_apply,
     _rows,
-    _sqrt_and_inv_sqrt,
     _TubeBase,
 )
+from robmpc.tubes.estimates.disturbance import set_vertices
+from robmpc.tubes.norms import _sqrt_and_inv_sqrt, inv_sqrt_apply
 
 __all__ = [
     "ContractionMetric",
@@ -121,12 +122,12 @@ class ContractionTube(_TubeBase):
     def state_margins(self, F: ArrayLike, horizon: int) -> FloatArray:
         """Margins ``||P^{-1/2} F_j^T||_2 s_k``, ``k = 0..N``; shape ``(N+1, m_x)``."""
         F = _rows("F", F, self.nx)
-        return np.outer(self.radii(horizon), _inv_sqrt_apply(self.P, F))
+        return np.outer(self.radii(horizon), inv_sqrt_apply(self.P, F))
 
     def input_margins(self, G: ArrayLike, horizon: int) -> FloatArray:
         """Margins ``||P^{-1/2} K^T G_j^T||_2 s_k``, ``k = 0..N-1``; shape ``(N, m_u)``."""
         G = _rows("G", G, self.K.shape[0])
-        return np.outer(self.radii(horizon)[:-1], _inv_sqrt_apply(self.P, G @ self.K))
+        return np.outer(self.radii(horizon)[:-1], inv_sqrt_apply(self.P, G @ self.K))
 
 
 @dataclass(frozen=True, eq=False)
@@ -263,8 +264,7 @@ def _condition_sdp_direct(
     and dominated the design with hundreds of vertices. Returns the status name and
     :math:`(E, Y)` (None unless solved).
     """
-    import clarabel
-    import scipy.sparse as sp
+    import clarabel  # lazy: imported only by the designs that pose the LMI directly
 
     V, nx, nu = Ah.shape[0], Ah.shape[1], Bh.shape[2]
     er, ec = np.triu_indices(nx)
@@ -439,9 +439,7 @@ def contraction_metric(
     if objective == "tightening":
         if W is None or (F is None and G is None):
             raise ValidationError("objective='tightening' needs W and at least one of F, G")
-        from robmpc.tubes.estimates import _set_vertices
-
-        Wv = _set_vertices("W", W, nx)
+        Wv = set_vertices("W", W, nx)
         if Wv is None or Wv.size == 0:
             raise ValidationError("W must provide vertices (array, box Polytope, vertices())")
         Fm = _rows("F", np.zeros((0, nx)) if F is None else F, nx)
@@ -457,7 +455,7 @@ def contraction_metric(
             import clarabel  # noqa: F401
         except ImportError:
             direct = False
-    import cvxpy as cp
+    import cvxpy as cp  # lazy: the direct Clarabel path does not import cvxpy
 
     if not direct and solver_name not in cp.installed_solvers():
         raise ValidationError(

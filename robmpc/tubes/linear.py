@@ -12,7 +12,8 @@ from numpy.typing import ArrayLike
 
 from robmpc._validation import as_matrix, as_square
 from robmpc.exceptions import ValidationError
-from robmpc.tubes._common import (
+from robmpc.sets import Polytope, mrpi_outer
+from robmpc.tubes.base import (
     FloatArray,
     _as_gain,
     _as_support_set,
@@ -96,8 +97,6 @@ class RigidTube(_TubeBase):
         A = as_square("A_K", A_K)
         if not (eps > 0):
             raise ValidationError(f"eps must be > 0, got {eps!r}")
-        from robmpc.sets import Polytope, mrpi_outer
-
         if not isinstance(W, Polytope):
             if hasattr(W, "support"):
                 raise ValidationError(

@@ -15,19 +15,16 @@ from numpy.typing import ArrayLike
 
 from robmpc._validation import as_square, as_vector, check_pd
 from robmpc.exceptions import TighteningError, ValidationError
-from robmpc.tubes._common import (
+from robmpc.tubes.base import (
     FloatArray,
     _as_gain,
     _check_horizon,
     _check_positive,
     _geometric_sums,
-    _inv_sqrt_apply,
-    _parse_norm,
     _rows,
-    _sqrt_and_inv_sqrt,
     _TubeBase,
-    dual_norm,
 )
+from robmpc.tubes.norms import _parse_norm, _sqrt_and_inv_sqrt, dual_norm, inv_sqrt_apply
 
 __all__ = [
     "LipschitzTube",
@@ -365,7 +362,7 @@ def terminal_level(
     c = np.zeros(n) if center is None else as_vector("center", center, n)
     ratios = []
     slack = fv - Fm @ c
-    den = _inv_sqrt_apply(Pf, Fm) if Fm.shape[0] else np.zeros(0)
+    den = inv_sqrt_apply(Pf, Fm) if Fm.shape[0] else np.zeros(0)
     for j in range(Fm.shape[0]):
         if not np.isfinite(slack[j]):
             continue
@@ -386,7 +383,7 @@ def terminal_level(
         gv = as_vector("g", g, Gm.shape[0], allow_inf=True)
         uc = np.zeros(nu) if u_center is None else as_vector("u_center", u_center, nu)
         gs = gv - Gm @ uc
-        gden = _inv_sqrt_apply(Pf, Gm @ Kf) if Gm.shape[0] else np.zeros(0)
+        gden = inv_sqrt_apply(Pf, Gm @ Kf) if Gm.shape[0] else np.zeros(0)
         for j in range(Gm.shape[0]):
             if not np.isfinite(gs[j]):
                 continue

@@ -69,7 +69,8 @@ from numpy.typing import ArrayLike
 
 from robmpc._validation import as_matrix, as_square, as_vector
 from robmpc.exceptions import ValidationError
-from robmpc.tubes._common import FloatArray, _check_positive
+from robmpc.interval import Interval, discrete_map_jet
+from robmpc.tubes.base import FloatArray, _check_positive
 
 __all__ = ["TerminalCertificate", "certify_terminal"]
 
@@ -172,8 +173,6 @@ def certify_terminal(
     ValidationError, DimensionError
         On bad arguments.
     """
-    from robmpc.interval import Interval, discrete_map_jet
-
     nx, nu = int(model.nx), int(model.nu)
     Tm = as_square("T", T, nx)
     r = as_vector("x_ref", x_ref, nx)
