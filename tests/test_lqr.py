@@ -50,7 +50,8 @@ def test_double_integrator_against_riccati_iteration():
 
 
 def test_theory_e1_lqr_gain():
-    # docs/theory.md §E1 note: for A=[[1,1],[0,1]], B=[[1],[1]], Q=I, R=0.01 the LQR gain is [0.6136, 0.9962]
+    # docs/theory.md §7, example E1: for A=[[1,1],[0,1]], B=[[1],[1]], Q=I, R=0.01 the LQR
+    # gain is [0.6136, 0.9962]
     K, _, _ = dlqr([[1, 1], [0, 1]], [[1], [1]], np.eye(2), 0.01)
     np.testing.assert_allclose(K, [[0.6136, 0.9962]], atol=1e-4)
 

@@ -93,7 +93,8 @@ class SupportSumSet:
         return tot / (1 - self.alpha)
 
 
-# double integrator of Mayne et al. 2005 (docs/theory.md §E2) with an LQR-like gain (u = -K x)
+# double integrator of Mayne et al. 2005 (docs/theory.md §7, example E2) with an LQR-like gain
+# (u = -K x)
 A = np.array([[1.0, 1.0], [0.0, 1.0]])
 B = np.array([[0.5], [1.0]])
 K = np.array([[0.6, 1.2]])
@@ -108,10 +109,10 @@ def test_closed_loop_is_schur():
 
 
 # --------------------------------------------------------------------------------------------
-# THEORY tables
+# docs/theory.md tables
 # --------------------------------------------------------------------------------------------
 
-THEORY_13 = {  # r_N / mu from docs/theory.md §1.3
+TABLE_13 = {  # r_N / mu from docs/theory.md §1.3
     0.8: (3.362, 4.463, 4.942, 4.999),
     0.9: (4.095, 6.513, 8.784, 9.852),
     1.0: (5, 10, 20, 40),
@@ -122,10 +123,10 @@ THEORY_13 = {  # r_N / mu from docs/theory.md §1.3
 }
 
 
-@pytest.mark.parametrize("L", sorted(THEORY_13))
+@pytest.mark.parametrize("L", sorted(TABLE_13))
 def test_lipschitz_radii_match_theory_table(L):
     tube = LipschitzTube(L=L, mu=1.0)
-    for N, ref in zip((5, 10, 20, 40), THEORY_13[L]):
+    for N, ref in zip((5, 10, 20, 40), TABLE_13[L]):
         r = tube.radii(N)
         independent = sum(L**i for i in range(N))  # the definition, summed here
         assert r[-1] == pytest.approx(independent, rel=1e-12)
@@ -136,7 +137,7 @@ def test_lipschitz_radii_match_theory_table(L):
     assert LipschitzTube(L=L, mu=0.3).radii(10)[-1] == pytest.approx(0.3 * tube.radii(10)[-1])
 
 
-THEORY_15 = {  # s_k / w_bar for k = 1, 5, 10, 20 and the limit, docs/theory.md §1.5
+TABLE_15 = {  # s_k / w_bar for k = 1, 5, 10, 20 and the limit, docs/theory.md §1.5
     0.5: (1, 1.9375, 1.9980, 2.0000, 2),
     0.8: (1, 3.3616, 4.4631, 4.9424, 5),
     0.9: (1, 4.0951, 6.5132, 8.7842, 10),
@@ -144,12 +145,12 @@ THEORY_15 = {  # s_k / w_bar for k = 1, 5, 10, 20 and the limit, docs/theory.md 
 }
 
 
-@pytest.mark.parametrize("rho", sorted(THEORY_15))
+@pytest.mark.parametrize("rho", sorted(TABLE_15))
 def test_contraction_radii_match_theory_table(rho):
     w_bar = 0.7
     tube = ContractionTube(np.eye(2), np.zeros((1, 2)), rho, w_bar)
     s = tube.radii(20) / w_bar
-    ref = THEORY_15[rho]
+    ref = TABLE_15[rho]
     for k, val in zip((1, 5, 10, 20), ref[:4]):
         assert s[k] == pytest.approx(val, abs=6e-5)
         assert s[k] == pytest.approx(sum(rho**i for i in range(k)), rel=1e-12)
@@ -514,7 +515,7 @@ def test_cstr_lipschitz_estimate_reproduces_theory_value():
     model = euler_cstr_model()
     est = lipschitz_constant(model, *CSTR_REGION, n_samples=500, rng=np.random.default_rng(0))
     assert est.is_estimate and "estimate" in est.method
-    assert est.value == pytest.approx(1.90, abs=0.01)  # THEORY §1.3 [V-num]: ≈ 1.90
+    assert est.value == pytest.approx(1.90, abs=0.01)  # docs/theory.md §1.3: ≈ 1.90
     assert est.value > 1
     # independent dense grid with the analytic Jacobian: the sampled estimate is a lower
     # estimate of the supremum and (with the box vertices sampled) attains it here
@@ -881,7 +882,7 @@ def test_disturbance_bound_of_a_triangle_uses_its_vertices():
 
 
 def test_cstr_lipschitz_with_the_library_vector_field():
-    """Same THEORY §1.3 figure with robmpc.systems.cstr's vector field (scaled deviations:
+    """Same docs/theory.md §1.3 figure with robmpc.systems.cstr's vector field (scaled deviations:
     the offsets do not change the Jacobian, the scales (0.1, 10) are the same)."""
     cstr_mod = pytest.importorskip("robmpc.systems.cstr")
     sysm = cstr_mod.cstr()

@@ -188,7 +188,7 @@ class LinearModel:
             If python-control is not installed.
         """
         try:
-            import control
+            import control  # optional dependency (python-control)
         except ImportError as exc:  # pragma: no cover - depends on the environment
             raise ImportError(
                 "LinearModel.from_statespace needs python-control: pip install control"

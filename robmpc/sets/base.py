@@ -8,7 +8,7 @@ through its support function
     h_S(d) = \\sup_{s \\in S} d^\\top s ,
 
 because tightening a polytope :math:`\\{x : F x \\le f\\}` by :math:`S` is
-:math:`\\{x : F_j x \\le f_j - h_S(F_j^\\top)\\}` (docs/theory.md §0). Every set therefore
+:math:`\\{x : F_j x \\le f_j - h_S(F_j^\\top)\\}` (docs/theory.md §0.1). Every set therefore
 implements a vectorized :meth:`ConvexSet.support`; membership, affine images, emptiness and a
 2-D plot complete the protocol.
 """

@@ -184,7 +184,7 @@ class Ellipsoid(ConvexSet):
 
     def plot(self, ax: Any = None, **kwargs: Any) -> Any:
         """Draw a 2-D ellipsoid (see :func:`robmpc.plotting.plot_ellipsoid`)."""
-        from robmpc.plotting import plot_ellipsoid
+        from robmpc.plotting import plot_ellipsoid  # lazy: plotting needs matplotlib (optional)
 
         return plot_ellipsoid(self, ax=ax, **kwargs)
 

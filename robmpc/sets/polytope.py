@@ -686,7 +686,7 @@ class Polytope(ConvexSet):
 
     def plot(self, ax: Any = None, **kwargs: Any) -> Any:
         """Draw a 2-D polytope (see :func:`robmpc.plotting.plot_polytope`)."""
-        from robmpc.plotting import plot_polytope
+        from robmpc.plotting import plot_polytope  # lazy: plotting needs matplotlib (optional)
 
         return plot_polytope(self, ax=ax, **kwargs)
 

@@ -45,7 +45,7 @@ class RigidTube(_TubeBase):
         m^x_{k,j} = h_Z(F_j^T)\ (k = 0..N), \qquad
         m^u_{k,j} = h_{-KZ}(G_j^T) = h_Z(-K^T G_j^T)\ (k = 0..N-1).
 
-    (docs/theory.md writes :math:`u = v + K e` and :math:`h_Z(K^T G_j)`; with robmpc's sign the
+    (docs/theory.md §2.1 writes :math:`u = v + K e` and :math:`h_Z(K^T G_j)`; with robmpc's sign the
     direction is :math:`-K^T G_j`, which is the same number for symmetric :math:`Z`.)
     The initial nominal state :math:`z_0` is a decision variable with :math:`x_0 \in z_0 \oplus Z`.
 
