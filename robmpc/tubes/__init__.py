@@ -58,7 +58,6 @@ Modules
 public names from here. ``robmpc.tightening`` is a deprecated alias of this package.
 """
 
-
 from __future__ import annotations
 
 from robmpc.tubes.base import SupportSet, Tube, check_nonempty

@@ -1,6 +1,6 @@
 r"""Linear tubes: rigid tube (Mayne, Seron, Raković 2005) and reachable-set tightening
 (Chisci, Rossiter, Zappa 2001). Margins from support functions only; see
-:mod:`robmpc.tightening` for the margin convention.
+:mod:`robmpc.tubes` for the margin convention.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 r"""Lipschitz tubes (Limón Marruedo, Álamo, Camacho, CDC 2002) and helpers for their
-terminal conditions (T1), (T3) (docs/theory.md §1.2-1.4). See :mod:`robmpc.tightening` for the
+terminal conditions (T1), (T3) (docs/theory.md §1.2-1.4). See :mod:`robmpc.tubes` for the
 margin convention.
 """
 
