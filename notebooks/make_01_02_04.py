@@ -304,7 +304,7 @@ cost.round(3)"""
 
 docs/theory.md §1.3: the Lipschitz tube radius is `r_k = mu (L^k - 1)/(L - 1)` (geometric for `L > 1`);
 docs/theory.md §1.5: the contraction tube `s_k = w̄ (1 - ρ^k)/(1 - ρ)` saturates. The margins of the
-constraint `x2 <= 2`, straight from `robmpc.tightening`:"""
+constraint `x2 <= 2`, straight from `robmpc.tubes`:"""
     ),
     code(
         """from robmpc.studies import margin_table
@@ -458,7 +458,7 @@ Companion of `01_conservatism_vs_horizon.ipynb`. The exothermic CSTR (docs/theor
 `robmpc.systems.cstr`, scaled coordinates) is open-loop unstable at its operating point, so the
 Lipschitz constant of its discrete map exceeds one (docs/theory.md §1.3). Two parts:
 
-1. the **margins** against the stage, straight from `robmpc.tightening` (Lipschitz open loop,
+1. the **margins** against the stage, straight from `robmpc.tubes` (Lipschitz open loop,
    Lipschitz pre-stabilized in the LQR P-norm, contraction metric from the LMI of docs/theory.md §1.5);
 2. the **nonlinear closed loops**: successive-linearization MPC (converged SQP) without tube,
    with Lipschitz tubes (open loop, pre-stabilized) and with a contraction tube
