@@ -1,6 +1,6 @@
 r"""Interval arithmetic with outward rounding, and interval jets (forward-mode derivatives).
 
-This module turns model code written with numpy into a *certified* range enclosure: an
+This package turns model code written with numpy into a *certified* range enclosure: an
 :class:`Interval` holds elementwise bounds ``lo <= x <= hi`` (numpy arrays of any shape), and
 every operation returns an interval that contains the result of the operation applied to
 *every* point of its operands, in exact real arithmetic. A :class:`Jet` carries, in addition,

@@ -390,8 +390,8 @@ class Interval(_Enclosure):
 
     Arithmetic (``+ - * / **``, unary ``-``, ``@``) and the supported numpy ufuncs
     (``np.exp(x)``, ...) return intervals enclosing the exact result for every point of the
-    operands, with outward rounding (module docstring). Real numbers and arrays combine with
-    intervals as point intervals.
+    operands, with outward rounding (rules in :mod:`robmpc.interval`). Real numbers and arrays
+    combine with intervals as point intervals.
 
     Parameters
     ----------
