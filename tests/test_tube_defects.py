@@ -27,7 +27,7 @@ import robmpc
 from robmpc import OCP, LinearModel, Polytope, QuadraticCost, TighteningError, TubeMPC, mrpi_outer
 from robmpc.exceptions import SetError
 from robmpc.systems import double_integrator
-from robmpc.tightening import contraction_metric
+from robmpc.tubes import contraction_metric
 
 
 # ----------------------------------------------------------------------------- helpers
