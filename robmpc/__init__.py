@@ -92,7 +92,7 @@ from robmpc.cost import QuadraticCost
 from robmpc.disturbances import VertexDisturbance
 from robmpc.ocp import OCP, lqr_terminal_ingredients
 from robmpc.simulate import MonteCarloResult, Trajectory, monte_carlo, simulate
-from robmpc.transcribe import transcribe
+from robmpc.transcription import transcribe
 
 # isort: split
 # Estimation and studies
@@ -231,9 +231,9 @@ _MOVED: dict[str, str] = {
     "LiftedSet": "robmpc.ocp:LiftedSet",
     "SoftConstraints": "robmpc.ocp:SoftConstraints",
     "TerminalIngredients": "robmpc.ocp:TerminalIngredients",
-    "Transcription": "robmpc.transcribe:Transcription",
-    "CvxpyOCP": "robmpc.cvxpy_export:CvxpyOCP",
-    "to_cvxpy": "robmpc.cvxpy_export:to_cvxpy",
+    "Transcription": "robmpc.transcription:Transcription",
+    "CvxpyOCP": "robmpc.transcription:CvxpyOCP",
+    "to_cvxpy": "robmpc.transcription:to_cvxpy",
     # disturbances and simulation
     "DisturbanceSampler": "robmpc.disturbances:DisturbanceSampler",
     "FixedDisturbance": "robmpc.disturbances:FixedDisturbance",

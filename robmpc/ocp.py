@@ -60,7 +60,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_matrix, as_vector
 from robmpc.cost import QuadraticCost, riccati_terminal_weight
-from robmpc.cvxpy_export import to_cvxpy
 from robmpc.exceptions import (
     DimensionError,
     OptionError,
@@ -69,9 +68,10 @@ from robmpc.exceptions import (
     ValidationError,
 )
 from robmpc.sets import Polytope, max_positively_invariant, max_robust_positively_invariant
+from robmpc.transcription.cvxpy_export import to_cvxpy
 
 if TYPE_CHECKING:
-    from robmpc.cvxpy_export import CvxpyOCP
+    from robmpc.transcription.cvxpy_export import CvxpyOCP
 
 __all__ = [
     "OCP",
@@ -585,8 +585,8 @@ class OCP:
 
     def transcribe(self, form: str = "sparse") -> Any:
         """Transcribe to QP data; see :func:`robmpc.transcribe.transcribe` (linear models)."""
-        # robmpc.transcribe sits above this module (it reads an OCP): imported on use
-        from robmpc.transcribe import transcribe
+        # robmpc.transcription sits above this module (it reads an OCP): imported on use
+        from robmpc.transcription.linear import transcribe
 
         self._require_linear("OCP.transcribe")
         return transcribe(self, form=form)  # type: ignore[arg-type]

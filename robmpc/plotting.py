@@ -1,4 +1,5 @@
-"""Matplotlib helpers for 2-D sets (matplotlib is imported lazily, inside the functions).
+"""Matplotlib helpers for 2-D sets and the study plots (matplotlib, an optional dependency,
+is imported inside the functions).
 
 Install the ``plot`` extra (``pip install robmpc[plot]``) to use them.
 """
@@ -10,14 +11,31 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from robmpc._geometry import polygon_area, sort_ccw
 from robmpc.exceptions import DimensionError
+from robmpc.sets.ellipsoid import Ellipsoid
+from robmpc.sets.polytope import Polytope
 
-__all__ = ["plot_ellipsoid", "plot_polygon", "plot_polytope", "plot_set", "support_polygon"]
+__all__ = [
+    "get_axes",
+    "plot_ellipsoid",
+    "plot_polygon",
+    "plot_polytope",
+    "plot_set",
+    "support_polygon",
+]
 
 FloatArray = NDArray[np.float64]
 
 
-def _axes(ax: Any) -> Any:
+def get_axes(ax: Any = None) -> Any:
+    """``ax`` itself, or the axes of a new figure (``plt.subplots()``) when ``ax`` is None.
+
+    Raises
+    ------
+    ImportError
+        matplotlib is not installed (with the install hint).
+    """
     if ax is None:
         try:
             import matplotlib.pyplot as plt
@@ -44,7 +62,7 @@ def plot_polygon(
     """
     from matplotlib.patches import Polygon as MplPolygon
 
-    ax = _axes(ax)
+    ax = get_axes(ax)
     V = np.asarray(vertices, dtype=float)
     if V.ndim != 2 or V.shape[1] != 2:
         raise DimensionError(f"vertices must have shape (k, 2), got {V.shape}")
@@ -73,10 +91,7 @@ def plot_polytope(P: Any, ax: Any = None, **kwargs: Any) -> Any:
     """Draw a bounded 2-D :class:`~robmpc.sets.Polytope` (vertices in counter-clockwise order)."""
     if P.dim != 2:
         raise DimensionError(f"plot_polytope needs a 2-D polytope, got dim {P.dim}")
-    V = P.vertices()
-    if V.shape[0] > 2:
-        c = V.mean(axis=0)
-        V = V[np.argsort(np.arctan2(V[:, 1] - c[1], V[:, 0] - c[0]))]
+    V = sort_ccw(P.vertices())
     return plot_polygon(V, ax=ax, **kwargs)
 
 
@@ -93,8 +108,6 @@ def support_polygon(S: Any, k: int = 128) -> FloatArray:
     ``k`` unit directions :math:`d_j` evenly spread on the circle; the polygon contains the
     2-D set ``S`` and converges to it as ``k`` grows. Works for any set with ``support``.
     """
-    from robmpc.sets.polytope import Polytope
-
     if S.dim != 2:
         raise DimensionError(f"support_polygon needs a 2-D set, got dim {S.dim}")
     t = np.linspace(0.0, 2.0 * np.pi, int(k), endpoint=False)
@@ -105,9 +118,6 @@ def support_polygon(S: Any, k: int = 128) -> FloatArray:
 def plot_set(S: Any, ax: Any = None, k: int = 128, **kwargs: Any) -> Any:
     """Draw any 2-D convex set: exactly for polytopes and ellipsoids, otherwise through
     :func:`support_polygon` with ``k`` directions."""
-    from robmpc.sets.ellipsoid import Ellipsoid
-    from robmpc.sets.polytope import Polytope
-
     if isinstance(S, Polytope):
         return plot_polytope(S, ax=ax, **kwargs)
     if isinstance(S, Ellipsoid):
@@ -137,13 +147,11 @@ def plot_regions(
     regions : mapping label -> FeasibleRegion or (k, 2) vertices
         E.g. ``{"mpc": feasible_region(mpc), "tube": feasible_region(tube)}``.
     """
-    ax = _axes(ax)
+    ax = get_axes(ax)
     items = []
     for label, r in dict(regions).items():
         V = np.asarray(getattr(r, "vertices", r), dtype=float).reshape(-1, 2)
         items.append((label, V))
-    from robmpc.studies.regions import polygon_area
-
     items.sort(key=lambda it: -polygon_area(it[1]) if it[1].shape[0] >= 3 else 0.0)
     for i, (label, V) in enumerate(items):
         color = (colors or {}).get(label, f"C{i}") if isinstance(colors, dict) else f"C{i}"
@@ -169,7 +177,7 @@ def plot_area_vs_horizon(
 ) -> Any:
     """Line plot of ``value`` against the horizon, one line per ``by`` group (a DataFrame
     from :func:`robmpc.sweep` / ``horizon_point``); missing or NaN values are skipped."""
-    ax = _axes(ax)
+    ax = get_axes(ax)
     for i, (name, g) in enumerate(table.groupby(by, sort=False)):
         g = g.sort_values(horizon)
         y = np.asarray(g[value], dtype=float)
@@ -186,7 +194,7 @@ def plot_area_vs_horizon(
 def plot_solver_summary(summary: Any, ax: Any = None, *, value: str = "sgm_time") -> Any:
     """Horizontal bars of a solver summary (:func:`robmpc.benchmarking.summarize`), log scale,
     labelled with the success rate."""
-    ax = _axes(ax)
+    ax = get_axes(ax)
     s = summary.sort_values(value)
     y = np.arange(len(s))
     ax.barh(y, np.asarray(s[value], dtype=float), color="C0", alpha=0.8)

@@ -21,7 +21,7 @@ from robmpc._validation import as_matrix
 from robmpc.controllers.base import Controller, ControllerOptions, Plan, _Outcome
 from robmpc.exceptions import OptionError, SetError, TighteningError, ValidationError
 from robmpc.ocp import OCP, LiftedSet, constraint_rows
-from robmpc.transcribe import Transcription, transcribe
+from robmpc.transcription import Transcription, transcribe
 
 __all__ = ["MPC", "ConstraintTighteningMPC", "LinearMPCBase", "TubeMPC"]
 

@@ -117,7 +117,7 @@ from robmpc.ocp import (
     stage_reference,
 )
 from robmpc.scaling import VariableScaling, variable_scaling
-from robmpc.sl_transcribe import CondensedLinearizedQP, LinearizedQP, PatternBuilder
+from robmpc.transcription import CondensedLinearizedQP, LinearizedQP, PatternBuilder
 from robmpc.status import Status
 
 __all__ = [
