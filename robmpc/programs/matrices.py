@@ -22,6 +22,7 @@ FloatArray = NDArray[np.float64]
 #: Above this size the PSD check of P avoids a dense eigendecomposition.
 _DENSE_EIG_MAX_N = 600
 
+
 def as_csc(name: str, M: Any, shape: tuple[int | None, int | None]) -> sp.csc_matrix:
     """Convert dense or sparse ``M`` to a float CSC matrix with sorted, unique indices.
 

@@ -214,7 +214,6 @@ def feasibility_set(obj: Any) -> FeasibilitySet:
     )
 
 
-
 def _has_qp(obj: Any) -> bool:
     """Does ``obj`` carry a QP transcription (a Transcription, an OCP, or a controller with one)?"""
     return isinstance(obj, (Transcription, OCP)) or isinstance(

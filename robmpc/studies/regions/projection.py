@@ -189,5 +189,3 @@ def _project(
     inner = polygon_area(V)
     outer = polygon_area(halfplane_polygon(np.array(normals), np.array(values)))
     return V, (inner, max(outer, inner)), oracle.count
-
-

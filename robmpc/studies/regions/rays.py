@@ -103,7 +103,6 @@ def _ray_boundary(
     return lo
 
 
-
 def _rays(
     feasible: Any,
     center: FloatArray,
@@ -159,7 +158,6 @@ def _rays(
         for i in range(len(V))
     )
     return V, (area, upper), {"rays": len(thetas)}
-
 
 
 class _StepFeasibility:
@@ -235,5 +233,3 @@ def controller_feasibility(controller: Any) -> Any:
             f"expected a robmpc controller (step, nx), got {type(controller).__name__}"
         )
     return _StepFeasibility(controller)
-
-

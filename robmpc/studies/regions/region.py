@@ -154,7 +154,6 @@ def _bounds_rows(
     return H @ basis, h - H @ origin
 
 
-
 def _ray_region(
     feas: Any,
     c: FloatArray,
@@ -186,7 +185,6 @@ def _ray_region(
         basis=basis,
         info=info,
     )
-
 
 
 # ---------------------------------------------------------------------------------------------
@@ -306,7 +304,6 @@ def feasible_region(
     )
 
 
-
 def _region_by_steps(
     controller: Any,
     method: str,
@@ -368,5 +365,3 @@ def _region_by_steps(
         basis,
         "controller.step",
     )
-
-
