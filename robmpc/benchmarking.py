@@ -4,7 +4,7 @@ Shared by ``robmpc bench``, notebook 02 and ``benchmarks/`` scripts:
 
 * :func:`mpc_problem` / :func:`mpc_problems`: random but reproducible linear MPC test
   problems over ``nx, nu, N`` in sparse (multiple shooting) or condensed form, transcribed by
-  :mod:`robmpc.transcribe` (box constraints on states and inputs, LQR terminal weight);
+  :mod:`robmpc.transcription` (box constraints on states and inputs, LQR terminal weight);
 * :func:`load_npz_problems`: every qpsolvers/qpbenchmark ``.npz`` problem of a folder;
 * :func:`compare_solvers`: solve every problem with every solver at one tolerance
   ``preset``; *success* means a success status **and** residuals within the preset's
@@ -50,7 +50,15 @@ from typing import Any
 
 import numpy as np
 
+from robmpc.backends import PRESETS, Solver, backend_capabilities, solve
+from robmpc.cost import QuadraticCost
 from robmpc.exceptions import OptionError, RobMPCError, ValidationError
+from robmpc.models import LinearModel
+from robmpc.ocp import OCP
+from robmpc.programs import QP
+from robmpc.sets import Polytope
+from robmpc.studies.metrics import shifted_geometric_mean
+from robmpc.transcription import transcribe
 
 __all__ = [
     "QPBENCHMARK_TIME_LIMIT",
@@ -111,7 +119,7 @@ def mpc_problem(
     form: str = "sparse",
     seed: int = 0,
 ) -> BenchmarkProblem:
-    """A reproducible random MPC QP (the shape of DESIGN.md's measurements).
+    """A reproducible random linear MPC QP: a mildly unstable plant with box constraints.
 
     ``A`` is random with spectral radius 1.05 (mildly unstable), ``B`` random normal,
     ``|x_i| <= 5``, ``|u_j| <= 1``, ``Q = I``, ``R = 0.1 I``, LQR terminal weight, no terminal
@@ -126,8 +134,6 @@ def mpc_problem(
     seed : int
         ``numpy.random.default_rng(seed)`` draws ``A, B, x0``.
     """
-    import robmpc
-
     if form not in ("sparse", "condensed"):
         raise OptionError(f"form must be 'sparse' or 'condensed', got {form!r}")
     for name, v in (("nx", nx), ("nu", nu), ("horizon", horizon)):
@@ -137,20 +143,20 @@ def mpc_problem(
     A = rng.normal(size=(nx, nx))
     A *= 1.05 / max(np.max(np.abs(np.linalg.eigvals(A))), 1e-9)
     B = rng.normal(size=(nx, nu))
-    model = robmpc.LinearModel(A, B)
-    cost = robmpc.QuadraticCost(np.eye(nx), 0.1 * np.eye(nu))
-    ocp = robmpc.OCP(
+    model = LinearModel(A, B)
+    cost = QuadraticCost(np.eye(nx), 0.1 * np.eye(nu))
+    ocp = OCP(
         model,
         int(horizon),
         cost,
-        state_set=robmpc.Polytope.box(-5 * np.ones(nx), 5 * np.ones(nx)),
-        input_set=robmpc.Polytope.box(-np.ones(nu), np.ones(nu)),
+        state_set=Polytope.box(-5 * np.ones(nx), 5 * np.ones(nx)),
+        input_set=Polytope.box(-np.ones(nu), np.ones(nu)),
     )
-    tr = robmpc.transcribe(ocp, form)  # type: ignore[arg-type]
+    tr = transcribe(ocp, form)  # type: ignore[arg-type]
     x0 = rng.uniform(-2, 2, size=nx)
     for _ in range(20):
         qp = tr.qp(x0)
-        if robmpc.solve(qp, "clarabel").status.is_success:
+        if solve(qp, "clarabel").status.is_success:
             break
         x0 = 0.5 * x0
     name = f"mpc_nx{nx}_nu{nu}_N{horizon}_{form}_s{seed}"
@@ -180,8 +186,6 @@ def load_npz_problems(
     ValidationError
         If the folder does not exist or holds no matching file.
     """
-    from robmpc.programs import QP
-
     p = Path(folder)
     if not p.is_dir():
         raise ValidationError(f"npz folder {str(p)!r} does not exist")
@@ -196,8 +200,6 @@ def load_npz_problems(
 
 def success_tolerances(preset: str | None) -> tuple[float, float]:
     """``(eps_abs, eps_rel)`` of a tolerance preset (``"native"`` is judged as ``"default"``)."""
-    from robmpc.backends import PRESETS
-
     name = "default" if preset in (None, "native") else preset
     if name not in PRESETS:
         raise OptionError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
@@ -356,15 +358,12 @@ def _solve_limited(
     options: dict[str, Any] | None = None,
 ) -> Any:
     """``robmpc.solve`` with a time limit where the backend has one (some have none)."""
-    from robmpc.backends import solve
-    from robmpc.exceptions import OptionError as _OptionError
-
     if options is not None:  # qpbenchmark's configuration: native options, time limits in them
         return solve(qp, solver, preset="native", options=options)
     if time_limit is not None:
         try:
             return solve(qp, solver, preset=preset, time_limit=time_limit)
-        except _OptionError as exc:
+        except OptionError as exc:
             if "time_limit" not in str(exc):
                 raise
     return solve(qp, solver, preset=preset)
@@ -423,10 +422,9 @@ def compare_solvers(
     """
     import pandas as pd
 
-    from robmpc.backends import _lookup
-
     for s in solvers:
-        _lookup(s)  # BackendNotFound with the list of installed solvers, before any work
+        # BackendNotFound with the list of installed solvers, before any work
+        backend_capabilities(s)
     if criterion not in ("robmpc", "qpbenchmark"):
         raise OptionError(f"criterion must be 'robmpc' or 'qpbenchmark', got {criterion!r}")
     native: dict[str, dict[str, Any] | None] = {s: None for s in solvers}
@@ -552,8 +550,6 @@ def summarize(
     """
     import pandas as pd
 
-    from robmpc.studies.metrics import shifted_geometric_mean
-
     scale = {"s": 1.0, "ms": 1e3, "us": 1e6}.get(time_unit)
     if scale is None:
         raise OptionError(f"time_unit must be 's', 'ms' or 'us', got {time_unit!r}")
@@ -612,8 +608,6 @@ def parametric_overhead(
     """
     import pandas as pd
 
-    from robmpc.backends import Solver, solve
-
     tr = problem.transcription
     if tr is None or problem.x0 is None:
         raise ValidationError("parametric_overhead needs an MPC problem (mpc_problem(...))")
@@ -632,8 +626,6 @@ def parametric_overhead(
                 if solver is not None:
                     sol = solver.solve(q=q, l=l, u=u, warm_start=True)
                 else:
-                    from robmpc.programs import QP
-
                     sol = solve(QP(tr.P, q, tr.A, l, u, check_convexity=False), s, preset=preset)
                 walls.append(time.perf_counter() - t0)
                 times.append(

@@ -23,6 +23,7 @@ from robmpc._validation import as_matrix, as_vector
 from robmpc.disturbances import as_disturbance
 from robmpc.exceptions import DimensionError, OptionError, ValidationError
 from robmpc.ocp import constraint_rows
+from robmpc.sets import Polytope
 from robmpc.solution import CONSTRAINT_TOL
 from robmpc.status import Status
 
@@ -219,8 +220,6 @@ class Trajectory:
         axes[1].legend()
         if nplots == 3:
             if hasattr(state_set, "H") and hasattr(state_set, "h"):
-                from robmpc.sets import Polytope
-
                 # clip (possibly unbounded) sets to a box around the trajectory
                 lo, hi = self.states.min(axis=0), self.states.max(axis=0)
                 pad = 0.5 * (hi - lo) + 1.0

@@ -117,8 +117,8 @@ from robmpc.ocp import (
     stage_reference,
 )
 from robmpc.scaling import VariableScaling, variable_scaling
-from robmpc.transcription import CondensedLinearizedQP, LinearizedQP, PatternBuilder
 from robmpc.status import Status
+from robmpc.transcription import CondensedLinearizedQP, LinearizedQP, PatternBuilder
 
 __all__ = [
     "ContractionTubeMPC",

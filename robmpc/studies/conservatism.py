@@ -1,20 +1,21 @@
-"""The conservatism-vs-horizon study (docs/theory.md §5.4): controllers by name, one grid point per call.
+"""The conservatism-vs-horizon study (docs/theory.md §5.4): controllers by name, one grid
+point per call.
 
 Controllers (all on a linear example plant of :mod:`robmpc.systems`, ``u = -K x`` with the LQR
 gain ``K`` of the plant's ``Q, R``; ``W`` the plant's disturbance box scaled by ``w_scale``):
 
 ``"mpc"``
-    Nominal :class:`robmpc.MPC` with the maximal positively invariant terminal set of the
+    Nominal :class:`MPC` with the maximal positively invariant terminal set of the
     LQR loop in ``X ∩ {-K x in U}`` (Gilbert & Tan 1991).
 ``"tightening"``
-    :class:`robmpc.ConstraintTighteningMPC` (Chisci, Rossiter, Zappa 2001).
+    :class:`ConstraintTighteningMPC` (Chisci, Rossiter, Zappa 2001).
 ``"tube"``
-    Rigid :class:`robmpc.TubeMPC` (Mayne, Seron, Raković 2005).
+    Rigid :class:`TubeMPC` (Mayne, Seron, Raković 2005).
 ``"lipschitz"``, ``"lipschitz_prestab"``, ``"contraction"``
     Nominal MPC on the OCP tightened by the per-stage margins of
-    :class:`robmpc.LipschitzTube` (``L = ||A||_2``, ``mu = max_W ||w||_2``, open-loop inputs),
-    :class:`robmpc.PrestabilizedLipschitzTube` (``L_K = ||A - B K||_2``; input rows tightened
-    by ``||K^T G_j||_2 r_k``) and :class:`robmpc.ContractionTube` (metric ``P`` = the LQR
+    :class:`LipschitzTube` (``L = ||A||_2``, ``mu = max_W ||w||_2``, open-loop inputs),
+    :class:`PrestabilizedLipschitzTube` (``L_K = ||A - B K||_2``; input rows tightened
+    by ``||K^T G_j||_2 r_k``) and :class:`ContractionTube` (metric ``P`` = the LQR
     Riccati solution, ``rho = ||P^{1/2} (A - BK) P^{-1/2}||_2 < 1``, ``w̄ = max_W ||w||_P``).
     For a linear plant these constants are exact (no sampling). The terminal set is the
     maximal positively invariant set of the LQR loop inside the stage-``N`` tightened
@@ -37,7 +38,32 @@ from typing import Any
 
 import numpy as np
 
+from robmpc import systems
+from robmpc.controllers import (
+    MPC,
+    ConstraintTighteningMPC,
+    ContractionTubeMPC,
+    LipschitzTubeMPC,
+    SuccessiveLinearizationMPC,
+    TubeMPC,
+)
+from robmpc.cost import QuadraticCost
+from robmpc.disturbances import UniformDisturbance, VertexDisturbance
 from robmpc.exceptions import OptionError, TighteningError
+from robmpc.lqr import dlqr
+from robmpc.ocp import OCP, lqr_terminal_ingredients
+from robmpc.studies.metrics import closed_loop_cost
+from robmpc.studies.regions import feasibility_set, feasible_region
+from robmpc.systems.cstr import cstr
+from robmpc.tubes import (
+    ContractionTube,
+    LipschitzTube,
+    PrestabilizedLipschitzTube,
+    check_nonempty,
+    contraction_metric,
+    disturbance_bound,
+    disturbance_bound_P,
+)
 
 __all__ = [
     "CONTROLLERS",
@@ -67,8 +93,6 @@ LINEAR_SYSTEMS: tuple[str, ...] = ("double_integrator", "oscillating_masses")
 
 def example_system(name: str, w_scale: float = 1.0) -> Any:
     """A linear example plant by name, with its disturbance bound scaled by ``w_scale``."""
-    from robmpc import systems
-
     if name not in LINEAR_SYSTEMS:
         raise OptionError(f"unknown system {name!r}; choose one of {list(LINEAR_SYSTEMS)}")
     factory = getattr(systems, name)
@@ -81,10 +105,6 @@ def example_system(name: str, w_scale: float = 1.0) -> Any:
 def _margin_mpc(
     system: Any, ocp0: Any, tube: Any, K: np.ndarray, solver: str, tighten_inputs: bool
 ) -> Any:
-    from robmpc.controllers import MPC
-    from robmpc.ocp import lqr_terminal_ingredients
-    from robmpc.tightening import check_nonempty
-
     N = ocp0.horizon
     mu = tube.state_margins(ocp0.F, N)
     check_nonempty(ocp0.F, ocp0.f, mu[1:], name="state")
@@ -124,33 +144,30 @@ def build_controller(
         The tightened constraints or the terminal set are empty at this horizon (the
         controller does not exist: its feasible region is empty).
     """
-    import robmpc
-    from robmpc.tubes.estimates import disturbance_bound
-
     if name not in CONTROLLERS:
         raise OptionError(f"unknown controller {name!r}; choose one of {list(CONTROLLERS)}")
     model = system.model
     X, U, W = system.state_set(), system.input_set(), system.disturbance_set()
-    cost = robmpc.QuadraticCost(system.Q, system.R)
-    ocp0 = robmpc.OCP(model, int(horizon), cost, state_set=X, input_set=U)
-    K, P, _ = robmpc.dlqr(model.A, model.B, system.Q, system.R)
+    cost = QuadraticCost(system.Q, system.R)
+    ocp0 = OCP(model, int(horizon), cost, state_set=X, input_set=U)
+    K, P, _ = dlqr(model.A, model.B, system.Q, system.R)
     A_K = model.A - model.B @ K
     if name == "mpc":
-        term = robmpc.lqr_terminal_ingredients(model, cost, X, U).terminal_set
-        return robmpc.MPC(ocp0.replace(terminal_set=term), solver=solver)
+        term = lqr_terminal_ingredients(model, cost, X, U).terminal_set
+        return MPC(ocp0.replace(terminal_set=term), solver=solver)
     if name == "tightening":
-        return robmpc.ConstraintTighteningMPC(ocp0, W, solver=solver)
+        return ConstraintTighteningMPC(ocp0, W, solver=solver)
     if name == "tube":
-        return robmpc.TubeMPC(ocp0, W, solver=solver)
+        return TubeMPC(ocp0, W, solver=solver)
     E = getattr(model, "E", None)
     Wx = W if E is None else W.affine_map(np.asarray(E, dtype=float))
     if name == "lipschitz":
-        tube: Any = robmpc.tubes.LipschitzTube(
+        tube: Any = LipschitzTube(
             float(np.linalg.norm(model.A, 2)), disturbance_bound(Wx, "2"), "2"
         )
         return _margin_mpc(system, ocp0, tube, K, solver, tighten_inputs=False)
     if name == "lipschitz_prestab":
-        tube = robmpc.tubes.PrestabilizedLipschitzTube(
+        tube = PrestabilizedLipschitzTube(
             float(np.linalg.norm(A_K, 2)), disturbance_bound(Wx, "2"), K, "2"
         )
         return _margin_mpc(system, ocp0, tube, K, solver, tighten_inputs=True)
@@ -159,7 +176,7 @@ def build_controller(
     Ph = (V * np.sqrt(w_eig)) @ V.T
     Pih = (V / np.sqrt(w_eig)) @ V.T
     rho = float(np.linalg.norm(Ph @ A_K @ Pih, 2))
-    tube = robmpc.tubes.ContractionTube(P, K, rho, robmpc.tubes.disturbance_bound_P(P, Wx))
+    tube = ContractionTube(P, K, rho, disturbance_bound_P(P, Wx))
     return _margin_mpc(system, ocp0, tube, K, solver, tighten_inputs=True)
 
 
@@ -206,10 +223,6 @@ def horizon_point(
         ``x0_feasible``, ``cost_mean``, ``cost_std``, ``violations``, ``fallbacks``,
         ``solve_time_median`` (s), ``build_time``, ``region_time`` (s).
     """
-    from robmpc.disturbances import UniformDisturbance
-    from robmpc.studies.metrics import closed_loop_cost
-    from robmpc.studies.regions import feasibility_set, feasible_region
-
     sysm = example_system(system, w_scale)
     out: dict[str, Any] = {
         "exists": True,
@@ -299,8 +312,6 @@ _METRICS: dict[tuple[float, float], Any] = {}
 def cstr_system(w_bound: float = 2e-3) -> Any:
     """The CSTR of :func:`robmpc.systems.cstr` with ``dt = 0.1 min``, ``T <= 351 K`` and
     ``|w_i| <= w_bound`` (scaled units), as used by :func:`cstr_horizon_point`."""
-    from robmpc.systems.cstr import cstr
-
     return cstr(dt=0.1, T_bounds=(300.0, 351.0), w_bound=float(w_bound))
 
 
@@ -321,21 +332,14 @@ def build_cstr_controller(
     TighteningError
         When the tightened sets are empty or the terminal conditions cannot hold.
     """
-    import robmpc
-    from robmpc.controllers.nonlinear import (
-        ContractionTubeMPC,
-        LipschitzTubeMPC,
-        SuccessiveLinearizationMPC,
-    )
-
     if name not in NONLINEAR_CONTROLLERS:
         raise OptionError(
             f"unknown controller {name!r}; choose one of {list(NONLINEAR_CONTROLLERS)}"
         )
-    ocp = robmpc.OCP(
+    ocp = OCP(
         system.model,
         int(horizon),
-        robmpc.QuadraticCost(system.Q, system.R),
+        QuadraticCost(system.Q, system.R),
         state_set=system.state_set(),
         input_set=system.input_set(),
         state_reference=system.x_ref,
@@ -359,8 +363,6 @@ def build_cstr_controller(
 def _cstr_metric(ocp: Any, region: tuple[np.ndarray, np.ndarray]) -> Any:
     """The contraction metric ContractionTubeMPC computes by default (LMI at the exact
     Jacobians of a 5-per-dimension grid of region x input box), computed once."""
-    from robmpc.tightening import contraction_metric
-
     try:  # the controller module's own sampling, so that the metric is the default one
         from robmpc.controllers.nonlinear import _input_box, _sampled_jacobians
 
@@ -402,10 +404,6 @@ def cstr_horizon_point(
         ``max_relative_margin``, ``tube_rate`` (L, L_K or rho; NaN for nominal),
         ``build_time``, ``region_time`` (s).
     """
-    from robmpc.disturbances import VertexDisturbance
-    from robmpc.studies.metrics import closed_loop_cost
-    from robmpc.studies.regions import feasible_region
-
     system = cstr_system(w_bound)
     out: dict[str, Any] = {
         "exists": True,

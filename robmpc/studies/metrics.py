@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_vector
 from robmpc.exceptions import ValidationError
+from robmpc.simulate import monte_carlo
 from robmpc.solution import CONSTRAINT_TOL
 
 __all__ = [
@@ -219,8 +220,6 @@ def closed_loop_cost(
     state_reference, input_reference : (nx,), (nu,) array_like, optional
         Constant set point: the cost is then of ``x - x_ref`` and ``u - u_ref``.
     """
-    from robmpc.simulate import monte_carlo
-
     if Q is None or R is None:
         ocp = getattr(controller, "ocp", None)
         if ocp is None:
