@@ -56,8 +56,8 @@ def convex_hull_ccw(points: FloatArray, tol: float) -> NDArray[np.int64]:
 
     Andrew's monotone chain: the points sorted by ``(x, y)``, a lower and an upper chain that
     drop every point making a turn of cross product ``<= tol`` (so collinear points and
-    points within ``tol`` of an edge are not vertices). A single distinct point returns its
-    one index.
+    points within ``tol`` of an edge are not vertices). One point gives its index; copies
+    of one point give one or two indices of it (callers treat fewer than three as degenerate).
     """
     order = np.lexsort((points[:, 1], points[:, 0]))
 
