@@ -121,7 +121,7 @@ def test_vectors_are_affine_and_matrices_fixed() -> None:
 
 
 def _prediction(A: np.ndarray, B: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
-    """Phi, Gamma by simulating unit inputs (independent of robmpc.transcribe)."""
+    """Phi, Gamma by simulating unit inputs (independent of robmpc.transcription)."""
     nx, nu = B.shape
     Phi = np.vstack([np.linalg.matrix_power(A, k) for k in range(N + 1)])
     Gam = np.zeros(((N + 1) * nx, N * nu))

@@ -22,9 +22,6 @@ from robmpc.cli.common import _check_solvers, _pyplot, _save
 from robmpc.plotting import plot_solver_summary
 
 
-# ---------------------------------------------------------------------------------------------
-# bench
-# ---------------------------------------------------------------------------------------------
 def _bench(
     *,
     solvers: Sequence[str],

@@ -10,9 +10,6 @@ from typing import Any
 from robmpc.backends import available_solvers
 
 
-# ---------------------------------------------------------------------------------------------
-# small helpers
-# ---------------------------------------------------------------------------------------------
 def _format_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
     """Render rows as a fixed-width plain-text table (also valid GitHub markdown)."""
     cells = [[str(h) for h in header]] + [

@@ -19,9 +19,6 @@ _DEMO_HORIZONS = (1, 2, 4, 8, 12, 16)
 _DEMO_CONTROLLERS = ("mpc", "tightening", "tube")
 
 
-# ---------------------------------------------------------------------------------------------
-# demo
-# ---------------------------------------------------------------------------------------------
 def _demo_tube(out: Path, written: list[Path]) -> str:
     """Rigid-tube ingredients of the Mayne-Seron-Rakovic (2005) double integrator."""
     system = double_integrator()

@@ -23,9 +23,6 @@ from robmpc.studies.conservatism import CONTROLLERS, LINEAR_SYSTEMS, NONLINEAR_C
 __all__ = ["build_parser", "main"]
 
 
-# ---------------------------------------------------------------------------------------------
-# parser
-# ---------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``robmpc`` console script."""
     all_controllers = tuple(dict.fromkeys(CONTROLLERS + NONLINEAR_CONTROLLERS))

@@ -22,9 +22,6 @@ from robmpc.studies import (
 _CSTR_W = 1e-4  # disturbance bound of the CSTR study at --w-scales 1 (scaled units)
 
 
-# ---------------------------------------------------------------------------------------------
-# study horizon
-# ---------------------------------------------------------------------------------------------
 def _make_executor(kind: str, workers: int, address: str | None) -> tuple[Any, Any]:
     """(executor for robmpc.sweep, closer)."""
     if kind in ("serial", "thread", "process"):

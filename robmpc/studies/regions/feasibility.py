@@ -46,9 +46,6 @@ FloatArray = NDArray[np.float64]
 _LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
 
 
-# ---------------------------------------------------------------------------------------------
-# the polyhedron {(x, z) : l0 <= A z - L_x x <= u0}
-# ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class FeasibilitySet:
     """The constraint set of a controller's problem in ``(x, z)`` form.
