@@ -109,11 +109,18 @@ PACKAGES = [
     "robmpc.status",
     "robmpc.studies",
     "robmpc.systems",
+    "robmpc.transcription",
     "robmpc.tubes",
 ]
 
 #: Packages whose module docstring already names every public name (the others are pending).
-DOCUMENTED = {"robmpc.controllers", "robmpc.status"}
+DOCUMENTED = {
+    "robmpc.controllers",
+    "robmpc.programs",
+    "robmpc.status",
+    "robmpc.studies",
+    "robmpc.transcription",
+}
 
 MOVED = sorted(robmpc._MOVED)
 

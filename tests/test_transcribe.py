@@ -18,7 +18,7 @@ from robmpc import MPC, OCP, QuadraticCost, transcribe
 from robmpc.models import LinearModel
 from robmpc.ocp import SoftConstraints
 from robmpc.sets import Polytope
-from robmpc.transcribe import Transcription
+from robmpc.transcription import Transcription
 
 A2 = np.array([[1.0, 1.0], [0.0, 1.0]])
 B2 = np.array([[0.5], [1.0]])

@@ -19,9 +19,16 @@ the order of the raw value updates ``Px`` / ``Ax`` accepted by :class:`robmpc.So
 zeros of sparse input are kept, so a sparsity pattern (e.g. of Jacobians that are zero at the
 linearization point) survives construction.
 
-Modules: :mod:`~robmpc.programs.qp` (:class:`QP`, :class:`SOCP`),
-:mod:`~robmpc.programs.cones` (the cone blocks), :mod:`~robmpc.programs.layout`
-(:class:`Layout`), :mod:`~robmpc.programs.matrices` (checked conversions, the PSD test).
+Public names
+------------
+* :mod:`~robmpc.programs.qp`: :class:`QP`, :class:`SOCP`, and :class:`ConeValuesSOCP` (the
+  program of a solve whose cone values were updated, built on first access).
+* :mod:`~robmpc.programs.cones`: the cone blocks :class:`SecondOrderCone` and
+  :class:`RotatedSecondOrderCone`, and :func:`cones_with_values` (the same patterns with new
+  values).
+* :mod:`~robmpc.programs.layout`: :class:`Layout` (names for blocks of the decision vector).
+* :mod:`~robmpc.programs.matrices`: :func:`as_csc` (checked CSC conversion) and
+  :func:`check_psd_sparse` (the PSD test of ``P``).
 """
 
 from robmpc.programs.cones import RotatedSecondOrderCone, SecondOrderCone, cones_with_values

@@ -1,13 +1,26 @@
 """Study tools: feasible regions, tightening margins, closed-loop metrics and sweeps.
 
-* :mod:`robmpc.studies.regions`: feasible region of a controller (exact projection, ray
-  bisection, sampled volume in higher dimensions).
-* :mod:`robmpc.studies.metrics`: tightening margins per stage, closed-loop cost over Monte
-  Carlo runs, solve-time statistics.
-* :mod:`robmpc.studies.sweeps`: :func:`sweep` over a parameter grid with any
-  ``concurrent.futures``-style executor (process pool, dask), resumable on disk.
-* :mod:`robmpc.studies.conservatism`: the conservatism-vs-horizon study (controllers built by
-  name, one grid point per call) used by ``robmpc study horizon`` and the notebooks.
+Public names
+------------
+* :mod:`robmpc.studies.regions`: the feasible region of a controller in 2-D,
+  :func:`feasible_region` -> :class:`FeasibleRegion` (exact projection or ray bisection; the
+  ray tests by the controller's own step with :func:`controller_feasibility`); its
+  ``(x, z)`` constraint set :func:`feasibility_set` -> :class:`FeasibilitySet`, the exact test
+  :func:`is_feasible`, the sampled volume in higher dimensions :func:`feasible_volume` ->
+  :class:`VolumeEstimate`; :func:`polygon_area`.
+* :mod:`robmpc.studies.metrics`: tightening margins per stage (:func:`tightening_margins`,
+  :func:`margin_table`), the closed-loop cost over Monte Carlo runs
+  (:func:`closed_loop_cost` -> :class:`ClosedLoopCost`), solve-time statistics
+  (:func:`solve_time_stats`, :func:`shifted_geometric_mean`).
+* :mod:`robmpc.studies.sweeps`: :func:`sweep` over a parameter grid (:func:`grid_points`)
+  with any ``concurrent.futures``-style executor (process pool, dask), resumable on disk
+  (:func:`point_key`, :func:`load_results`).
+* :mod:`robmpc.studies.conservatism`: the conservatism-vs-horizon study used by
+  ``robmpc study horizon`` and the notebooks: controllers built by name
+  (:func:`build_controller` from :data:`CONTROLLERS` on the plants :data:`LINEAR_SYSTEMS` of
+  :func:`example_system`; :func:`build_cstr_controller` from :data:`NONLINEAR_CONTROLLERS` on
+  :func:`cstr_system`, tubes estimated over :data:`CSTR_REGION`) and one grid point per call
+  (:func:`horizon_point`, :func:`cstr_horizon_point`).
 """
 
 from robmpc.studies.conservatism import (

@@ -1,8 +1,9 @@
 """Transcriptions of an optimal control problem into the QP of the backend layer.
 
 * :mod:`~robmpc.transcription.linear`: :func:`transcribe`, the QP of a linear
-  :class:`robmpc.OCP` (sparse multiple shooting or condensed single shooting) with the affine
-  maps of its state- and reference-dependent vectors.
+  :class:`robmpc.OCP` (sparse multiple shooting or condensed single shooting), returned as a
+  :class:`Transcription` with the affine maps of its state- and reference-dependent vectors;
+  :func:`merge_opposite_rows` (two-sided rows from opposite row pairs).
 * :mod:`~robmpc.transcription.linearized`: :class:`LinearizedQP`, the QP of a nonlinear OCP
   linearized along a trajectory (successive linearization), with one fixed sparsity pattern
   (:class:`PatternBuilder`) whose values are updated in place.
