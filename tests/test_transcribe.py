@@ -18,7 +18,7 @@ from robmpc import MPC, OCP, QuadraticCost, transcribe
 from robmpc.models import LinearModel
 from robmpc.ocp import SoftConstraints
 from robmpc.sets import Polytope
-from robmpc.transcribe import Transcription
+from robmpc.transcription import Transcription
 
 A2 = np.array([[1.0, 1.0], [0.0, 1.0]])
 B2 = np.array([[0.5], [1.0]])
@@ -121,7 +121,7 @@ def test_vectors_are_affine_and_matrices_fixed() -> None:
 
 
 def _prediction(A: np.ndarray, B: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
-    """Phi, Gamma by simulating unit inputs (independent of robmpc.transcribe)."""
+    """Phi, Gamma by simulating unit inputs (independent of robmpc.transcription)."""
     nx, nu = B.shape
     Phi = np.vstack([np.linalg.matrix_power(A, k) for k in range(N + 1)])
     Gam = np.zeros(((N + 1) * nx, N * nu))
