@@ -1,6 +1,6 @@
 r"""Linear tubes: rigid tube (Mayne, Seron, Raković 2005) and reachable-set tightening
 (Chisci, Rossiter, Zappa 2001). Margins from support functions only; see
-:mod:`robmpc.tightening` for the margin convention.
+:mod:`robmpc.tubes` for the margin convention.
 """
 
 from __future__ import annotations
@@ -12,7 +12,8 @@ from numpy.typing import ArrayLike
 
 from robmpc._validation import as_matrix, as_square
 from robmpc.exceptions import ValidationError
-from robmpc.tubes._common import (
+from robmpc.sets import Polytope, mrpi_outer
+from robmpc.tubes.base import (
     FloatArray,
     _as_gain,
     _as_support_set,
@@ -44,7 +45,7 @@ class RigidTube(_TubeBase):
         m^x_{k,j} = h_Z(F_j^T)\ (k = 0..N), \qquad
         m^u_{k,j} = h_{-KZ}(G_j^T) = h_Z(-K^T G_j^T)\ (k = 0..N-1).
 
-    (docs/theory.md writes :math:`u = v + K e` and :math:`h_Z(K^T G_j)`; with robmpc's sign the
+    (docs/theory.md §2.1 writes :math:`u = v + K e` and :math:`h_Z(K^T G_j)`; with robmpc's sign the
     direction is :math:`-K^T G_j`, which is the same number for symmetric :math:`Z`.)
     The initial nominal state :math:`z_0` is a decision variable with :math:`x_0 \in z_0 \oplus Z`.
 
@@ -96,8 +97,6 @@ class RigidTube(_TubeBase):
         A = as_square("A_K", A_K)
         if not (eps > 0):
             raise ValidationError(f"eps must be > 0, got {eps!r}")
-        from robmpc.sets import Polytope, mrpi_outer
-
         if not isinstance(W, Polytope):
             if hasattr(W, "support"):
                 raise ValidationError(

@@ -18,7 +18,7 @@ nonlinear model (docs/theory.md §6.1), in two modes (:class:`SQPSettings`):
   bounds and solves. ``step(x)`` is ``feedback(x)``
   followed by ``prepare()`` for the next instant.
 
-The QP (:class:`robmpc.sl_transcribe.LinearizedQP`) is built once; per iteration only the
+The QP (:class:`robmpc.transcription.LinearizedQP`) is built once; per iteration only the
 values of the Jacobian blocks (``Ax``) and the vectors ``q, l, u`` change, updated in place
 in the backend. The Jacobians of all stages come from one vectorized call
 (:meth:`robmpc.NonlinearModel.linearize_stages`).
@@ -61,8 +61,8 @@ from robmpc.exceptions import (
 from robmpc.models import NonlinearModel
 from robmpc.ocp import OCP, SoftConstraints, stage_reference
 from robmpc.programs import QP
-from robmpc.sl_transcribe import CondensedLinearizedQP, LinearizedQP
 from robmpc.status import Status
+from robmpc.transcription import CondensedLinearizedQP, LinearizedQP
 
 __all__ = ["SuccessiveLinearizationMPC"]
 

@@ -17,7 +17,7 @@ One iteration at the trajectory :math:`\bar y = (\bar x, \bar u)` (docs/theory.m
    ``feasibility_tol`` (in the scaled variables), or on the contraction-rate estimate.
 
 :func:`sqp_iterate` is that loop. It knows the problem only through an
-:class:`SQPSubproblem`: the linearized QP's pattern (:class:`robmpc.sl_transcribe.LinearizedQP`)
+:class:`SQPSubproblem`: the linearized QP's pattern (:class:`robmpc.transcription.LinearizedQP`)
 and the few problem-specific operations (linearize the model, solve the loaded QP, the
 terminal law, the elastic QP), which the controller
 (:class:`~robmpc.controllers.sqp.SuccessiveLinearizationMPC`) supplies.
@@ -37,8 +37,8 @@ from numpy.typing import NDArray
 from robmpc.controllers.sqp.globalization import elastic_weight, update_penalties
 from robmpc.controllers.sqp.settings import SQPReport, SQPSettings
 from robmpc.exceptions import ModelError
-from robmpc.sl_transcribe import LinearizedQP
 from robmpc.status import Status
+from robmpc.transcription import LinearizedQP
 
 __all__ = [
     "Linearization",

@@ -31,8 +31,8 @@ from numpy.typing import NDArray
 from robmpc.controllers.sqp.iteration import Linearization, PhaseTimer
 from robmpc.controllers.sqp.settings import SQPReport
 from robmpc.exceptions import ModelError
-from robmpc.sl_transcribe import CondensedLinearizedQP, LinearizedQP
 from robmpc.status import Status
+from robmpc.transcription import CondensedLinearizedQP, LinearizedQP
 
 __all__ = ["RTIPreparation", "rti_feedback", "rti_prepare"]
 

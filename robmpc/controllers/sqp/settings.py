@@ -63,9 +63,9 @@ class SQPSettings:
         On by default; set False to always confirm convergence with a last QP.
     form : {"auto", "sparse", "condensed"}
         QP given to the solver: ``"sparse"`` (states and inputs, dynamics as equality rows,
-        :class:`robmpc.sl_transcribe.LinearizedQP`) or ``"condensed"`` (states eliminated
+        :class:`robmpc.transcription.LinearizedQP`) or ``"condensed"`` (states eliminated
         through the linearized dynamics, inputs and slacks only, in Cholesky coordinates with
-        an identity Hessian, :class:`robmpc.sl_transcribe.CondensedLinearizedQP`). Both give
+        an identity Hessian, :class:`robmpc.transcription.CondensedLinearizedQP`). Both give
         the same QP solution, so the same iterates (up to the QP tolerance). ``"auto"`` (the
         default) is ``"sparse"`` for every backend: the condensing in numpy (triangular solve,
         ``M^T H M``, Cholesky) costs more than the dense solver saves at the sizes of the
