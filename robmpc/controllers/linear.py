@@ -18,10 +18,20 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_matrix
+from robmpc.backends import Solver
 from robmpc.controllers.base import Controller, ControllerOptions, Plan, _Outcome
-from robmpc.exceptions import OptionError, SetError, TighteningError, ValidationError
+from robmpc.cost import riccati_terminal_weight
+from robmpc.exceptions import (
+    DimensionError,
+    OptionError,
+    SetError,
+    TighteningError,
+    ValidationError,
+)
 from robmpc.ocp import OCP, LiftedSet, constraint_rows
+from robmpc.sets import Polytope, max_positively_invariant, max_robust_positively_invariant
 from robmpc.transcribe import Transcription, transcribe
+from robmpc.tubes import ReachableSetTube, RigidTube, check_nonempty
 
 __all__ = ["MPC", "ConstraintTighteningMPC", "LinearMPCBase", "TubeMPC"]
 
@@ -35,8 +45,6 @@ def _require_ocp(ocp: Any) -> None:
 
 def _gain(ocp: OCP, K: ArrayLike | None) -> FloatArray:
     if K is None:
-        from robmpc.cost import riccati_terminal_weight
-
         Kl, _ = riccati_terminal_weight(ocp.A, ocp.B, ocp.cost.Q, ocp.cost.R, ocp.cost.S)
         return Kl
     Km = as_matrix("K", K, (ocp.nu, ocp.nx))
@@ -60,14 +68,10 @@ def _disturbance_in_state_space(model: Any, W: Any, nx: int) -> Any:
     dim = getattr(W, "dim", None)
     if E is None:
         if dim is not None and dim != nx:
-            from robmpc.exceptions import DimensionError
-
             raise DimensionError(f"disturbance_set has dimension {dim}, expected nx = {nx}")
         return W
     E = np.asarray(E, dtype=float)
     if dim is not None and dim != E.shape[1]:
-        from robmpc.exceptions import DimensionError
-
         raise DimensionError(
             f"disturbance_set has dimension {dim}, but the model has nw = {E.shape[1]} "
             "disturbance inputs (x+ = A x + B u + E w)"
@@ -86,8 +90,6 @@ def _terminal_polytope(
     max_iter: int,
 ) -> Any:
     """Maximal (robust) positively invariant set of ``A_K`` in the tightened sets."""
-    from robmpc.sets import Polytope, max_positively_invariant, max_robust_positively_invariant
-
     rows, rhs = [], []
     if ocp.F is not None and state_bound is not None:
         rows.append(ocp.F)
@@ -121,8 +123,6 @@ def _terminal_polytope(
 
 def _disturbance_input(model: Any, W: Any, nx: int) -> tuple[FloatArray | None, Any]:
     """``(E, W)`` of ``x+ = A x + B u + E w``, ``w in W``; E is None for the identity."""
-    from robmpc.exceptions import DimensionError
-
     if not hasattr(W, "support"):
         raise SetError(
             f"disturbance_set must be a set with a support function (robmpc.Polytope), got "
@@ -216,8 +216,6 @@ class LinearMPCBase(Controller):
     transcription: Transcription
 
     def _setup(self, ocp: OCP, K: FloatArray, options: ControllerOptions) -> None:
-        from robmpc.backends import Solver
-
         Controller.__init__(self, options)
         self.ocp = ocp
         self.nx, self.nu, self.horizon = ocp.nx, ocp.nu, ocp.horizon
@@ -296,46 +294,46 @@ class MPC(LinearMPCBase):
     Parameters
     ----------
     ocp : OCP
-    solver : str
-        Backend name, or ``"auto"`` (default): clarabel for the sparse form, DAQP for a small
-        condensed QP (:func:`robmpc.controllers.base.resolve_solver`).
-    form : {"sparse", "condensed"}
+    solver : str, optional
+        Backend name, or ``"auto"`` (the default): clarabel for the sparse form, DAQP for a
+        small condensed QP (:func:`robmpc.controllers.base.resolve_solver`).
+    form : {"sparse", "condensed"}, optional
+        Transcription (default ``"sparse"``).
     K : (nu, nx) array_like, optional
         Terminal/fallback law ``u = -K x`` (default: LQR gain of the cost).
-    on_failure : {"fallback", "raise"}
-        See :mod:`robmpc.controllers.base`.
-    warm_start, eps_abs, eps_rel, max_iter, time_limit, preset, solver_options :
-        Solver options (:class:`ControllerOptions`).
+    options : ControllerOptions, optional
+        Solver and failure-handling options; ``solver``, ``form``, ``preset`` and
+        ``on_failure`` given here override its fields (:meth:`ControllerOptions.resolve`).
+    preset : str, optional
+        Backend tolerance preset.
+    on_failure : {"fallback", "raise"}, optional
+        See :mod:`robmpc.controllers.base` (default ``"fallback"``).
+    **solver_keywords
+        Deprecated for one release (:class:`DeprecationWarning`): ``warm_start, eps_abs,
+        eps_rel, max_iter, time_limit, solver_options``; pass them in ``options``.
     """
 
     def __init__(
         self,
         ocp: OCP,
-        solver: str = "auto",
-        form: str = "sparse",
+        solver: str | None = None,
+        form: str | None = None,
         *,
         K: ArrayLike | None = None,
-        on_failure: str = "fallback",
-        warm_start: bool = True,
-        eps_abs: float | None = None,
-        eps_rel: float | None = None,
-        max_iter: int | None = None,
-        time_limit: float | None = None,
+        options: ControllerOptions | None = None,
         preset: str | None = None,
-        solver_options: dict[str, Any] | None = None,
+        on_failure: str | None = None,
+        **solver_keywords: Any,
     ) -> None:
         _require_ocp(ocp)
-        opts = ControllerOptions.from_keywords(
+        opts = ControllerOptions.resolve(
+            options,
+            owner=type(self).__name__,
             solver=solver,
             form=form,
-            on_failure=on_failure,
-            warm_start=warm_start,
-            eps_abs=eps_abs,
-            eps_rel=eps_rel,
-            max_iter=max_iter,
-            time_limit=time_limit,
             preset=preset,
-            solver_options=solver_options,
+            on_failure=on_failure,
+            **solver_keywords,
         )
         self._setup(ocp, _gain(ocp, K), opts)
 
@@ -350,7 +348,7 @@ class ConstraintTighteningMPC(LinearMPCBase):
     between the real and the nominal prediction obeys ``e_{k+1} = A_K e_k + E w_k``,
     ``e_0 = 0``, so it lies in ``F_k = sum_{i<k} A_K^i E W`` (Minkowski sum) and the nominal
     constraints are tightened by support-function sums
-    (:class:`robmpc.tightening.ReachableSetTube`):
+    (:class:`robmpc.tubes.ReachableSetTube`):
 
     .. math::
 
@@ -368,7 +366,7 @@ class ConstraintTighteningMPC(LinearMPCBase):
         Nominal OCP (untightened sets). If it has a terminal set, that set is used as given.
     disturbance_set : Polytope
         ``W`` (dimension ``nw``; mapped by the model's ``E``).
-    solver, form, K, on_failure, ... :
+    solver, form, K, options, preset, on_failure, **solver_keywords :
         As for :class:`MPC`.
     max_iter_terminal : int
         Iteration limit of the invariant-set recursion.
@@ -390,34 +388,25 @@ class ConstraintTighteningMPC(LinearMPCBase):
         self,
         ocp: OCP,
         disturbance_set: Any,
-        solver: str = "auto",
-        form: str = "sparse",
+        solver: str | None = None,
+        form: str | None = None,
         *,
         K: ArrayLike | None = None,
-        on_failure: str = "fallback",
-        warm_start: bool = True,
-        eps_abs: float | None = None,
-        eps_rel: float | None = None,
-        max_iter: int | None = None,
-        time_limit: float | None = None,
+        options: ControllerOptions | None = None,
         preset: str | None = None,
-        solver_options: dict[str, Any] | None = None,
+        on_failure: str | None = None,
         max_iter_terminal: int = 200,
+        **solver_keywords: Any,
     ) -> None:
-        from robmpc.tightening import ReachableSetTube, check_nonempty
-
         _require_ocp(ocp)
-        opts = ControllerOptions.from_keywords(
+        opts = ControllerOptions.resolve(
+            options,
+            owner=type(self).__name__,
             solver=solver,
             form=form,
-            on_failure=on_failure,
-            warm_start=warm_start,
-            eps_abs=eps_abs,
-            eps_rel=eps_rel,
-            max_iter=max_iter,
-            time_limit=time_limit,
             preset=preset,
-            solver_options=solver_options,
+            on_failure=on_failure,
+            **solver_keywords,
         )
         Km = _gain(ocp, K)
         N = ocp.horizon
@@ -469,7 +458,7 @@ class TubeMPC(LinearMPCBase):
 
     with the initial nominal state ``z_0`` a decision variable (``x - z_0 in Z`` through an
     H-representation of ``Z``), tightening by support functions
-    (:class:`robmpc.tightening.RigidTube`), terminal set ``X_f`` the maximal positively
+    (:class:`robmpc.tubes.RigidTube`), terminal set ``X_f`` the maximal positively
     invariant set of ``A_K`` in ``(X ⊖ Z) ∩ {z : -K z in U ⊖ K Z}``, and the control
     ``u = v_0 - K (x - z_0)``. Then ``x_k in z_k ⊕ Z`` and the constraints hold for every
     disturbance in ``W``; ``Z`` is robustly exponentially stable.
@@ -480,7 +469,7 @@ class TubeMPC(LinearMPCBase):
         Nominal OCP (untightened sets). A terminal set in it is used as given.
     disturbance_set : Polytope
         ``W`` (dimension ``nw``).
-    solver, form, K, on_failure, ... :
+    solver, form, K, options, preset, on_failure, **solver_keywords :
         As for :class:`MPC`.
     Z : set, optional
         Your own RPI set (needs ``support`` and an H-representation ``H, h`` or
@@ -527,39 +516,29 @@ class TubeMPC(LinearMPCBase):
         self,
         ocp: OCP,
         disturbance_set: Any,
-        solver: str = "auto",
-        form: str = "sparse",
+        solver: str | None = None,
+        form: str | None = None,
         *,
         K: ArrayLike | None = None,
         Z: Any = None,
         eps: float = 5e-5,
         max_s: int = 200,
         initial_constraint: str = "auto",
-        on_failure: str = "fallback",
-        warm_start: bool = True,
-        eps_abs: float | None = None,
-        eps_rel: float | None = None,
-        max_iter: int | None = None,
-        time_limit: float | None = None,
+        options: ControllerOptions | None = None,
         preset: str | None = None,
-        solver_options: dict[str, Any] | None = None,
+        on_failure: str | None = None,
         max_iter_terminal: int = 200,
+        **solver_keywords: Any,
     ) -> None:
-        from robmpc.sets import Polytope
-        from robmpc.tightening import RigidTube, check_nonempty
-
         _require_ocp(ocp)
-        opts = ControllerOptions.from_keywords(
+        opts = ControllerOptions.resolve(
+            options,
+            owner=type(self).__name__,
             solver=solver,
             form=form,
-            on_failure=on_failure,
-            warm_start=warm_start,
-            eps_abs=eps_abs,
-            eps_rel=eps_rel,
-            max_iter=max_iter,
-            time_limit=time_limit,
             preset=preset,
-            solver_options=solver_options,
+            on_failure=on_failure,
+            **solver_keywords,
         )
         Km = _gain(ocp, K)
         N = ocp.horizon
