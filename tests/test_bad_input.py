@@ -345,8 +345,9 @@ def test_empty_constraint_set_named(kw: dict[str, Polytope], name: str, form: st
 def test_warm_start_must_be_bool() -> None:
     # warm_start="no" was accepted (a truthy string: warm starting stayed on)
     with pytest.raises(OptionError, match="warm_start"):
-        MPC(_ocp(), solver="daqp", warm_start="no")  # type: ignore[arg-type]
-    assert not MPC(_ocp(), solver="daqp", warm_start=np.bool_(False)).options.warm_start
+        robmpc.ControllerOptions(warm_start="no")  # type: ignore[arg-type]
+    opts = robmpc.ControllerOptions(warm_start=np.bool_(False))  # type: ignore[arg-type]
+    assert not MPC(_ocp(), solver="daqp", options=opts).options.warm_start
 
 
 def test_sweep_lambda_with_process_pool() -> None:

@@ -74,7 +74,11 @@ def test_tube_mpc_shifted_plan_fallback_is_projected_onto_U() -> None:
 def test_solver_failures_warn_once_naming_solver_and_status() -> None:
     system, ocp = _double_integrator_ocp()
     ctrl = robmpc.TubeMPC(
-        ocp, system.disturbance_set(), solver="osqp", form="condensed", max_iter=5
+        ocp,
+        system.disturbance_set(),
+        solver="osqp",
+        form="condensed",
+        options=robmpc.ControllerOptions(max_iter=5),
     )
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")

@@ -335,3 +335,33 @@ def test_chisci_terminal_set_builds_for_every_horizon(horizon: int) -> None:
     # A_K Xf + A_K^N W is inside Xf, checked row by row with support functions.
     lhs = Xf.support(Xf.H @ A_K) + D.support(Xf.H)
     assert np.all(lhs <= Xf.h + 1e-8)
+
+
+# --- options ---------------------------------------------------------------------------
+
+
+def test_options_object_and_shortcuts() -> None:
+    """options= is the base; the solver/form/preset/on_failure shortcuts override its fields."""
+    base = robmpc.ControllerOptions(solver="osqp", form="condensed", eps_abs=1e-9)
+    ctrl = MPC(di_ocp(), solver="daqp", options=base)
+    assert ctrl.options.solver == "daqp" and ctrl.options.form == "condensed"
+    assert ctrl.options.eps_abs == 1e-9
+    tube = TubeMPC(di_ocp(), SYS.disturbance_set(), options=base, on_failure="raise")
+    assert tube.options.solver == "osqp" and tube.options.on_failure == "raise"
+    chisci = ConstraintTighteningMPC(di_ocp(), SYS.disturbance_set(), "daqp", "condensed")
+    assert (chisci.options.solver, chisci.options.form) == ("daqp", "condensed")
+    default = MPC(di_ocp())
+    assert default.options == robmpc.ControllerOptions()
+
+
+def test_old_solver_keywords_warn_and_still_apply() -> None:
+    with pytest.warns(DeprecationWarning, match="eps_abs"):
+        ctrl = MPC(di_ocp(), solver="daqp", eps_abs=1e-9, warm_start=False)
+    assert ctrl.options.eps_abs == 1e-9 and not ctrl.options.warm_start
+    with pytest.warns(DeprecationWarning, match="max_iter"):
+        tube = TubeMPC(di_ocp(), SYS.disturbance_set(), solver="osqp", max_iter=50)
+    assert tube.options.max_iter == 50
+    with pytest.raises(OptionError, match="unexpected keyword"):
+        MPC(di_ocp(), tolerance=1e-3)
+    with pytest.raises(OptionError, match="ControllerOptions"):
+        MPC(di_ocp(), options={"solver": "daqp"})  # type: ignore[arg-type]

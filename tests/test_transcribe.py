@@ -241,7 +241,8 @@ def test_soft_constraints_exactly_when_infeasible() -> None:
 def test_soft_cvxpy_export_matches() -> None:
     ocp = di_ocp(5, terminal_set=Polytope.box([-1.0, -1.0], [1.0, 1.0]), soft_state=True)
     x0 = np.array([8.0, 2.5])
-    s = MPC(ocp, solver="clarabel", eps_abs=1e-9, eps_rel=1e-9).step(x0)
+    opts = robmpc.ControllerOptions(eps_abs=1e-9, eps_rel=1e-9)
+    s = MPC(ocp, solver="clarabel", options=opts).step(x0)
     ex = ocp.to_cvxpy()
     _, Uc = ex.solve(x0, solver="CLARABEL")
     np.testing.assert_allclose(s.plan.inputs, Uc, atol=1e-5)
