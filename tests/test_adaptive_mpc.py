@@ -3,7 +3,7 @@
 Example (``_example``): the 2-state system that docs/theory.md §5.1 quotes from a student
 reimplementation of Lorenzen, Cannon, Allgöwer (2019): A0 = [[0.85, 0.5], [0.6, 0.6]],
 A1 = diag(0.1, 0.3), A2 = [[0, 0.2], [0, 0]], B0 = [1.5; 0.4], B_i = 0, |w_i| <= 0.05,
-|u| <= 2. Its provenance is unconfirmed ([U] in THEORY): it is *not* a published check, only
+|u| <= 2. Its provenance is unconfirmed: it is *not* a published check, only
 a convenient open-loop-unstable plant. Our variant: prior set = the unit ball (inside the box
 [-1, 1]^2 of that source), state box |x_i| <= 10 (the source has only x_i >= -10; a bounded
 box gives a bounded terminal set), horizon 10, contraction rate 0.7.
@@ -295,39 +295,38 @@ def test_shifted_plan_feasible_after_nested_update(metric):
     x = np.array([-1.5, 2.0])
     checked_after_update = 0
     tol = 1e-6
-    for _ in range(12):
-        step = ctrl.step(x)
-        plan = step.plan
-        assert plan is not None and not step.fallback
-        s_old = step.info["tube"]
-        x = plant.step(x, step.u, rng.choice([-W_BAR, W_BAR], 2))
+    previous = None  # (plan, tube) of the last step
+    for _ in range(13):
         before = ctrl.n_set_updates
-        ctrl.observe(ctrl._prev[0], ctrl._prev[1], x)  # the update the next step would make
-        c, Sh = ctrl.parameter_set.center, ctrl.parameter_set.sqrt_shape
-        N = ctrl.N
-        zN = plan.states[-1]
-        vN = -d.K @ zN
-        Z = np.vstack([plan.states[1:], (m.A_of(c) - m.B_of(c) @ d.K) @ zN])
-        V = np.vstack([plan.inputs[1:], vN])
-        s = np.empty(N + 1)
-        s[:N] = s_old[1:]
-        assert np.linalg.norm(S @ (x - Z[0])) <= s[0] + tol
-        for k in range(N):
-            r = np.linalg.norm(S @ (m.A_of(c) @ Z[k] + m.B_of(c) @ V[k] - Z[k + 1]))
-            t = np.linalg.norm(S @ m.D(Z[k], V[k]) @ Sh)
-            need = d.rho * s[k] + r + t + d.w_bar
-            if k == N - 1:
-                s[N] = need
-            assert s[k + 1] >= need - tol
-        assert s[N] <= d.s_bar + tol
-        assert np.linalg.norm(S @ Z[N]) <= d.alpha + tol
-        for k in range(N + 1):
-            assert np.all(X_SET.H @ Z[k] + d.state_row_norms * s[k] <= X_SET.h + tol)
-        for k in range(N):
-            assert np.all(U_SET.H @ V[k] + d.input_row_norms * s[k] <= U_SET.h + tol)
-        checked_after_update += ctrl.n_set_updates > before
-        # undo the manual observation so that step() makes it (same data, same result)
-        ctrl._prev = None
+        step = ctrl.step(x)  # observes the last transition: the new set, then the new SOCP
+        if previous is not None:
+            plan, s_old = previous
+            c, Sh = ctrl.parameter_set.center, ctrl.parameter_set.sqrt_shape
+            N = ctrl.N
+            zN = plan.states[-1]
+            vN = -d.K @ zN
+            Z = np.vstack([plan.states[1:], (m.A_of(c) - m.B_of(c) @ d.K) @ zN])
+            V = np.vstack([plan.inputs[1:], vN])
+            s = np.empty(N + 1)
+            s[:N] = s_old[1:]
+            assert np.linalg.norm(S @ (x - Z[0])) <= s[0] + tol
+            for k in range(N):
+                r = np.linalg.norm(S @ (m.A_of(c) @ Z[k] + m.B_of(c) @ V[k] - Z[k + 1]))
+                t = np.linalg.norm(S @ m.D(Z[k], V[k]) @ Sh)
+                need = d.rho * s[k] + r + t + d.w_bar
+                if k == N - 1:
+                    s[N] = need
+                assert s[k + 1] >= need - tol
+            assert s[N] <= d.s_bar + tol
+            assert np.linalg.norm(S @ Z[N]) <= d.alpha + tol
+            for k in range(N + 1):
+                assert np.all(X_SET.H @ Z[k] + d.state_row_norms * s[k] <= X_SET.h + tol)
+            for k in range(N):
+                assert np.all(U_SET.H @ V[k] + d.input_row_norms * s[k] <= U_SET.h + tol)
+            checked_after_update += ctrl.n_set_updates > before
+        assert step.plan is not None and not step.fallback
+        previous = (step.plan, step.info["tube"])
+        x = plant.step(x, step.u, rng.choice([-W_BAR, W_BAR], 2))
     assert checked_after_update >= 1
 
 
@@ -450,7 +449,7 @@ def test_sl_linearization_of_an_affine_model_is_exact(metric):
     sl = sl_controller()
     rng = np.random.default_rng(0)
     Z, V = rng.standard_normal((10, 2)), rng.standard_normal((10, 1))
-    st = sl._linearize(Z, V)
+    st = sl.linearize(Z, V)
     np.testing.assert_allclose(st.A, np.broadcast_to(A0, st.A.shape), atol=1e-12)
     np.testing.assert_allclose(st.B, np.broadcast_to(B0, st.B.shape), atol=1e-12)
     np.testing.assert_allclose(st.a, 0.0, atol=1e-12)
@@ -484,7 +483,7 @@ def _cstr_setup():
 
 
 def test_cstr_adaptive_sl_closed_loop():
-    """CSTR (docs/theory.md §4.5), uncertain k0 and (-dH) k0 (+-5 %): constraints, set, estimates."""
+    """CSTR (docs/theory.md §4.5), uncertain k0 and (-dH) k0 (+-5%): constraints, set, estimates."""
     sysc, target, X, U = _cstr_setup()
     pm = sysc.parameter_model
     w = 0.005
@@ -630,7 +629,7 @@ def test_certified_allowance_bounds_the_linearization_remainder(certified_cstr):
         step *= CERT_TAU * rng.uniform(0, 1, (ctrl.N, 1)) / np.linalg.norm(step, axis=1)[:, None]
         Xi = np.clip(Xb + step, xl, xu)  # stays in C x U; ||xi - xi_bar|| <= tau still
         assert np.all(np.linalg.norm(Xi - Xb, axis=1) <= CERT_TAU + 1e-15)
-        st = ctrl._linearize(Xb[:, :2], Xb[:, 2:])
+        st = ctrl.linearize(Xb[:, :2], Xb[:, 2:])
         for th in _in_box(rng, lo, hi, n // 5):
             A, B, a = st.at(th)
             lin = np.einsum("kij,kj->ki", A, Xi[:, :2]) + np.einsum("kij,kj->ki", B, Xi[:, 2:]) + a

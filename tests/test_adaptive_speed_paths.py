@@ -1,9 +1,9 @@
 """The fast data paths of the adaptive SOCP (issue 6) against independent assembly.
 
-* ``_TubeSOCP.load`` writes the point-estimate prediction rows from affine maps of
+* ``TubeSOCP.load`` writes the point-estimate prediction rows from affine maps of
   :math:`\\hat\\theta` precomputed per stage model; here they are compared with the rows built
   directly from :math:`A_k(\\hat\\theta), B_k(\\hat\\theta), a_k(\\hat\\theta)` and ``K``.
-* ``_TubeSOCP.cost_terms`` caches the target part; the objective ``1/2 y'Py + q'y + const``
+* ``TubeSOCP.cost_terms`` caches the target part; the objective ``1/2 y'Py + q'y + const``
   is compared with the cost of the module docstring evaluated term by term at random points,
   for changing states and targets.
 * The clarabel backend sends only the changed entries of ``P`` / ``A`` (``(indices, values)``
@@ -66,13 +66,14 @@ def test_prediction_rows_equal_direct_assembly(ctrl):
     soc = ctrl.socp
     N, nx, nu, p, K = ctrl.N, ctrl.nx, ctrl.nu, ctrl.p, ctrl.K
     lay = soc.layout
+    theta_set = ctrl.parameter_set
     rng = np.random.default_rng(11)
     for trial in range(4):
-        tube = _random_stage_model(rng, N, nx, nu, p) if trial else ctrl._tube_model
+        tube = _random_stage_model(rng, N, nx, nu, p) if trial else ctrl.stage_model
         for _ in range(2):  # the second load reuses the stage model's cached maps
             th = rng.uniform(-0.5, 0.5, p)
             x = rng.standard_normal(nx)
-            soc.load(tube, ctrl._set_center, ctrl._sqrt_shape, th, x)
+            soc.load(tube, theta_set.center, theta_set.sqrt_shape, th, x)
             soc.commit()
             A_h, B_h, a_h = tube.at(th)
             M = soc.matrix().toarray()[soc.rows_h]
@@ -93,7 +94,7 @@ def test_prediction_rows_equal_direct_assembly(ctrl):
             np.testing.assert_allclose(M, exp, rtol=1e-13, atol=1e-13)
             np.testing.assert_allclose(soc.l[soc.rows_h], b_exp.ravel(), rtol=1e-13, atol=1e-13)
             np.testing.assert_array_equal(soc.l[soc.rows_h], soc.u[soc.rows_h])
-    soc.load(ctrl._tube_model, ctrl._set_center, ctrl._sqrt_shape, ctrl._theta_hat, np.zeros(nx))
+    soc.load(ctrl.stage_model, theta_set.center, theta_set.sqrt_shape, ctrl.theta_hat, np.zeros(nx))
     soc.commit()
 
 

@@ -156,7 +156,7 @@ class AdaptiveTubeMPC(_AdaptiveBase):
             self.metric, Av, Bv, self._param_map_linear, r0=0.0, t0=0.0, allowance=0.0
         )
         N = self.N
-        self._tube_model = StageModel(
+        self._stage_model_linear = StageModel(
             A=np.broadcast_to(model.A0, (N, nx, nx)).copy(),
             B=np.broadcast_to(model.B0, (N, nx, nu)).copy(),
             a=np.zeros((N, nx)),
@@ -186,8 +186,17 @@ class AdaptiveTubeMPC(_AdaptiveBase):
         m = self.model
         return m.D(x, u), x_next - m.A0 @ x - m.B0 @ u
 
+    @property
+    def stage_model(self) -> StageModel:
+        r"""The prediction model of every stage of the SOCP (constant for a linear plant).
+
+        :math:`A_k = A_0`, :math:`B_k = B_0`, :math:`A_{ik} = A_i`, :math:`B_{ik} = B_i`, no
+        offsets.
+        """
+        return self._stage_model_linear
+
     def _stage_model(self, x: FloatArray, guess: Any = None) -> StageModel:
-        return self._tube_model
+        return self._stage_model_linear
 
     def _nominal_successor(self, z: FloatArray, v: FloatArray) -> FloatArray:
         c = self._set_center

@@ -270,7 +270,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
         self.jacobian_box = jp
         self.metric = metric if metric is not None else _lmi(Av, Bv, self.settings)
         # terminal quantities from the linearization at the target
-        lin = self._linearize(np.tile(self.x_r, (self.N, 1)), np.tile(self.u_r, (self.N, 1)))
+        lin = self.linearize(np.tile(self.x_r, (self.N, 1)), np.tile(self.u_r, (self.N, 1)))
         S = _sqrtm_psd(np.asarray(self.metric.P, dtype=float))
         Sh0 = _sqrtm_psd(self.prior_shape)
         Dr = lin.D(0, self.x_r, self.u_r)
@@ -396,7 +396,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
         self.Fx = np.vstack([self.Fx, FC])
         self.fx = np.concatenate([self.fx, fC])
         self._certified_region = (xl, xu, ul, uu)
-        self._lin_ref = self._linearize(
+        self._lin_ref = self.linearize(
             np.tile(self.x_r, (self.N, 1)), np.tile(self.u_r, (self.N, 1))
         )
         design = self._design_tube(
@@ -445,8 +445,26 @@ class AdaptiveSLMPC(_AdaptiveBase):
             )
         return super()._solve(x, state_reference, input_reference)
 
-    def _linearize(self, Z: FloatArray, V: FloatArray) -> StageModel:
-        """Linearize the discrete model along ``(Z (N, nx), V (N, nu))`` for theta = 0, e_i."""
+    def linearize(self, Z: FloatArray, V: FloatArray) -> StageModel:
+        r"""The stage model of the SOCP: the discrete model linearized along a trajectory.
+
+        Because the model is affine in :math:`\theta`, its linearization is too; the Jacobians
+        at :math:`\theta = 0, e_1, \dots, e_p` along all stages come from one batched
+        complex-step call.
+
+        Parameters
+        ----------
+        Z : ndarray (K, nx)
+            Linearization states.
+        V : ndarray (K, nu)
+            Linearization inputs.
+
+        Returns
+        -------
+        StageModel
+            :math:`x_{k+1} \approx a_k(\theta) + A_k(\theta) x_k + B_k(\theta) u_k`, exact in
+            :math:`\theta` and to first order in :math:`(x_k, u_k)` about :math:`(Z_k, V_k)`.
+        """
         N, nx, nu, p = Z.shape[0], self.nx, self.nu, self.p
         thetas = np.vstack([np.zeros(p), np.eye(p)])  # (p+1, p)
         X = np.tile(Z, (p + 1, 1))
@@ -515,7 +533,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
             Z, V = np.clip(Z, xl, xu), np.clip(V, ul, uu)
             delta = self.settings.trust_region / math.sqrt(self.nx + self.nu)
             self.socp.set_trust_region(Z, V, delta)
-        return self._linearize(Z, V)
+        return self.linearize(Z, V)
 
     def _regression(
         self, x: FloatArray, u: FloatArray, x_next: FloatArray
