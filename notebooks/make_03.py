@@ -87,16 +87,18 @@ X = robmpc.Polytope.box(sysc.x_lb, sysc.x_ub)
 U = robmpc.Polytope.box(sysc.u_lb, sysc.u_ub)
 
 
+ocp = robmpc.OCP(
+    pm, HORIZON, robmpc.QuadraticCost(np.eye(2), np.eye(1)), state_set=X, input_set=U
+)
+
+
 def make_controller(update_set=True):
     return robmpc.AdaptiveSLMPC(
-        pm,
+        ocp,
         prior,
         w_bound,
         x_ref=sysc.x_ref,
         u_ref=sysc.u_ref,
-        state_set=X,
-        input_set=U,
-        horizon=HORIZON,
         region=([-0.6, -0.6], [0.6, 0.6]),
         settings=robmpc.AdaptiveSettings(rho=0.95, terminal="none", update_set=update_set),
         target=target,

@@ -45,10 +45,17 @@ def metric() -> robmpc.ContractionMetric:
     return robmpc.contraction_metric(Av, Bv, rho=0.7)
 
 
+def _ocp(model=None, horizon=10, state_set=X_SET, input_set=U_SET) -> robmpc.OCP:
+    """The problem of the adaptive controllers: model, horizon, identity weights, the sets."""
+    m = _model() if model is None else model
+    cost = robmpc.QuadraticCost(np.eye(m.nx), np.eye(m.nu))
+    return robmpc.OCP(m, horizon, cost, state_set=state_set, input_set=input_set)
+
+
 def _controller(metric, **kw) -> AdaptiveTubeMPC:
-    args = dict(state_set=X_SET, input_set=U_SET, horizon=10, metric=metric, on_failure="raise")
+    args = dict(metric=metric, on_failure="raise")
     args.update(kw)
-    return AdaptiveTubeMPC(_model(), PRIOR, W_BAR, **args)
+    return AdaptiveTubeMPC(_ocp(), PRIOR, W_BAR, **args)
 
 
 def _theta_in_prior(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -187,7 +194,8 @@ def test_default_settings_match_cvxpy_and_residuals_use_the_new_cones(metric):
 def test_iterative_refinement_can_be_turned_back_on(metric):
     """solver_options override the controller's clarabel defaults; the step is the same."""
     a = _controller(metric)
-    b = _controller(metric, solver_options={"iterative_refinement_enable": True})
+    opts = robmpc.ControllerOptions(solver_options={"iterative_refinement_enable": True})
+    b = _controller(metric, options=opts)
     assert b.solver.settings.options["iterative_refinement_enable"] is True
     c = _controller(metric, solver="cvxpy:CLARABEL")
     assert "iterative_refinement_enable" not in c.solver.settings.options  # native only
@@ -375,26 +383,76 @@ def test_conservatism_shrinks_with_the_set(metric):
 
 def test_bad_inputs(metric):
     m = _model()
+    ocp = _ocp(state_set=None, input_set=None)
     with pytest.raises(robmpc.DimensionError, match="ntheta"):
-        AdaptiveTubeMPC(m, robmpc.Ellipsoid(np.zeros(3), np.eye(3)), W_BAR, metric=metric)
+        AdaptiveTubeMPC(ocp, robmpc.Ellipsoid(np.zeros(3), np.eye(3)), W_BAR, metric=metric)
     with pytest.raises(robmpc.ValidationError, match="positive definite"):
-        AdaptiveTubeMPC(m, (np.zeros(2), np.diag([1.0, 0.0])), W_BAR, metric=metric)
+        AdaptiveTubeMPC(ocp, (np.zeros(2), np.diag([1.0, 0.0])), W_BAR, metric=metric)
     with pytest.raises(robmpc.ValidationError, match="positive definite"):
-        AdaptiveTubeMPC(m, (np.zeros(2), np.diag([1.0, -1.0])), W_BAR, metric=metric)
+        AdaptiveTubeMPC(ocp, (np.zeros(2), np.diag([1.0, -1.0])), W_BAR, metric=metric)
     for bad in (0.0, -0.05, [0.05, 0.0], np.inf):
         with pytest.raises(robmpc.ValidationError, match="w_bound"):
-            AdaptiveTubeMPC(m, PRIOR, bad, metric=metric)
+            AdaptiveTubeMPC(ocp, PRIOR, bad, metric=metric)
     with pytest.raises(robmpc.DimensionError, match="w_bound"):
-        AdaptiveTubeMPC(m, PRIOR, [0.05, 0.05, 0.05], metric=metric)
+        AdaptiveTubeMPC(ocp, PRIOR, [0.05, 0.05, 0.05], metric=metric)
     with pytest.raises(robmpc.ModelError):
-        AdaptiveTubeMPC(m.model(), PRIOR, W_BAR, metric=metric)
+        AdaptiveTubeMPC(_ocp(m.model(), 10, None, None), PRIOR, W_BAR, metric=metric)
+    with pytest.raises(robmpc.ModelError):  # the old signature: the same check
+        with pytest.warns(DeprecationWarning):
+            AdaptiveTubeMPC(m.model(), PRIOR, W_BAR, metric=metric)
     with pytest.raises(robmpc.OptionError):
         AdaptiveSettings(point_estimate="kalman")
     with pytest.raises(robmpc.OptionError):
         AdaptiveSettings(lms_gain=3.0)
     # no terminal set: disturbance too large for the constraints
     with pytest.raises(robmpc.TighteningError):
-        AdaptiveTubeMPC(m, PRIOR, 1.5, state_set=X_SET, input_set=U_SET, metric=metric)
+        AdaptiveTubeMPC(_ocp(), PRIOR, 1.5, metric=metric)
+
+
+def test_ocp_signature_and_the_deprecated_one_agree(metric):
+    """(ocp, parameter_set, disturbance_set) = the old (model, prior, w_bound, ...), exactly."""
+    ocp = _ocp()
+    new = AdaptiveTubeMPC(ocp, PRIOR, W_BAR, metric=metric)
+    assert new.ocp is ocp
+    with pytest.warns(DeprecationWarning, match="OCP"):
+        old = AdaptiveTubeMPC(
+            _model(), PRIOR, W_BAR, state_set=X_SET, input_set=U_SET, horizon=10, metric=metric
+        )
+    with pytest.warns(DeprecationWarning, match="OCP"):  # the problem as keywords
+        kw = AdaptiveTubeMPC(
+            _model(), prior=PRIOR, w_bound=W_BAR, state_set=X_SET, input_set=U_SET, metric=metric
+        )
+    assert old.ocp is None and old.options == new.options
+    for f in ("P", "K", "rho", "w_bar", "alpha", "s_bar", "state_row_norms"):
+        np.testing.assert_array_equal(getattr(old.design, f), getattr(new.design, f))
+    np.testing.assert_array_equal(old.P_terminal, new.P_terminal)
+    x = np.array([-2.0, 3.0])
+    np.testing.assert_array_equal(old.step(x).u, new.step(x).u)
+    np.testing.assert_array_equal(kw.step(x).u, new.step(x).u)
+    # the weights come from the OCP's cost (P: the terminal weight)
+    Pf = 2.0 * new.P_terminal
+    ocp_p = robmpc.OCP(
+        _model(), 10, robmpc.QuadraticCost(np.eye(2), np.eye(1), Pf), state_set=X_SET
+    )
+    np.testing.assert_array_equal(AdaptiveTubeMPC(ocp_p, PRIOR, W_BAR).P_terminal, Pf)
+
+
+def test_ocp_signature_errors(metric):
+    ocp = _ocp()
+    with pytest.raises(robmpc.OptionError, match="fields of the OCP"):
+        AdaptiveTubeMPC(ocp, PRIOR, W_BAR, horizon=5, metric=metric)
+    with pytest.raises(robmpc.ValidationError, match="parameter set"):
+        AdaptiveTubeMPC(ocp, PRIOR, metric=metric)
+    with pytest.raises(robmpc.ValidationError, match="terminal_set"):
+        AdaptiveTubeMPC(ocp.replace(terminal_set=X_SET), PRIOR, W_BAR, metric=metric)
+    with pytest.raises(robmpc.ValidationError, match="state_reference"):
+        AdaptiveTubeMPC(ocp.replace(state_reference=[1.0, 0.0]), PRIOR, W_BAR, metric=metric)
+    with pytest.raises(robmpc.OptionError, match="unexpected keyword"):
+        AdaptiveTubeMPC(ocp, PRIOR, W_BAR, metric=metric, tolerance=1e-3)
+    with pytest.warns(DeprecationWarning, match="eps_abs"):  # old solver keywords still apply
+        c = AdaptiveTubeMPC(ocp, PRIOR, W_BAR, metric=metric, eps_abs=1e-7)
+    assert c.options.eps_abs == 1e-7 and c.options.solver == "clarabel"
+    assert c.options.solver_options == {"iterative_refinement_enable": False}
 
 
 def test_references_rejected(metric):
@@ -434,14 +492,11 @@ def test_sl_linearization_of_an_affine_model_is_exact(metric):
 
     def sl_controller(**options):
         return AdaptiveSLMPC(
-            pam,
+            _ocp(pam),
             PRIOR,
             W_BAR,
             x_ref=np.zeros(2),
             u_ref=np.zeros(1),
-            state_set=X_SET,
-            input_set=U_SET,
-            horizon=10,
             metric=metric,
             **options,
         )
@@ -488,14 +543,11 @@ def test_cstr_adaptive_sl_closed_loop():
     pm = sysc.parameter_model
     w = 0.005
     ctrl = AdaptiveSLMPC(
-        pm,
+        _ocp(pm, 15, X, U),
         robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
         w,
         x_ref=sysc.x_ref,
         u_ref=sysc.u_ref,
-        state_set=X,
-        input_set=U,
-        horizon=15,
         region=([-0.6, -0.6], [0.6, 0.6]),
         settings=AdaptiveSettings(rho=0.95, terminal="none"),
         target=target,
@@ -524,14 +576,11 @@ def test_cstr_adaptive_sl_closed_loop():
     # non-adaptive robust controller with the prior set: offset from the wrong kinetics, and a
     # higher closed-loop cost measured against the true steady state
     fixed = AdaptiveSLMPC(
-        pm,
+        _ocp(pm, 15, X, U),
         robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
         w,
         x_ref=sysc.x_ref,
         u_ref=sysc.u_ref,
-        state_set=X,
-        input_set=U,
-        horizon=15,
         metric=ctrl.metric,
         region=([-0.6, -0.6], [0.6, 0.6]),
         settings=AdaptiveSettings(rho=0.95, terminal="none", update_set=False),
@@ -561,14 +610,11 @@ def certified_cstr():
     sysc, target, X, U = _cstr_setup()
     region = (sysc.x_ref - CERT_HALF, sysc.x_ref + CERT_HALF)
     ctrl = AdaptiveSLMPC(
-        sysc.parameter_model,
+        _ocp(sysc.parameter_model, 15, X, U),
         robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
         0.005,
         x_ref=sysc.x_ref,
         u_ref=sysc.u_ref,
-        state_set=X,
-        input_set=U,
-        horizon=15,
         region=region,
         settings=AdaptiveSettings(terminal="none", certified=True, trust_region=CERT_TAU),
         target=target,
@@ -719,24 +765,16 @@ def test_certified_bad_inputs_and_uncertifiable_region():
         with pytest.raises(robmpc.exceptions.OptionError, match=name):
             AdaptiveSettings(**kw)
     with pytest.raises(robmpc.exceptions.OptionError, match="certified"):
-        AdaptiveTubeMPC(
-            _model(),
-            PRIOR,
-            W_BAR,
-            state_set=X_SET,
-            input_set=U_SET,
-            settings=AdaptiveSettings(certified=True),
-        )
+        AdaptiveTubeMPC(_ocp(), PRIOR, W_BAR, settings=AdaptiveSettings(certified=True))
     sysc, target, X, U = _cstr_setup()
-    args = dict(
-        x_ref=sysc.x_ref, u_ref=sysc.u_ref, state_set=X, input_set=U, horizon=5, target=target
-    )
+    args = dict(x_ref=sysc.x_ref, u_ref=sysc.u_ref, target=target)
+    ocp = _ocp(sysc.parameter_model, 5, X, U)
     prior = robmpc.Ellipsoid.ball([1.0, 1.0], 0.05)
     cert = AdaptiveSettings(terminal="none", certified=True)
     # the box containing the book's three initial states: no certified metric
     with pytest.raises(robmpc.exceptions.TighteningError, match="certified Jacobian box"):
         AdaptiveSLMPC(
-            sysc.parameter_model,
+            ocp,
             prior,
             0.005,
             region=([-2.1, -1.6], [1.1, 1.4]),
@@ -745,7 +783,7 @@ def test_certified_bad_inputs_and_uncertifiable_region():
         )
     with pytest.raises(robmpc.exceptions.ValidationError, match="u_region"):
         AdaptiveSLMPC(
-            sysc.parameter_model,
+            ocp,
             prior,
             0.005,
             region=([-0.6, -0.6], [0.6, 0.6]),
@@ -756,7 +794,7 @@ def test_certified_bad_inputs_and_uncertifiable_region():
     # with the terminal tube the CSTR's parameter-dependent equilibrium leaves no terminal set
     with pytest.raises(robmpc.exceptions.TighteningError, match="terminal"):
         AdaptiveSLMPC(
-            sysc.parameter_model,
+            ocp,
             prior,
             0.005,
             region=([-0.6, -0.6], [0.6, 0.6]),
@@ -800,14 +838,11 @@ def test_certified_terminal_tube_on_a_quadratic_plant():
     prior = robmpc.Ellipsoid.ball([0.0, 0.0], 0.3)
     w, C = 0.01, ([-2.0, -2.0], [2.0, 2.0])
     ctrl = AdaptiveSLMPC(
-        pam,
+        _ocp(pam),
         prior,
         w,
         x_ref=np.zeros(2),
         u_ref=np.zeros(1),
-        state_set=X_SET,
-        input_set=U_SET,
-        horizon=10,
         region=C,
         settings=AdaptiveSettings(certified=True, trust_region=CERT_TAU),
     )

@@ -36,17 +36,14 @@ def ctrl() -> AdaptiveTubeMPC:
     metric = robmpc.contraction_metric(
         np.stack([m.A_of(t) for t in th]), np.stack([m.B_of(t) for t in th]), rho=0.7
     )
-    return AdaptiveTubeMPC(
+    ocp = robmpc.OCP(
         m,
-        robmpc.Ellipsoid(np.zeros(2), np.eye(2)),
-        0.05,
+        6,
+        robmpc.QuadraticCost(np.array([[2.0, 0.3], [0.3, 1.0]]), np.array([[0.5]])),
         state_set=robmpc.Polytope.box([-10.0, -10.0], [10.0, 10.0]),
         input_set=robmpc.Polytope.box([-2.0], [2.0]),
-        horizon=6,
-        metric=metric,
-        Q=np.array([[2.0, 0.3], [0.3, 1.0]]),
-        R=np.array([[0.5]]),
     )
+    return AdaptiveTubeMPC(ocp, robmpc.Ellipsoid(np.zeros(2), np.eye(2)), 0.05, metric=metric)
 
 
 def _random_stage_model(rng: np.random.Generator, N: int, nx: int, nu: int, p: int) -> StageModel:

@@ -166,15 +166,19 @@ def _adaptive_cstr(horizon: int, **options):
         eq = cstr_equilibrium(350.0, prm)
         return sysc.to_scaled_state(eq[:2]), np.atleast_1d(sysc.to_scaled_input(eq[2]))
 
-    ctrl = robmpc.AdaptiveSLMPC(
+    ocp = robmpc.OCP(
         sysc.parameter_model,
+        horizon,
+        robmpc.QuadraticCost(np.eye(2), np.eye(1)),
+        state_set=robmpc.Polytope.box(sysc.x_lb, sysc.x_ub),
+        input_set=robmpc.Polytope.box(sysc.u_lb, sysc.u_ub),
+    )
+    ctrl = robmpc.AdaptiveSLMPC(
+        ocp,
         robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
         0.005,
         x_ref=sysc.x_ref,
         u_ref=sysc.u_ref,
-        state_set=robmpc.Polytope.box(sysc.x_lb, sysc.x_ub),
-        input_set=robmpc.Polytope.box(sysc.u_lb, sysc.u_ub),
-        horizon=horizon,
         region=([-0.6, -0.6], [0.6, 0.6]),
         settings=robmpc.AdaptiveSettings(rho=0.95, terminal="none"),
         target=target,

@@ -163,6 +163,22 @@ def _problem(
     )
 
 
+def _check_references(owner: str, ocp: OCP | None, x_r: FloatArray, u_r: FloatArray) -> None:
+    """An OCP's references must be zero (the default) or the controller's fixed target."""
+    if ocp is None:
+        return
+    for name, ref, target in (
+        ("state_reference", ocp.state_reference, x_r),
+        ("input_reference", ocp.input_reference, u_r),
+    ):
+        arr = np.asarray(ref, dtype=float)
+        if np.any(arr != 0.0) and not np.allclose(arr, target[None, :], rtol=0.0, atol=1e-12):
+            raise ValidationError(
+                f"{owner} regulates to the fixed target (x_ref, u_ref) = ({x_r}, {u_r}); the "
+                f"OCP's {name} must be zero or that target at every stage"
+            )
+
+
 def _default_options(options: ControllerOptions | None) -> ControllerOptions:
     """The base options of :meth:`ControllerOptions.resolve`: the adaptive default is clarabel."""
     return ControllerOptions(solver="clarabel") if options is None else options

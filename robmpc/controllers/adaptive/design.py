@@ -285,7 +285,7 @@ def design_tube(
     if gamma is None:
         if param_map is None:
             raise ValidationError("design_tube needs param_map or gamma")
-        gamma = float(np.linalg.norm(param_map(Si), 2))
+        gamma = float(np.linalg.norm(param_map(np.asarray(Si, dtype=float)), 2))
     if terminal == "tube":
         alpha, s_bar, cx, cu = _terminal_design(
             S, K, rho, w_bar, Fx, fx, Gu, gu, x_r, u_r, gamma, t0, r0

@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from robmpc.controllers.adaptive.base import (
     _AdaptiveBase,
+    _check_references,
     _default_options,
     _problem,
     _with_clarabel_defaults,
@@ -80,6 +81,8 @@ class AdaptiveTubeMPC(_AdaptiveBase):
 
     Attributes
     ----------
+    ocp : OCP or None
+        The problem given (None with the deprecated signature).
     design : TubeDesign
     socp : the program builder (``socp.program`` is the :class:`robmpc.SOCP` set up once)
     solver : robmpc.Solver
@@ -91,7 +94,8 @@ class AdaptiveTubeMPC(_AdaptiveBase):
     DimensionError
         Prior of the wrong dimension, wrong weights or sets.
     ValidationError
-        Non-PD prior, non-positive noise bound, bad horizon.
+        Non-PD prior, non-positive noise bound, bad horizon; an OCP with a terminal set, soft
+        constraints, margins, a cross weight or non-zero references.
     TighteningError
         No contraction metric on the box, or no terminal set.
     """
@@ -147,6 +151,7 @@ class AdaptiveTubeMPC(_AdaptiveBase):
         nx, nu, p = self.nx, self.nu, self.p
         self.x_r = np.zeros(nx)
         self.u_r = np.zeros(nu)
+        _check_references(owner, self.ocp, self.x_r, self.u_r)
         lo, hi = self.theta_box
         thv = _box_vertices(lo, hi)
         Av = np.stack([model.A_of(th) for th in thv])

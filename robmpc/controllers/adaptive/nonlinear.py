@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 from robmpc._validation import as_vector
 from robmpc.controllers.adaptive.base import (
     _AdaptiveBase,
+    _check_references,
     _default_options,
     _problem,
     _with_clarabel_defaults,
@@ -229,6 +230,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
         nx, nu, p = self.nx, self.nu, self.p
         self.x_r = as_vector("x_ref", x_ref, nx)
         self.u_r = as_vector("u_ref", u_ref, nu)
+        _check_references(owner, self.ocp, self.x_r, self.u_r)
         f0, Gf, dt, cont = model.f0, model.G, model.dt, model.continuous
 
         def f_aug(x: Any, ua: Any) -> Any:
