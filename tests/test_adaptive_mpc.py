@@ -427,8 +427,9 @@ def test_ocp_signature_and_the_deprecated_one_agree(metric):
         np.testing.assert_array_equal(getattr(old.design, f), getattr(new.design, f))
     np.testing.assert_array_equal(old.P_terminal, new.P_terminal)
     x = np.array([-2.0, 3.0])
-    np.testing.assert_array_equal(old.step(x).u, new.step(x).u)
-    np.testing.assert_array_equal(kw.step(x).u, new.step(x).u)
+    u = new.step(x).u
+    np.testing.assert_array_equal(old.step(x).u, u)
+    np.testing.assert_array_equal(kw.step(x).u, u)
     # the weights come from the OCP's cost (P: the terminal weight)
     Pf = 2.0 * new.P_terminal
     ocp_p = robmpc.OCP(
