@@ -38,7 +38,7 @@ _NO_TERMINAL = 1.0e2
 
 @dataclass(frozen=True, eq=False)
 class TubeDesign:
-    r"""Offline ingredients of the adaptive tube (see the module docstring).
+    r"""Offline ingredients of the adaptive tube (docs/theory.md §5.5).
 
     Attributes
     ----------
@@ -247,7 +247,7 @@ def design_tube(
         \Sigma_0^{1/2})` on the terminal set; :math:`\gamma` is its spectral norm. Needed
         unless ``gamma`` is given.
     gamma, r0, t0 : float
-        Terminal quantities (module docstring of :mod:`robmpc.controllers.adaptive`).
+        Terminal quantities of docs/theory.md §5.5 (0 for linear regulation).
     allowance : float
         Added to :math:`ar w` (the linearization allowance of the nonlinear controller).
 

@@ -105,7 +105,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
     added to :math:`\bar w`. The SOCP gets the trust region :math:`\|(z_k, v_k) -
     \bar\xi_k\|_\infty \le \bar\tau/\sqrt{n_x+n_u}` (:math:`k < N`; linear rows whose
     bounds are rewritten every step, which implies the 2-norm bound);
-    (iii) :math:`t_k, r_k` as in the module docstring (exact for the linearized model).
+    (iii) :math:`t_k, r_k` as in docs/theory.md §5.5 (exact for the linearized model).
     The tube must stay in :math:`C`: the box rows of :math:`C` are appended to the state rows
     and tightened like them (:math:`F_C z_k + \|P^{-1/2}F_C^T\| s_k \le f_C`, so
     :math:`X_k \subseteq C`); the inputs :math:`\kappa` stay in ``input_set`` :math:`\subseteq

@@ -97,7 +97,7 @@ class AdaptiveSettings:
         Certified mode: sub-boxes per state and input dimension of the interval enclosures
         (the parameter dimensions are not split: the map is affine in them). Positive.
     terminal : {"tube", "none"}
-        ``"tube"``: the terminal set and level of the module docstring (a
+        ``"tube"``: the terminal set and level of docs/theory.md §5.5 (a
         :class:`~robmpc.exceptions.TighteningError` if none exists). ``"none"``: no terminal
         constraint (the bounds are set to an inactive value, the structure is kept); this
         gives up the recursive-feasibility argument and is meant for nonlinear plants whose

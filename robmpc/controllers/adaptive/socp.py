@@ -104,7 +104,7 @@ def _dynamic_stages(
 
 
 class TubeSOCP:
-    r"""The SOCP of the module docstring with a fixed structure; per step only values change.
+    r"""The SOCP of the module docstring, built once; per step only values change.
 
     Decision vector (:class:`robmpc.Layout`): ``z`` (N+1, nx), ``v`` (N, nu), ``s`` (N+1),
     ``t`` (N), ``zh`` (N, nx) = :math:`\hat z_1..\hat z_N` (:math:`\hat z_0 = x` is
@@ -122,6 +122,31 @@ class TubeSOCP:
     Linear rows: the point-estimate prediction (equalities; row 0 has :math:`x` in its
     bound), the tightened state and input rows, :math:`s_N \le \bar s`. The cost is
     :math:`\frac12 y^T P y + q(x)^T y + \text{const}(x)` with a constant ``P``.
+
+    Parameters
+    ----------
+    nx, nu, p, N : int
+        State, input and parameter dimensions, horizon.
+    design : TubeDesign
+        :math:`K, \rho, \bar w, \alpha, \bar s` and the row factors of the tightening.
+    S : ndarray (nx, nx)
+        :math:`P^{1/2}` of the design's metric.
+    Fx, fx, Gu, gu : ndarray
+        State and input constraint rows (possibly empty).
+    Q, R, Pf : ndarray
+        Stage and terminal weights of the point-estimate prediction.
+    x_r, u_r : ndarray
+        Target of the terminal set.
+    trust : bool
+        Add the trust-region rows of the certified mode (:meth:`set_trust_region`).
+
+    Attributes
+    ----------
+    program : robmpc.SOCP
+        The program, set up once; :meth:`load` writes the values of a step, :meth:`Ax`,
+        :meth:`Gx` and :attr:`gvec` give them in the order the solver takes.
+    layout : robmpc.Layout
+        The decision vector.
     """
 
     def __init__(
