@@ -135,6 +135,17 @@ class PatternBuilder:
             raise DimensionError(f"expected {self.n_dynamic} dynamic values, got {d.size}")
         return np.concatenate([self._const_arr, d])[self._perm]
 
+    def gather(self) -> tuple[FloatArray, IntArray]:
+        """:meth:`data` as one gather: ``(values, index)`` with
+        ``data(d) == concatenate([values, d])[index]`` (after :meth:`build`).
+
+        For callers that keep the value vector themselves (the constants, then the dynamic
+        values written in place at offset ``values.size``) and read the CSC data, or a
+        permutation of it, with a single indexing operation.
+        """
+        assert self._perm is not None and self._const_arr is not None
+        return self._const_arr.copy(), self._perm.copy()
+
 
 _DENSE_LIMIT = 200_000  # n * m below which constant products use dense arrays
 

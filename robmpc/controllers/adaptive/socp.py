@@ -86,6 +86,11 @@ class StageModel:
         return np.asarray(cols.T, dtype=float)
 
 
+def _shift(sl: slice, offset: int) -> slice:
+    """``sl`` moved by ``offset`` (dynamic offsets -> positions in the value vector)."""
+    return slice(sl.start + offset, sl.stop + offset)
+
+
 def _dynamic_stages(
     builder: PatternBuilder,
     r0: NDArray[np.int64],
@@ -252,9 +257,11 @@ class TubeSOCP:
                 A.const(m + k * nzv + nx, v(k), np.eye(nu))
             lo.append(np.full(N * nzv, -1.0))
             up.append(np.full(N * nzv, 1.0))
-        self.vals = np.zeros(A.n_dynamic)  # the dynamic values of A (the prediction rows)
-        matA = A.build(self.vals)
-        self._A_pattern = A
+        matA = A.build()
+        # value vector [constants, dynamic values]; A.data = vals[perm] (one gather per step)
+        const, self.perm = A.gather()
+        self.vals = np.concatenate([const, np.zeros(A.n_dynamic)])
+        self.a_h = _shift(self.a_h, const.size)
         self._indices, self._indptr = matA.indices.copy(), matA.indptr.copy()
         self.shape = matA.shape
         self.l = np.concatenate(lo)
@@ -305,9 +312,12 @@ class TubeSOCP:
         C.const(mc + 1, z(N), S, keep_zeros=True)
         ranges.append((mc, mc + 1 + nx))
         g_parts.append(np.concatenate([[design.alpha], -S @ x_r]))
-        self.cvals = np.zeros(C.n_dynamic)  # the dynamic values of the cone matrices
-        matC = C.build(self.cvals)
-        self._C_pattern = C
+        matC = C.build()
+        const, perm_c = C.gather()
+        self.cvals = np.concatenate([const, np.zeros(C.n_dynamic)])
+        self.c_rz, self.c_rv, self.c_tz, self.c_tv = (
+            _shift(sl, const.size) for sl in (self.c_rz, self.c_rv, self.c_tz, self.c_tv)
+        )
         # the solver takes the cone values cone by cone (each cone's own CSC order):
         # positions of those entries in the CSC data of the stacked matrix
         lab = sp.csc_matrix(
@@ -321,7 +331,7 @@ class TubeSOCP:
             sub.sort_indices()
             cpos.append((sub.data - 1.0).astype(np.int64))
             cpatterns.append((sub.indices.astype(np.int64), sub.indptr.astype(np.int64), sub.shape))
-        self.cpos = np.concatenate(cpos)
+        self.cperm = perm_c[np.concatenate(cpos)]  # Gx = cvals[cperm], cone by cone
         self.gvec = np.concatenate(g_parts)
 
         # ---- cost ------------------------------------------------------------------------
@@ -525,11 +535,11 @@ class TubeSOCP:
 
     def Ax(self) -> FloatArray:
         """CSC data of the linear constraint matrix (the order of ``program.A.data``)."""
-        return self._A_pattern.data(self.vals)
+        return np.asarray(self.vals[self.perm])
 
     def Gx(self) -> FloatArray:
         """Cone matrix values, cone by cone (the order of ``program.cone_values()[0]``)."""
-        return self._C_pattern.data(self.cvals)[self.cpos]
+        return np.asarray(self.cvals[self.cperm])
 
     def mismatch(
         self, parts: dict[str, FloatArray], tube: StageModel, center: FloatArray
