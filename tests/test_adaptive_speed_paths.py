@@ -219,3 +219,34 @@ def test_benchmark_paths_agree_and_settings_are_shared():
     assert 0.0 < res["native_clarabel_wall_median_ms"] <= res["native_median_ms"]
     assert res["native_rest_median_ms"] > 0.0
     assert res["native_iterations"] > 0 and res["cvxpy_iterations"] > 0
+
+
+def test_pattern_builder_gather_equals_data():
+    """PatternBuilder.gather(): data(d) == concatenate([values, d])[index], explicit zeros kept."""
+    from robmpc.sl_transcribe import PatternBuilder
+
+    b = PatternBuilder(5)
+    r = b.add_rows(4)
+    b.const(r, 0, np.array([[1.0, 0.0], [0.0, 2.0]]), keep_zeros=True)
+    off = b.dynamic(r + 2, 1, (2, 3))
+    M = b.build()
+    assert M.nnz == 4 + 6 and off == 0
+    values, index = b.gather()
+    d = np.arange(1.0, 7.0)
+    np.testing.assert_array_equal(np.concatenate([values, d])[index], b.data(d))
+    dense = np.zeros((4, 5))
+    dense[:2, :2] = [[1.0, 0.0], [0.0, 2.0]]
+    dense[2:, 1:4] = d.reshape(2, 3)
+    np.testing.assert_array_equal(
+        sp.csc_matrix((b.data(d), M.indices, M.indptr), shape=M.shape).toarray(), dense
+    )
+
+
+def test_socp_values_are_the_programs(ctrl):
+    """Ax() / Gx() are the data of program.A and of the cones in the solver's order."""
+    fresh = AdaptiveTubeMPC(
+        ctrl.ocp, robmpc.Ellipsoid(np.zeros(2), np.eye(2)), 0.05, metric=ctrl.metric
+    )
+    soc = fresh.socp
+    np.testing.assert_array_equal(soc.Ax(), soc.program.A.data)
+    np.testing.assert_array_equal(soc.Gx(), soc.program.cone_values()[0])
