@@ -7,17 +7,9 @@ import pytest
 from scipy.linalg import solve_discrete_are
 
 import robmpc
-from robmpc import (
-    DimensionError,
-    Ellipsoid,
-    OuterMRPI,
-    Polytope,
-    SetError,
-    ValidationError,
-    max_positively_invariant,
-    max_robust_positively_invariant,
-    mrpi_outer,
-)
+from robmpc import Ellipsoid, Polytope, mrpi_outer
+from robmpc.exceptions import DimensionError, SetError, ValidationError
+from robmpc.sets import OuterMRPI, max_positively_invariant, max_robust_positively_invariant
 
 # RKKM05 example (docs/theory.md §2.3).
 A_E1 = np.array([[1.0, 1.0], [0.0, 1.0]])
@@ -265,4 +257,5 @@ def test_mrpi_robust_with_ellipsoid_and_too_large() -> None:
 
 def test_exported() -> None:
     for name in ("mrpi_outer", "max_positively_invariant", "max_robust_positively_invariant"):
-        assert name in robmpc.__all__ and hasattr(robmpc, name)
+        assert name in robmpc.sets.__all__ and hasattr(robmpc.sets, name)
+    assert "mrpi_outer" in robmpc.__all__
