@@ -1,9 +1,9 @@
 """The fast data paths of the adaptive SOCP (issue 6) against independent assembly.
 
-* ``_TubeSOCP.load`` writes the point-estimate prediction rows from affine maps of
+* ``TubeSOCP.load`` writes the point-estimate prediction rows from affine maps of
   :math:`\\hat\\theta` precomputed per stage model; here they are compared with the rows built
   directly from :math:`A_k(\\hat\\theta), B_k(\\hat\\theta), a_k(\\hat\\theta)` and ``K``.
-* ``_TubeSOCP.cost_terms`` caches the target part; the objective ``1/2 y'Py + q'y + const``
+* ``TubeSOCP.cost_terms`` caches the target part; the objective ``1/2 y'Py + q'y + const``
   is compared with the cost of the module docstring evaluated term by term at random points,
   for changing states and targets.
 * The clarabel backend sends only the changed entries of ``P`` / ``A`` (``(indices, values)``
@@ -37,17 +37,14 @@ def ctrl() -> AdaptiveTubeMPC:
     metric = robmpc.tubes.contraction_metric(
         np.stack([m.A_of(t) for t in th]), np.stack([m.B_of(t) for t in th]), rho=0.7
     )
-    return AdaptiveTubeMPC(
+    ocp = robmpc.OCP(
         m,
-        robmpc.Ellipsoid(np.zeros(2), np.eye(2)),
-        0.05,
+        6,
+        robmpc.QuadraticCost(np.array([[2.0, 0.3], [0.3, 1.0]]), np.array([[0.5]])),
         state_set=robmpc.Polytope.box([-10.0, -10.0], [10.0, 10.0]),
         input_set=robmpc.Polytope.box([-2.0], [2.0]),
-        horizon=6,
-        metric=metric,
-        Q=np.array([[2.0, 0.3], [0.3, 1.0]]),
-        R=np.array([[0.5]]),
     )
+    return AdaptiveTubeMPC(ocp, robmpc.Ellipsoid(np.zeros(2), np.eye(2)), 0.05, metric=metric)
 
 
 def _random_stage_model(rng: np.random.Generator, N: int, nx: int, nu: int, p: int) -> StageModel:
@@ -67,13 +64,14 @@ def test_prediction_rows_equal_direct_assembly(ctrl):
     soc = ctrl.socp
     N, nx, nu, p, K = ctrl.N, ctrl.nx, ctrl.nu, ctrl.p, ctrl.K
     lay = soc.layout
+    theta_set = ctrl.parameter_set
     rng = np.random.default_rng(11)
     for trial in range(4):
-        tube = _random_stage_model(rng, N, nx, nu, p) if trial else ctrl._tube_model
+        tube = _random_stage_model(rng, N, nx, nu, p) if trial else ctrl.stage_model
         for _ in range(2):  # the second load reuses the stage model's cached maps
             th = rng.uniform(-0.5, 0.5, p)
             x = rng.standard_normal(nx)
-            soc.load(tube, ctrl._set_center, ctrl._sqrt_shape, th, x)
+            soc.load(tube, theta_set.center, theta_set.sqrt_shape, th, x)
             soc.commit()
             A_h, B_h, a_h = tube.at(th)
             M = soc.matrix().toarray()[soc.rows_h]
@@ -94,7 +92,7 @@ def test_prediction_rows_equal_direct_assembly(ctrl):
             np.testing.assert_allclose(M, exp, rtol=1e-13, atol=1e-13)
             np.testing.assert_allclose(soc.l[soc.rows_h], b_exp.ravel(), rtol=1e-13, atol=1e-13)
             np.testing.assert_array_equal(soc.l[soc.rows_h], soc.u[soc.rows_h])
-    soc.load(ctrl._tube_model, ctrl._set_center, ctrl._sqrt_shape, ctrl._theta_hat, np.zeros(nx))
+    soc.load(ctrl.stage_model, theta_set.center, theta_set.sqrt_shape, ctrl.theta_hat, np.zeros(nx))
     soc.commit()
 
 
@@ -222,3 +220,34 @@ def test_benchmark_paths_agree_and_settings_are_shared():
     assert 0.0 < res["native_clarabel_wall_median_ms"] <= res["native_median_ms"]
     assert res["native_rest_median_ms"] > 0.0
     assert res["native_iterations"] > 0 and res["cvxpy_iterations"] > 0
+
+
+def test_pattern_builder_gather_equals_data():
+    """PatternBuilder.gather(): data(d) == concatenate([values, d])[index], explicit zeros kept."""
+    from robmpc.transcription import PatternBuilder
+
+    b = PatternBuilder(5)
+    r = b.add_rows(4)
+    b.const(r, 0, np.array([[1.0, 0.0], [0.0, 2.0]]), keep_zeros=True)
+    off = b.dynamic(r + 2, 1, (2, 3))
+    M = b.build()
+    assert M.nnz == 4 + 6 and off == 0
+    values, index = b.gather()
+    d = np.arange(1.0, 7.0)
+    np.testing.assert_array_equal(np.concatenate([values, d])[index], b.data(d))
+    dense = np.zeros((4, 5))
+    dense[:2, :2] = [[1.0, 0.0], [0.0, 2.0]]
+    dense[2:, 1:4] = d.reshape(2, 3)
+    np.testing.assert_array_equal(
+        sp.csc_matrix((b.data(d), M.indices, M.indptr), shape=M.shape).toarray(), dense
+    )
+
+
+def test_socp_values_are_the_programs(ctrl):
+    """Ax() / Gx() are the data of program.A and of the cones in the solver's order."""
+    fresh = AdaptiveTubeMPC(
+        ctrl.ocp, robmpc.Ellipsoid(np.zeros(2), np.eye(2)), 0.05, metric=ctrl.metric
+    )
+    soc = fresh.socp
+    np.testing.assert_array_equal(soc.Ax(), soc.program.A.data)
+    np.testing.assert_array_equal(soc.Gx(), soc.program.cone_values()[0])
