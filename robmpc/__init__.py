@@ -116,14 +116,16 @@ from robmpc.controllers.adaptive import (
     TubeDesign,
 )
 from robmpc.controllers.nonlinear import (
-    ContractionTubeMPC,
-    LipschitzTubeMPC,
     NonlinearOCP,
-    RobustSLMPC,
-    RobustSLSettings,
     SQPReport,
     SQPSettings,
     SuccessiveLinearizationMPC,
+)
+from robmpc.controllers.robust import (
+    ContractionTubeMPC,
+    LipschitzTubeMPC,
+    RobustSLMPC,
+    RobustSLSettings,
     TerminalDesign,
 )
 from robmpc.cost import QuadraticCost

@@ -18,11 +18,8 @@ import pytest
 
 import robmpc
 from robmpc.controllers.base import InputProjection
-from robmpc.controllers.nonlinear import (
-    LipschitzTubeMPC,
-    NonlinearOCP,
-    SuccessiveLinearizationMPC,
-)
+from robmpc.controllers.nonlinear import NonlinearOCP, SuccessiveLinearizationMPC
+from robmpc.controllers.robust import LipschitzTubeMPC
 from robmpc.exceptions import OptionError, SolverFailureWarning
 from robmpc.solution import CONSTRAINT_TOL
 from robmpc.systems import double_integrator

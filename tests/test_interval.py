@@ -604,7 +604,8 @@ def test_discrete_map_jet_matches_model_step_and_jacobians(cstr_case) -> None:
 
 
 def test_lipschitz_tube_mpc_accepts_a_certified_constant(cstr_case) -> None:
-    from robmpc.controllers.nonlinear import LipschitzTubeMPC, NonlinearOCP
+    from robmpc.controllers.nonlinear import NonlinearOCP
+    from robmpc.controllers.robust import LipschitzTubeMPC
 
     _, f = cstr_case
     sysw = cstr(dt=0.1, T_bounds=(300.0, 351.0), w_bound=1e-4)

@@ -12,13 +12,12 @@ import numpy as np
 import pytest
 
 import robmpc
-from robmpc.controllers.nonlinear import (
+from robmpc.controllers.nonlinear import NonlinearOCP, SuccessiveLinearizationMPC
+from robmpc.controllers.robust import (
     ContractionTubeMPC,
     LipschitzTubeMPC,
-    NonlinearOCP,
     RobustSLMPC,
     RobustSLSettings,
-    SuccessiveLinearizationMPC,
 )
 from robmpc.exceptions import TighteningError, ValidationError
 from robmpc.systems.cstr import cstr

@@ -18,11 +18,8 @@ import scipy.linalg
 
 import robmpc
 from benchmarks.zoo import nonlinear_ocp, region_box
-from robmpc.controllers.nonlinear import (
-    _bounded_subdivisions,
-    _input_box,
-    _jacobian_samples,
-)
+from robmpc.controllers.robust.common import input_box
+from robmpc.controllers.robust.metric import bounded_subdivisions, jacobian_samples
 from robmpc.exceptions import ModelError, TighteningError, ValidationError
 from robmpc.tubes.estimates import _budget_points
 
@@ -52,8 +49,8 @@ def test_working_set_metric_contracts_every_vertex() -> None:
     """Constraint generation: few LMI blocks, yet every vertex contracts at the rate."""
     s = robmpc.systems.load("cartpole")
     ocp = nonlinear_ocp(s)
-    A, B, _ = _jacobian_samples(
-        s.model, region_box(s), _input_box(ocp), 5, 256, np.random.default_rng(1)
+    A, B, _ = jacobian_samples(
+        s.model, region_box(s), input_box(ocp), 5, 256, np.random.default_rng(1)
     )
     assert A.shape[0] <= 256
     m = robmpc.contraction_metric(A, B, max_lmis=8, rho_tol=5e-3)
@@ -67,10 +64,10 @@ def test_working_set_metric_contracts_every_vertex() -> None:
 def test_interval_subdivisions_are_bounded() -> None:
     box = (np.zeros(4), np.ones(4))
     ubox = (np.zeros(1), np.ones(1))
-    k = _bounded_subdivisions(8, box, ubox)
+    k = bounded_subdivisions(8, box, ubox)
     assert k**5 <= 4096 < (k + 1) ** 5
     with pytest.raises(ValidationError, match="subdivisions"):
-        _bounded_subdivisions(np.array([8, 8, 8, 8, 8]), box, ubox)
+        bounded_subdivisions(np.array([8, 8, 8, 8, 8]), box, ubox)
 
 
 @pytest.mark.parametrize("plant", ["kinematic_car", "planar_quadrotor"])
@@ -86,7 +83,7 @@ def test_contraction_builds_or_refuses_in_bounded_time(plant: str) -> None:
     else:  # built: fresh exact Jacobians contract at the rate (5 % sampling slack)
         rng = np.random.default_rng(7)
         lo, hi = region_box(s)
-        ulo, uhi = _input_box(ocp)
+        ulo, uhi = input_box(ocp)
         X = rng.uniform(lo, hi, (50, s.nx))
         U = rng.uniform(ulo, uhi, (50, s.nu))
         A, B = s.model.jacobians(X, U)
@@ -190,7 +187,7 @@ def test_contraction_refusal_names_the_first_empty_stage() -> None:
     s = robmpc.systems.load("kinematic_car")
     ocp = nonlinear_ocp(s)
     box = region_box(s)
-    A, B, _ = _jacobian_samples(s.model, box, _input_box(ocp), 3, 64, np.random.default_rng(2))
+    A, B, _ = jacobian_samples(s.model, box, input_box(ocp), 3, 64, np.random.default_rng(2))
     m = robmpc.contraction_metric(A, B, rho_tol=1e-2)
     S = scipy.linalg.sqrtm(m.P).real
     E = np.asarray(getattr(s.model, "E", np.eye(s.nx)), float)
@@ -225,7 +222,7 @@ def test_contraction_backs_off_the_rate_when_the_smallest_does_not_fit() -> None
     ctrl = robmpc.ContractionTubeMPC(ocp, s.disturbance_set(), region=box)
     assert "backed off" in ctrl.metric_method
     rng = np.random.default_rng(11)
-    ulo, uhi = _input_box(ocp)
+    ulo, uhi = input_box(ocp)
     X = rng.uniform(box[0], box[1], (60, s.nx))
     U = rng.uniform(ulo, uhi, (60, s.nu))
     A, B = s.model.jacobians(X, U)

@@ -322,12 +322,8 @@ def build_cstr_controller(
         When the tightened sets are empty or the terminal conditions cannot hold.
     """
     import robmpc
-    from robmpc.controllers.nonlinear import (
-        ContractionTubeMPC,
-        LipschitzTubeMPC,
-        NonlinearOCP,
-        SuccessiveLinearizationMPC,
-    )
+    from robmpc.controllers.nonlinear import NonlinearOCP, SuccessiveLinearizationMPC
+    from robmpc.controllers.robust import ContractionTubeMPC, LipschitzTubeMPC
 
     if name not in NONLINEAR_CONTROLLERS:
         raise OptionError(
@@ -362,12 +358,11 @@ def _cstr_metric(ocp: Any, region: tuple[np.ndarray, np.ndarray]) -> Any:
     Jacobians of a 5-per-dimension grid of region x input box), computed once."""
     from robmpc.tightening import contraction_metric
 
-    try:  # the controller module's own sampling, so that the metric is the default one
-        from robmpc.controllers.nonlinear import _input_box, _sampled_jacobians
+    from robmpc.controllers.robust.common import input_box
+    from robmpc.controllers.robust.metric import sampled_jacobians
 
-        A, B = _sampled_jacobians(ocp.model, region, _input_box(ocp), 5)
-    except ImportError:  # pragma: no cover - private helpers renamed: let the controller do it
-        return None
+    # the controllers' own sampling, so that the metric is the default one
+    A, B = sampled_jacobians(ocp.model, region, input_box(ocp), 5)
     return contraction_metric(A, B)
 
 
