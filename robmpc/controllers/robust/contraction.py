@@ -391,7 +391,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         (:func:`robmpc.tubes.terminal.certify_terminal`; a second-order Taylor bound proves the
         decrease at the target itself); the proof is ``terminal.certificate`` and
         ``terminal.is_estimate`` is False. A :class:`TighteningError` says which condition could
-        not be proved. About a second on the 2-state CSTR.
+        not be proved.
     rng : numpy.random.Generator, optional
     design : ContractionTubeDesign, optional
         A precomputed design (:func:`design_contraction_tube`, of this ``ocp``); then the
