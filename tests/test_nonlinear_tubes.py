@@ -238,7 +238,7 @@ def test_robust_sl_socp_monte_carlo_nominal_error_model() -> None:
 
 
 def test_robust_sl_socp_theory_error_model() -> None:
-    """docs/theory.md §6.2 bound (remainder at the real xi, c_xi > 0): feasible only for tiny W here."""
+    """docs/theory.md §6.2 bound (remainder at the real xi, c_xi > 0): feasible for tiny W only."""
     sysc, ocp = _setup(2e-3, 20)
     with pytest.raises(TighteningError, match="no fixed point"):
         RobustSLMPC(ocp, sysc.disturbance_set(), region=REGION, rho=0.9)

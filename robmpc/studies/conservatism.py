@@ -356,10 +356,9 @@ def build_cstr_controller(
 def _cstr_metric(ocp: Any, region: tuple[np.ndarray, np.ndarray]) -> Any:
     """The contraction metric ContractionTubeMPC computes by default (LMI at the exact
     Jacobians of a 5-per-dimension grid of region x input box), computed once."""
-    from robmpc.tightening import contraction_metric
-
     from robmpc.controllers.robust.common import input_box
     from robmpc.controllers.robust.metric import sampled_jacobians
+    from robmpc.tightening import contraction_metric
 
     # the controllers' own sampling, so that the metric is the default one
     A, B = sampled_jacobians(ocp.model, region, input_box(ocp), 5)

@@ -150,10 +150,12 @@ def region_state_set(
 def parent_keywords(options: Any) -> dict[str, Any]:
     """The keywords that hand resolved :class:`ControllerOptions` to the SL-MPC constructor.
 
-    :class:`~robmpc.controllers.nonlinear.SuccessiveLinearizationMPC` rebuilds its options
-    from these fields, so the tube controllers pass their resolved options through here.
+    The one place where the tube controllers pass their options on to
+    :class:`~robmpc.controllers.nonlinear.SuccessiveLinearizationMPC`: its constructor rebuilds
+    the options from these fields.
     """
     return {
+        "solver": options.solver,
         "on_failure": options.on_failure,
         "warm_start": options.warm_start,
         "eps_abs": options.eps_abs,

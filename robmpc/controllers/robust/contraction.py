@@ -303,7 +303,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
     Bayer, Bürger, Allgöwer, ECC 2013 (docs/theory.md §1.5). Offline: a metric :math:`P`, gain
     :math:`K` and rate :math:`\rho < 1` with
     :math:`\|f(x, v - K(x - z)) - f(z, v)\|_P \le \rho \|x - z\|_P` on the region, from the LMI
-    of :func:`robmpc.tightening.contraction_metric` at Jacobians of the region; the
+    of :func:`robmpc.tubes.contraction_metric` at Jacobians of the region; the
     disturbance bound :math:`\bar w = \max_{w \in W}\|E w\|_P`. Online the tube is
     :math:`s_{k+1} = \rho s_k + \bar w`, :math:`s_0 = 0` (``z_0 = x``), and the SL QP gets the
     margins of docs/theory.md §1.5
@@ -327,12 +327,12 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
     disturbance_set : Polytope or vertices, optional
         ``W`` (needed unless ``design`` is given).
     metric : ContractionMetric, optional
-        From :func:`robmpc.tightening.contraction_metric`. Default: designed here from the
+        From :func:`robmpc.tubes.contraction_metric`. Default: designed here from the
         exact Jacobians at sample points of ``region`` x input box (their convex hull is the
         LMI's polytope: an estimate, see :attr:`metric_method`). The LMI is convex in
         :math:`(A, B)`, so it is imposed on a working set of the samples that grows only
         by samples the metric violates; every sample is checked in floating point (see
-        :func:`robmpc.tightening.contraction_metric`, ``max_lmis``).
+        :func:`robmpc.tubes.contraction_metric`, ``max_lmis``).
     region : (lb, ub)
         State box where the contraction must hold; added to the state constraints with the
         tube margins.
@@ -480,9 +480,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
                 },
             )  # fmt: skip
         self.design = design
-        super().__init__(
-            design.tightened_ocp, opts.solver, settings=settings, **parent_keywords(opts)
-        )
+        super().__init__(design.tightened_ocp, settings=settings, **parent_keywords(opts))
         self.nominal_ocp = ocp
 
     @property

@@ -454,9 +454,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
                 },
             )  # fmt: skip
         self.design = design
-        super().__init__(
-            design.tightened_ocp, opts.solver, settings=settings, **parent_keywords(opts)
-        )
+        super().__init__(design.tightened_ocp, settings=settings, **parent_keywords(opts))
         self.nominal_ocp = ocp
 
     @property

@@ -390,7 +390,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
     prediction uses the dynamics linearized at the previous solution :math:`\bar\xi_k`,
     :math:`z_{k+1} = F(\bar\xi_k) + J_k((z_k, v_k) - \bar\xi_k)`, and the remainder of the
     linearization, :math:`\|r\|_P \le \tfrac12 \tilde L \|\xi - \bar\xi\|_2^2`
-    (:func:`robmpc.tightening.linearization_error_bound`), is added to the tube. With the trust
+    (:func:`robmpc.tubes.linearization_error_bound`), is added to the tube. With the trust
     regions :math:`\|(z_k, v_k) - \bar\xi_k\|_2 \le \tau_k \le \bar\tau` and
     :math:`\|\xi_k - \bar\xi_k\| \le \tau_k + c_\xi s_k`,
     :math:`c_\xi = \|P^{-1/2}\|_2 (1 + \|K\|_2^2)^{1/2}`, the tube obeys
@@ -564,10 +564,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         # the first step's converged SQP runs on a QP solver; the SOCP on ``opts.solver``
         sl_opts = replace(opts, solver="clarabel" if opts.solver == "clarabel" else "auto")
         super().__init__(
-            design.initial_ocp,
-            sl_opts.solver,
-            settings=SQPSettings(mode="sqp"),
-            **parent_keywords(sl_opts),
+            design.initial_ocp, settings=SQPSettings(mode="sqp"), **parent_keywords(sl_opts)
         )
         self.nominal_ocp = design.nominal_ocp
         self.sq = sq
