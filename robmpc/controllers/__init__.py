@@ -26,14 +26,12 @@ from robmpc.controllers.adaptive import (
 )
 from robmpc.controllers.base import Controller, ControllerOptions, ControlStep, Plan
 from robmpc.controllers.linear import MPC, ConstraintTighteningMPC, LinearMPCBase, TubeMPC
-from robmpc.controllers.nonlinear import (
+from robmpc.controllers.nonlinear import SQPReport, SQPSettings, SuccessiveLinearizationMPC
+from robmpc.controllers.robust import (
     ContractionTubeMPC,
     LipschitzTubeMPC,
     RobustSLMPC,
     RobustSLSettings,
-    SQPReport,
-    SQPSettings,
-    SuccessiveLinearizationMPC,
     TerminalDesign,
 )
 

@@ -47,6 +47,8 @@ from robmpc.controllers import (
     SuccessiveLinearizationMPC,
     TubeMPC,
 )
+from robmpc.controllers.robust.common import input_box
+from robmpc.controllers.robust.metric import sampled_jacobians
 from robmpc.cost import QuadraticCost
 from robmpc.disturbances import UniformDisturbance, VertexDisturbance
 from robmpc.exceptions import OptionError, TighteningError
@@ -363,12 +365,8 @@ def build_cstr_controller(
 def _cstr_metric(ocp: Any, region: tuple[np.ndarray, np.ndarray]) -> Any:
     """The contraction metric ContractionTubeMPC computes by default (LMI at the exact
     Jacobians of a 5-per-dimension grid of region x input box), computed once."""
-    try:  # the controller module's own sampling, so that the metric is the default one
-        from robmpc.controllers.nonlinear import _input_box, _sampled_jacobians
-
-        A, B = _sampled_jacobians(ocp.model, region, _input_box(ocp), 5)
-    except ImportError:  # pragma: no cover - private helpers renamed: let the controller do it
-        return None
+    # the controllers' own sampling, so that the metric is the default one
+    A, B = sampled_jacobians(ocp.model, region, input_box(ocp), 5)
     return contraction_metric(A, B)
 
 
