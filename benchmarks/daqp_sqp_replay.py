@@ -27,7 +27,7 @@ import numpy as np
 
 from benchmarks.nonlinear_mpc_step import disturbances, make_problem
 from robmpc import Solver
-from robmpc.controllers.nonlinear import SQPSettings, SuccessiveLinearizationMPC
+from robmpc.controllers.sqp import SQPSettings, SuccessiveLinearizationMPC
 
 
 def record(steps: int, form: str = "sparse") -> tuple[Any, list[dict[str, Any]]]:

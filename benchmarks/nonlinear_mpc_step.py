@@ -47,7 +47,8 @@ from typing import Any
 import numpy as np
 
 import robmpc
-from robmpc.controllers.nonlinear import NonlinearOCP, SQPSettings, SuccessiveLinearizationMPC
+from robmpc.controllers.sqp import SQPSettings, SuccessiveLinearizationMPC
+from robmpc.ocp import NonlinearOCP
 from robmpc.systems.cstr import cstr
 
 N = 20

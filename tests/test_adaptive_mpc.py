@@ -3,7 +3,7 @@
 Example (``_example``): the 2-state system that docs/theory.md §5.1 quotes from a student
 reimplementation of Lorenzen, Cannon, Allgöwer (2019): A0 = [[0.85, 0.5], [0.6, 0.6]],
 A1 = diag(0.1, 0.3), A2 = [[0, 0.2], [0, 0]], B0 = [1.5; 0.4], B_i = 0, |w_i| <= 0.05,
-|u| <= 2. Its provenance is unconfirmed ([U] in THEORY): it is *not* a published check, only
+|u| <= 2. Its provenance is unconfirmed: it is *not* a published check, only
 a convenient open-loop-unstable plant. Our variant: prior set = the unit ball (inside the box
 [-1, 1]^2 of that source), state box |x_i| <= 10 (the source has only x_i >= -10; a bounded
 box gives a bounded terminal set), horizon 10, contraction rate 0.7.
@@ -45,10 +45,17 @@ def metric() -> robmpc.tubes.ContractionMetric:
     return robmpc.tubes.contraction_metric(Av, Bv, rho=0.7)
 
 
+def _ocp(model=None, horizon=10, state_set=X_SET, input_set=U_SET) -> robmpc.OCP:
+    """The problem of the adaptive controllers: model, horizon, identity weights, the sets."""
+    m = _model() if model is None else model
+    cost = robmpc.QuadraticCost(np.eye(m.nx), np.eye(m.nu))
+    return robmpc.OCP(m, horizon, cost, state_set=state_set, input_set=input_set)
+
+
 def _controller(metric, **kw) -> AdaptiveTubeMPC:
-    args = dict(state_set=X_SET, input_set=U_SET, horizon=10, metric=metric, on_failure="raise")
+    args = dict(metric=metric, on_failure="raise")
     args.update(kw)
-    return AdaptiveTubeMPC(_model(), PRIOR, W_BAR, **args)
+    return AdaptiveTubeMPC(_ocp(), PRIOR, W_BAR, **args)
 
 
 def _theta_in_prior(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -187,7 +194,8 @@ def test_default_settings_match_cvxpy_and_residuals_use_the_new_cones(metric):
 def test_iterative_refinement_can_be_turned_back_on(metric):
     """solver_options override the controller's clarabel defaults; the step is the same."""
     a = _controller(metric)
-    b = _controller(metric, solver_options={"iterative_refinement_enable": True})
+    opts = robmpc.ControllerOptions(solver_options={"iterative_refinement_enable": True})
+    b = _controller(metric, options=opts)
     assert b.solver.settings.options["iterative_refinement_enable"] is True
     c = _controller(metric, solver="cvxpy:CLARABEL")
     assert "iterative_refinement_enable" not in c.solver.settings.options  # native only
@@ -295,39 +303,38 @@ def test_shifted_plan_feasible_after_nested_update(metric):
     x = np.array([-1.5, 2.0])
     checked_after_update = 0
     tol = 1e-6
-    for _ in range(12):
-        step = ctrl.step(x)
-        plan = step.plan
-        assert plan is not None and not step.fallback
-        s_old = step.info["tube"]
-        x = plant.step(x, step.u, rng.choice([-W_BAR, W_BAR], 2))
+    previous = None  # (plan, tube) of the last step
+    for _ in range(13):
         before = ctrl.n_set_updates
-        ctrl.observe(ctrl._prev[0], ctrl._prev[1], x)  # the update the next step would make
-        c, Sh = ctrl.parameter_set.center, ctrl.parameter_set.sqrt_shape
-        N = ctrl.N
-        zN = plan.states[-1]
-        vN = -d.K @ zN
-        Z = np.vstack([plan.states[1:], (m.A_of(c) - m.B_of(c) @ d.K) @ zN])
-        V = np.vstack([plan.inputs[1:], vN])
-        s = np.empty(N + 1)
-        s[:N] = s_old[1:]
-        assert np.linalg.norm(S @ (x - Z[0])) <= s[0] + tol
-        for k in range(N):
-            r = np.linalg.norm(S @ (m.A_of(c) @ Z[k] + m.B_of(c) @ V[k] - Z[k + 1]))
-            t = np.linalg.norm(S @ m.D(Z[k], V[k]) @ Sh)
-            need = d.rho * s[k] + r + t + d.w_bar
-            if k == N - 1:
-                s[N] = need
-            assert s[k + 1] >= need - tol
-        assert s[N] <= d.s_bar + tol
-        assert np.linalg.norm(S @ Z[N]) <= d.alpha + tol
-        for k in range(N + 1):
-            assert np.all(X_SET.H @ Z[k] + d.state_row_norms * s[k] <= X_SET.h + tol)
-        for k in range(N):
-            assert np.all(U_SET.H @ V[k] + d.input_row_norms * s[k] <= U_SET.h + tol)
-        checked_after_update += ctrl.n_set_updates > before
-        # undo the manual observation so that step() makes it (same data, same result)
-        ctrl._prev = None
+        step = ctrl.step(x)  # observes the last transition: the new set, then the new SOCP
+        if previous is not None:
+            plan, s_old = previous
+            c, Sh = ctrl.parameter_set.center, ctrl.parameter_set.sqrt_shape
+            N = ctrl.N
+            zN = plan.states[-1]
+            vN = -d.K @ zN
+            Z = np.vstack([plan.states[1:], (m.A_of(c) - m.B_of(c) @ d.K) @ zN])
+            V = np.vstack([plan.inputs[1:], vN])
+            s = np.empty(N + 1)
+            s[:N] = s_old[1:]
+            assert np.linalg.norm(S @ (x - Z[0])) <= s[0] + tol
+            for k in range(N):
+                r = np.linalg.norm(S @ (m.A_of(c) @ Z[k] + m.B_of(c) @ V[k] - Z[k + 1]))
+                t = np.linalg.norm(S @ m.D(Z[k], V[k]) @ Sh)
+                need = d.rho * s[k] + r + t + d.w_bar
+                if k == N - 1:
+                    s[N] = need
+                assert s[k + 1] >= need - tol
+            assert s[N] <= d.s_bar + tol
+            assert np.linalg.norm(S @ Z[N]) <= d.alpha + tol
+            for k in range(N + 1):
+                assert np.all(X_SET.H @ Z[k] + d.state_row_norms * s[k] <= X_SET.h + tol)
+            for k in range(N):
+                assert np.all(U_SET.H @ V[k] + d.input_row_norms * s[k] <= U_SET.h + tol)
+            checked_after_update += ctrl.n_set_updates > before
+        assert step.plan is not None and not step.fallback
+        previous = (step.plan, step.info["tube"])
+        x = plant.step(x, step.u, rng.choice([-W_BAR, W_BAR], 2))
     assert checked_after_update >= 1
 
 
@@ -376,26 +383,77 @@ def test_conservatism_shrinks_with_the_set(metric):
 
 def test_bad_inputs(metric):
     m = _model()
+    ocp = _ocp(state_set=None, input_set=None)
     with pytest.raises(robmpc.exceptions.DimensionError, match="ntheta"):
-        AdaptiveTubeMPC(m, robmpc.Ellipsoid(np.zeros(3), np.eye(3)), W_BAR, metric=metric)
+        AdaptiveTubeMPC(ocp, robmpc.Ellipsoid(np.zeros(3), np.eye(3)), W_BAR, metric=metric)
     with pytest.raises(robmpc.exceptions.ValidationError, match="positive definite"):
-        AdaptiveTubeMPC(m, (np.zeros(2), np.diag([1.0, 0.0])), W_BAR, metric=metric)
+        AdaptiveTubeMPC(ocp, (np.zeros(2), np.diag([1.0, 0.0])), W_BAR, metric=metric)
     with pytest.raises(robmpc.exceptions.ValidationError, match="positive definite"):
-        AdaptiveTubeMPC(m, (np.zeros(2), np.diag([1.0, -1.0])), W_BAR, metric=metric)
+        AdaptiveTubeMPC(ocp, (np.zeros(2), np.diag([1.0, -1.0])), W_BAR, metric=metric)
     for bad in (0.0, -0.05, [0.05, 0.0], np.inf):
         with pytest.raises(robmpc.exceptions.ValidationError, match="w_bound"):
-            AdaptiveTubeMPC(m, PRIOR, bad, metric=metric)
+            AdaptiveTubeMPC(ocp, PRIOR, bad, metric=metric)
     with pytest.raises(robmpc.exceptions.DimensionError, match="w_bound"):
-        AdaptiveTubeMPC(m, PRIOR, [0.05, 0.05, 0.05], metric=metric)
+        AdaptiveTubeMPC(ocp, PRIOR, [0.05, 0.05, 0.05], metric=metric)
     with pytest.raises(robmpc.exceptions.ModelError):
-        AdaptiveTubeMPC(m.model(), PRIOR, W_BAR, metric=metric)
+        AdaptiveTubeMPC(_ocp(m.model(), 10, None, None), PRIOR, W_BAR, metric=metric)
+    with pytest.raises(robmpc.exceptions.ModelError):  # the old signature: the same check
+        with pytest.warns(DeprecationWarning):
+            AdaptiveTubeMPC(m.model(), PRIOR, W_BAR, metric=metric)
     with pytest.raises(robmpc.exceptions.OptionError):
         AdaptiveSettings(point_estimate="kalman")
     with pytest.raises(robmpc.exceptions.OptionError):
         AdaptiveSettings(lms_gain=3.0)
     # no terminal set: disturbance too large for the constraints
-    with pytest.raises(robmpc.TighteningError):
-        AdaptiveTubeMPC(m, PRIOR, 1.5, state_set=X_SET, input_set=U_SET, metric=metric)
+    with pytest.raises(robmpc.exceptions.TighteningError):
+        AdaptiveTubeMPC(_ocp(), PRIOR, 1.5, metric=metric)
+
+
+def test_ocp_signature_and_the_deprecated_one_agree(metric):
+    """(ocp, parameter_set, disturbance_set) = the old (model, prior, w_bound, ...), exactly."""
+    ocp = _ocp()
+    new = AdaptiveTubeMPC(ocp, PRIOR, W_BAR, metric=metric)
+    assert new.ocp is ocp
+    with pytest.warns(DeprecationWarning, match="OCP"):
+        old = AdaptiveTubeMPC(
+            _model(), PRIOR, W_BAR, state_set=X_SET, input_set=U_SET, horizon=10, metric=metric
+        )
+    with pytest.warns(DeprecationWarning, match="OCP"):  # the problem as keywords
+        kw = AdaptiveTubeMPC(
+            _model(), prior=PRIOR, w_bound=W_BAR, state_set=X_SET, input_set=U_SET, metric=metric
+        )
+    assert old.ocp is None and old.options == new.options
+    for f in ("P", "K", "rho", "w_bar", "alpha", "s_bar", "state_row_norms"):
+        np.testing.assert_array_equal(getattr(old.design, f), getattr(new.design, f))
+    np.testing.assert_array_equal(old.P_terminal, new.P_terminal)
+    x = np.array([-2.0, 3.0])
+    u = new.step(x).u
+    np.testing.assert_array_equal(old.step(x).u, u)
+    np.testing.assert_array_equal(kw.step(x).u, u)
+    # the weights come from the OCP's cost (P: the terminal weight)
+    Pf = 2.0 * new.P_terminal
+    ocp_p = robmpc.OCP(
+        _model(), 10, robmpc.QuadraticCost(np.eye(2), np.eye(1), Pf), state_set=X_SET
+    )
+    np.testing.assert_array_equal(AdaptiveTubeMPC(ocp_p, PRIOR, W_BAR).P_terminal, Pf)
+
+
+def test_ocp_signature_errors(metric):
+    ocp = _ocp()
+    with pytest.raises(robmpc.exceptions.OptionError, match="fields of the OCP"):
+        AdaptiveTubeMPC(ocp, PRIOR, W_BAR, horizon=5, metric=metric)
+    with pytest.raises(robmpc.exceptions.ValidationError, match="parameter set"):
+        AdaptiveTubeMPC(ocp, PRIOR, metric=metric)
+    with pytest.raises(robmpc.exceptions.ValidationError, match="terminal_set"):
+        AdaptiveTubeMPC(ocp.replace(terminal_set=X_SET), PRIOR, W_BAR, metric=metric)
+    with pytest.raises(robmpc.exceptions.ValidationError, match="state_reference"):
+        AdaptiveTubeMPC(ocp.replace(state_reference=[1.0, 0.0]), PRIOR, W_BAR, metric=metric)
+    with pytest.raises(robmpc.exceptions.OptionError, match="unexpected keyword"):
+        AdaptiveTubeMPC(ocp, PRIOR, W_BAR, metric=metric, tolerance=1e-3)
+    with pytest.warns(DeprecationWarning, match="eps_abs"):  # old solver keywords still apply
+        c = AdaptiveTubeMPC(ocp, PRIOR, W_BAR, metric=metric, eps_abs=1e-7)
+    assert c.options.eps_abs == 1e-7 and c.options.solver == "clarabel"
+    assert c.options.solver_options == {"iterative_refinement_enable": False}
 
 
 def test_references_rejected(metric):
@@ -435,14 +493,11 @@ def test_sl_linearization_of_an_affine_model_is_exact(metric):
 
     def sl_controller(**options):
         return AdaptiveSLMPC(
-            pam,
+            _ocp(pam),
             PRIOR,
             W_BAR,
             x_ref=np.zeros(2),
             u_ref=np.zeros(1),
-            state_set=X_SET,
-            input_set=U_SET,
-            horizon=10,
             metric=metric,
             **options,
         )
@@ -450,7 +505,7 @@ def test_sl_linearization_of_an_affine_model_is_exact(metric):
     sl = sl_controller()
     rng = np.random.default_rng(0)
     Z, V = rng.standard_normal((10, 2)), rng.standard_normal((10, 1))
-    st = sl._linearize(Z, V)
+    st = sl.linearize(Z, V)
     np.testing.assert_allclose(st.A, np.broadcast_to(A0, st.A.shape), atol=1e-12)
     np.testing.assert_allclose(st.B, np.broadcast_to(B0, st.B.shape), atol=1e-12)
     np.testing.assert_allclose(st.a, 0.0, atol=1e-12)
@@ -484,19 +539,16 @@ def _cstr_setup():
 
 
 def test_cstr_adaptive_sl_closed_loop():
-    """CSTR (docs/theory.md §4.5), uncertain k0 and (-dH) k0 (+-5 %): constraints, set, estimates."""
+    """CSTR (docs/theory.md §4.5), uncertain k0 and (-dH) k0 (+-5%): constraints, set, estimates."""
     sysc, target, X, U = _cstr_setup()
     pm = sysc.parameter_model
     w = 0.005
     ctrl = AdaptiveSLMPC(
-        pm,
+        _ocp(pm, 15, X, U),
         robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
         w,
         x_ref=sysc.x_ref,
         u_ref=sysc.u_ref,
-        state_set=X,
-        input_set=U,
-        horizon=15,
         region=([-0.6, -0.6], [0.6, 0.6]),
         settings=AdaptiveSettings(rho=0.95, terminal="none"),
         target=target,
@@ -525,14 +577,11 @@ def test_cstr_adaptive_sl_closed_loop():
     # non-adaptive robust controller with the prior set: offset from the wrong kinetics, and a
     # higher closed-loop cost measured against the true steady state
     fixed = AdaptiveSLMPC(
-        pm,
+        _ocp(pm, 15, X, U),
         robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
         w,
         x_ref=sysc.x_ref,
         u_ref=sysc.u_ref,
-        state_set=X,
-        input_set=U,
-        horizon=15,
         metric=ctrl.metric,
         region=([-0.6, -0.6], [0.6, 0.6]),
         settings=AdaptiveSettings(rho=0.95, terminal="none", update_set=False),
@@ -562,14 +611,11 @@ def certified_cstr():
     sysc, target, X, U = _cstr_setup()
     region = (sysc.x_ref - CERT_HALF, sysc.x_ref + CERT_HALF)
     ctrl = AdaptiveSLMPC(
-        sysc.parameter_model,
+        _ocp(sysc.parameter_model, 15, X, U),
         robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
         0.005,
         x_ref=sysc.x_ref,
         u_ref=sysc.u_ref,
-        state_set=X,
-        input_set=U,
-        horizon=15,
         region=region,
         settings=AdaptiveSettings(terminal="none", certified=True, trust_region=CERT_TAU),
         target=target,
@@ -630,7 +676,7 @@ def test_certified_allowance_bounds_the_linearization_remainder(certified_cstr):
         step *= CERT_TAU * rng.uniform(0, 1, (ctrl.N, 1)) / np.linalg.norm(step, axis=1)[:, None]
         Xi = np.clip(Xb + step, xl, xu)  # stays in C x U; ||xi - xi_bar|| <= tau still
         assert np.all(np.linalg.norm(Xi - Xb, axis=1) <= CERT_TAU + 1e-15)
-        st = ctrl._linearize(Xb[:, :2], Xb[:, 2:])
+        st = ctrl.linearize(Xb[:, :2], Xb[:, 2:])
         for th in _in_box(rng, lo, hi, n // 5):
             A, B, a = st.at(th)
             lin = np.einsum("kij,kj->ki", A, Xi[:, :2]) + np.einsum("kij,kj->ki", B, Xi[:, 2:]) + a
@@ -720,24 +766,16 @@ def test_certified_bad_inputs_and_uncertifiable_region():
         with pytest.raises(robmpc.exceptions.OptionError, match=name):
             AdaptiveSettings(**kw)
     with pytest.raises(robmpc.exceptions.OptionError, match="certified"):
-        AdaptiveTubeMPC(
-            _model(),
-            PRIOR,
-            W_BAR,
-            state_set=X_SET,
-            input_set=U_SET,
-            settings=AdaptiveSettings(certified=True),
-        )
+        AdaptiveTubeMPC(_ocp(), PRIOR, W_BAR, settings=AdaptiveSettings(certified=True))
     sysc, target, X, U = _cstr_setup()
-    args = dict(
-        x_ref=sysc.x_ref, u_ref=sysc.u_ref, state_set=X, input_set=U, horizon=5, target=target
-    )
+    args = dict(x_ref=sysc.x_ref, u_ref=sysc.u_ref, target=target)
+    ocp = _ocp(sysc.parameter_model, 5, X, U)
     prior = robmpc.Ellipsoid.ball([1.0, 1.0], 0.05)
     cert = AdaptiveSettings(terminal="none", certified=True)
     # the box containing the book's three initial states: no certified metric
     with pytest.raises(robmpc.exceptions.TighteningError, match="certified Jacobian box"):
         AdaptiveSLMPC(
-            sysc.parameter_model,
+            ocp,
             prior,
             0.005,
             region=([-2.1, -1.6], [1.1, 1.4]),
@@ -746,7 +784,7 @@ def test_certified_bad_inputs_and_uncertifiable_region():
         )
     with pytest.raises(robmpc.exceptions.ValidationError, match="u_region"):
         AdaptiveSLMPC(
-            sysc.parameter_model,
+            ocp,
             prior,
             0.005,
             region=([-0.6, -0.6], [0.6, 0.6]),
@@ -757,7 +795,7 @@ def test_certified_bad_inputs_and_uncertifiable_region():
     # with the terminal tube the CSTR's parameter-dependent equilibrium leaves no terminal set
     with pytest.raises(robmpc.exceptions.TighteningError, match="terminal"):
         AdaptiveSLMPC(
-            sysc.parameter_model,
+            ocp,
             prior,
             0.005,
             region=([-0.6, -0.6], [0.6, 0.6]),
@@ -801,14 +839,11 @@ def test_certified_terminal_tube_on_a_quadratic_plant():
     prior = robmpc.Ellipsoid.ball([0.0, 0.0], 0.3)
     w, C = 0.01, ([-2.0, -2.0], [2.0, 2.0])
     ctrl = AdaptiveSLMPC(
-        pam,
+        _ocp(pam),
         prior,
         w,
         x_ref=np.zeros(2),
         u_ref=np.zeros(1),
-        state_set=X_SET,
-        input_set=U_SET,
-        horizon=10,
         region=C,
         settings=AdaptiveSettings(certified=True, trust_region=CERT_TAU),
     )

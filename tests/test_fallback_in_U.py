@@ -18,12 +18,10 @@ import pytest
 
 import robmpc
 from robmpc.controllers.base import InputProjection
-from robmpc.controllers.nonlinear import (
-    LipschitzTubeMPC,
-    NonlinearOCP,
-    SuccessiveLinearizationMPC,
-)
+from robmpc.controllers.robust import LipschitzTubeMPC
+from robmpc.controllers.sqp import SuccessiveLinearizationMPC
 from robmpc.exceptions import OptionError, SolverFailureWarning
+from robmpc.ocp import NonlinearOCP
 from robmpc.solution import CONSTRAINT_TOL
 from robmpc.systems import double_integrator
 from robmpc.systems.cstr import cstr, cstr_equilibrium
@@ -74,7 +72,11 @@ def test_tube_mpc_shifted_plan_fallback_is_projected_onto_U() -> None:
 def test_solver_failures_warn_once_naming_solver_and_status() -> None:
     system, ocp = _double_integrator_ocp()
     ctrl = robmpc.TubeMPC(
-        ocp, system.disturbance_set(), solver="osqp", form="condensed", max_iter=5
+        ocp,
+        system.disturbance_set(),
+        solver="osqp",
+        form="condensed",
+        options=robmpc.ControllerOptions(max_iter=5),
     )
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
@@ -162,15 +164,19 @@ def _adaptive_cstr(horizon: int, **options):
         eq = cstr_equilibrium(350.0, prm)
         return sysc.to_scaled_state(eq[:2]), np.atleast_1d(sysc.to_scaled_input(eq[2]))
 
-    ctrl = robmpc.AdaptiveSLMPC(
+    ocp = robmpc.OCP(
         sysc.parameter_model,
+        horizon,
+        robmpc.QuadraticCost(np.eye(2), np.eye(1)),
+        state_set=robmpc.Polytope.box(sysc.x_lb, sysc.x_ub),
+        input_set=robmpc.Polytope.box(sysc.u_lb, sysc.u_ub),
+    )
+    ctrl = robmpc.AdaptiveSLMPC(
+        ocp,
         robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
         0.005,
         x_ref=sysc.x_ref,
         u_ref=sysc.u_ref,
-        state_set=robmpc.Polytope.box(sysc.x_lb, sysc.x_ub),
-        input_set=robmpc.Polytope.box(sysc.u_lb, sysc.u_ub),
-        horizon=horizon,
         region=([-0.6, -0.6], [0.6, 0.6]),
         settings=robmpc.AdaptiveSettings(rho=0.95, terminal="none"),
         target=target,

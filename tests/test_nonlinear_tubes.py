@@ -12,15 +12,15 @@ import numpy as np
 import pytest
 
 import robmpc
-from robmpc.controllers.nonlinear import (
+from robmpc.controllers.robust import (
     ContractionTubeMPC,
     LipschitzTubeMPC,
-    NonlinearOCP,
     RobustSLMPC,
     RobustSLSettings,
-    SuccessiveLinearizationMPC,
 )
+from robmpc.controllers.sqp import SuccessiveLinearizationMPC
 from robmpc.exceptions import TighteningError, ValidationError
+from robmpc.ocp import NonlinearOCP
 from robmpc.systems.cstr import cstr
 
 REGION = ([-0.5, -0.5], [0.5, 0.1])
@@ -180,7 +180,7 @@ def test_contraction_tube_rti_monte_carlo() -> None:
         ocp,
         sysc.disturbance_set(),
         region=REGION,
-        settings=robmpc.controllers.nonlinear.SQPSettings(mode="rti"),
+        settings=robmpc.controllers.sqp.SQPSettings(mode="rti"),
     )
     _, v = _monte_carlo(sysc, ctrl, runs=60)
     assert v.count == 0
@@ -239,7 +239,7 @@ def test_robust_sl_socp_monte_carlo_nominal_error_model() -> None:
 
 
 def test_robust_sl_socp_theory_error_model() -> None:
-    """docs/theory.md §6.2 bound (remainder at the real xi, c_xi > 0): feasible only for tiny W here."""
+    """docs/theory.md §6.2 bound (remainder at the real xi, c_xi > 0): feasible for tiny W only."""
     sysc, ocp = _setup(2e-3, 20)
     with pytest.raises(TighteningError, match="no fixed point"):
         RobustSLMPC(ocp, sysc.disturbance_set(), region=REGION, rho=0.9)

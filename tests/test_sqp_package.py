@@ -43,6 +43,21 @@ def test_old_module_paths_warn_and_reexport(old, new, names) -> None:
         assert getattr(mod, name) is getattr(new, name)
 
 
+def test_old_nonlinear_module_warns_and_reexports() -> None:
+    from robmpc.controllers import robust
+
+    mod, caught = _fresh_import("robmpc.controllers.nonlinear")
+    assert any(
+        issubclass(w.category, DeprecationWarning) and "controllers.nonlinear" in str(w.message)
+        for w in caught
+    )
+    for name in ("SQPReport", "SQPSettings", "SuccessiveLinearizationMPC"):
+        assert getattr(mod, name) is getattr(sqp, name)
+    for name in ("ContractionTubeMPC", "LipschitzTubeMPC", "RobustSLMPC", "TerminalDesign"):
+        assert getattr(mod, name) is getattr(robust, name)
+    assert mod.NonlinearOCP is robmpc.ocp.NonlinearOCP
+
+
 def test_package_exports() -> None:
     for name in sqp.__all__:
         assert hasattr(sqp, name), name

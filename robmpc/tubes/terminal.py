@@ -9,7 +9,7 @@ For a nonlinear model :math:`x^+ = F(x, u)`, a target :math:`(r, s)`, a terminal
          = \{r + M e : e \in [-1, 1]^{n_x}\},\qquad M = \alpha T^{-1},
 
 :func:`certify_terminal` proves (or fails to prove) the two halves of the terminal conditions
-that the robust SL-MPC designs of :mod:`robmpc.controllers.nonlinear` check on samples:
+that the robust SL-MPC designs of :mod:`robmpc.controllers.robust` check on samples:
 
 * **invariance** (T2 / K1): :math:`\sup_{x \in \Phi} \|T (F(x, \kappa_f(x)) - r)\|_\infty \le
   \beta_{req}`;
