@@ -151,20 +151,10 @@ def parent_keywords(options: Any) -> dict[str, Any]:
     """The keywords that hand resolved :class:`ControllerOptions` to the SL-MPC constructor.
 
     The one place where the tube controllers pass their options on to
-    :class:`~robmpc.controllers.sqp.SuccessiveLinearizationMPC`: its constructor rebuilds
-    the options from these fields.
+    :class:`~robmpc.controllers.sqp.SuccessiveLinearizationMPC`, which takes them as
+    ``options=`` unchanged.
     """
-    return {
-        "solver": options.solver,
-        "on_failure": options.on_failure,
-        "warm_start": options.warm_start,
-        "eps_abs": options.eps_abs,
-        "eps_rel": options.eps_rel,
-        "max_iter": options.max_iter,
-        "time_limit": options.time_limit,
-        "preset": options.preset,
-        "solver_options": options.solver_options,
-    }
+    return {"options": options}
 
 
 def check_no_design_keywords(owner: str, given: dict[str, Any]) -> None:
