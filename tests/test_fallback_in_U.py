@@ -21,7 +21,7 @@ from robmpc.controllers.base import InputProjection
 from robmpc.controllers.robust import LipschitzTubeMPC
 from robmpc.controllers.sqp import SuccessiveLinearizationMPC
 from robmpc.exceptions import OptionError, SolverFailureWarning
-from robmpc.ocp import NonlinearOCP
+from robmpc.ocp import OCP
 from robmpc.solution import CONSTRAINT_TOL
 from robmpc.systems import double_integrator
 from robmpc.systems.cstr import cstr, cstr_equilibrium
@@ -102,7 +102,7 @@ def _pendulum_ocp(Q=(100.0, 1.0), R=0.1, N=20):
     X = robmpc.Polytope.box([-np.pi, -4.0], [np.pi, 4.0])
     U = robmpc.Polytope.box([-6.0], [6.0])
     cost = robmpc.QuadraticCost(np.diag(Q), R * np.eye(1))
-    return NonlinearOCP(model, N, cost, state_set=X, input_set=U)
+    return OCP(model, N, cost, state_set=X, input_set=U)
 
 
 @pytest.mark.parametrize("x", [(2.5, 3.9), (3.0, -3.9)])
@@ -123,7 +123,7 @@ def test_lipschitz_tube_closed_loop_inputs_stay_in_U() -> None:
     # design bound: states leave the tube, the solves fail, and the shifted plan's tube law
     # u = v - K (x - z) asks for inputs beyond the coolant limits
     sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0), w_bound=1e-4)
-    ocp = NonlinearOCP(
+    ocp = OCP(
         sysc.model,
         3,
         robmpc.QuadraticCost(sysc.Q, sysc.R),

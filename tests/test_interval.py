@@ -605,11 +605,11 @@ def test_discrete_map_jet_matches_model_step_and_jacobians(cstr_case) -> None:
 
 def test_lipschitz_tube_mpc_accepts_a_certified_constant(cstr_case) -> None:
     from robmpc.controllers.robust import LipschitzTubeMPC
-    from robmpc.ocp import NonlinearOCP
+    from robmpc.ocp import OCP
 
     _, f = cstr_case
     sysw = cstr(dt=0.1, T_bounds=(300.0, 351.0), w_bound=1e-4)
-    ocp = NonlinearOCP(
+    ocp = OCP(
         sysw.model,
         3,
         robmpc.QuadraticCost(sysw.Q, sysw.R),

@@ -20,7 +20,7 @@ from robmpc.controllers.robust import (
 )
 from robmpc.controllers.sqp import SuccessiveLinearizationMPC
 from robmpc.exceptions import TighteningError, ValidationError
-from robmpc.ocp import NonlinearOCP
+from robmpc.ocp import OCP
 from robmpc.systems.cstr import cstr
 
 REGION = ([-0.5, -0.5], [0.5, 0.1])
@@ -36,7 +36,7 @@ def _setup(w_bound: float, N: int, T_ref: float = 350.0):
         eq = cstr_equilibrium(T_ref)
         x_ref = sysc.to_scaled_state(eq[:2])
         u_ref = np.atleast_1d(sysc.to_scaled_input(eq[2]))
-    ocp = NonlinearOCP(
+    ocp = OCP(
         sysc.model,
         N,
         robmpc.QuadraticCost(sysc.Q, sysc.R),

@@ -28,7 +28,7 @@ from robmpc.controllers.robust import (
 )
 from robmpc.controllers.robust.common import region_box
 from robmpc.exceptions import OptionError, ValidationError
-from robmpc.ocp import NonlinearOCP
+from robmpc.ocp import OCP
 from robmpc.systems.cstr import cstr
 
 REGION = ([-0.5, -0.5], [0.5, 0.1])
@@ -36,7 +36,7 @@ REGION = ([-0.5, -0.5], [0.5, 0.1])
 
 def _setup(w_bound: float = 1e-4, N: int = 3):
     sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0), w_bound=w_bound)
-    ocp = NonlinearOCP(
+    ocp = OCP(
         sysc.model,
         N,
         robmpc.QuadraticCost(sysc.Q, sysc.R),
