@@ -48,16 +48,16 @@ import numpy as np
 
 import robmpc
 from robmpc.controllers.sqp import SQPSettings, SuccessiveLinearizationMPC
-from robmpc.ocp import NonlinearOCP
+from robmpc.ocp import OCP
 from robmpc.systems.cstr import cstr
 
 N = 20
 TOL = 1e-6
 
 
-def make_problem() -> tuple[Any, NonlinearOCP]:
+def make_problem() -> tuple[Any, OCP]:
     sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
-    ocp = NonlinearOCP(
+    ocp = OCP(
         sysc.model,
         N,
         robmpc.QuadraticCost(sysc.Q, sysc.R),
@@ -137,9 +137,7 @@ def run_robmpc(
 # -- cvxpy rebuilt each step -------------------------------------------------------------------
 
 
-def run_cvxpy_rti(
-    sysc: Any, ocp: NonlinearOCP, x0: np.ndarray, steps: int, seed: int = 0
-) -> dict[str, Any]:
+def run_cvxpy_rti(sysc: Any, ocp: OCP, x0: np.ndarray, steps: int, seed: int = 0) -> dict[str, Any]:
     """RTI with the linearized QP written in cvxpy and rebuilt every step (OSQP)."""
     import cvxpy as cp
 
@@ -188,7 +186,7 @@ def run_cvxpy_rti(
 # -- CasADi + IPOPT ----------------------------------------------------------------------------
 
 
-def casadi_solver(sysc: Any, ocp: NonlinearOCP) -> Any:
+def casadi_solver(sysc: Any, ocp: OCP) -> Any:
     import casadi as ca
 
     p = sysc.params
@@ -256,7 +254,7 @@ def casadi_solver(sysc: Any, ocp: NonlinearOCP) -> Any:
 
 
 def run_ipopt_on_states(
-    sysc: Any, ocp: NonlinearOCP, states: np.ndarray, guesses: list[Any]
+    sysc: Any, ocp: OCP, states: np.ndarray, guesses: list[Any]
 ) -> dict[str, Any]:
     """IPOPT at the given states, warm-started from the shifted previous IPOPT solution."""
     solver, lbw, ubw, nX = casadi_solver(sysc, ocp)

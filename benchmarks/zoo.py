@@ -57,7 +57,6 @@ from robmpc import (
     SuccessiveLinearizationMPC,
     TubeMPC,
 )
-from robmpc.ocp import NonlinearOCP
 from robmpc.systems import ExampleSystem, box_constraints
 
 REGION_FRACTION = 0.1
@@ -251,9 +250,9 @@ def linear_ocp(system: ExampleSystem) -> OCP:
     )
 
 
-def nonlinear_ocp(system: ExampleSystem) -> NonlinearOCP:
+def nonlinear_ocp(system: ExampleSystem) -> OCP:
     """The plant's nominal nonlinear OCP (LQR terminal weight at the target, no terminal set)."""
-    return NonlinearOCP(
+    return OCP(
         system.model,
         system.horizon,
         QuadraticCost(system.Q, system.R),
@@ -505,7 +504,7 @@ def symbolic_field(system: ExampleSystem) -> Callable[[Any, Any], Any] | None:
 
 
 class IpoptReference:
-    """CasADi + IPOPT on the discretized OCP of a :class:`NonlinearOCP` (multiple shooting).
+    """CasADi + IPOPT on the discretized OCP of a nonlinear :class:`robmpc.OCP` (multiple shooting).
 
     Same discrete map (RK4 with the model's ``substeps``, or the model's discrete ``f``), same
     stage and terminal weights and references, the state box on stages 1..N (and the general
@@ -514,7 +513,7 @@ class IpoptReference:
     the reference.
     """
 
-    def __init__(self, system: ExampleSystem, ocp: NonlinearOCP, field: Any) -> None:
+    def __init__(self, system: ExampleSystem, ocp: OCP, field: Any) -> None:
         import casadi as ca
 
         model = system.model
@@ -744,7 +743,7 @@ def cstr_units(steps: int) -> list[dict[str, Any]]:
     variants = {
         "scaled": (
             sysc.model,
-            NonlinearOCP(
+            OCP(
                 sysc.model,
                 sysc.horizon,
                 QuadraticCost(sysc.Q, sysc.R),
@@ -757,7 +756,7 @@ def cstr_units(steps: int) -> list[dict[str, Any]]:
         ),
         "physical": (
             sysc.physical_model,
-            NonlinearOCP(
+            OCP(
                 sysc.physical_model,
                 sysc.horizon,
                 QuadraticCost(Ds @ sysc.Q @ Ds, Du @ sysc.R @ Du),
