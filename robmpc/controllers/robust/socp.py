@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from robmpc.programs import SOCP, RotatedSecondOrderCone, SecondOrderCone
-from robmpc.sl_transcribe import PatternBuilder
+from robmpc.transcription import PatternBuilder
 
 if TYPE_CHECKING:
     from robmpc.controllers.nonlinear import NonlinearOCP
