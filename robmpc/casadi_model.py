@@ -79,7 +79,6 @@ FloatArray = NDArray[np.float64]
 
 _COMPARE_POINTS = 6  # points at which compiled and virtual-machine functions are compared
 _COMPARE_RTOL = 1e-12
-_fallback_warned = False
 
 
 class CasadiFallbackWarning(RobMPCWarning):
@@ -116,16 +115,13 @@ def _compiler() -> str | None:
 
 
 def _warn_fallback(reason: str) -> None:
-    global _fallback_warned
-    if _fallback_warned:
-        return
-    _fallback_warned = True
+    # one call site: the default warning filter shows it once per process
     warnings.warn(
         f"CasADi model not compiled ({reason}): using the SX virtual machine through the "
         "buffer interface (about 10x slower per linearization); install a C compiler (cc) "
         "or pass compile=False to silence this",
         CasadiFallbackWarning,
-        stacklevel=4,
+        stacklevel=2,
     )
 
 
@@ -234,7 +230,9 @@ class SXGraphFunction:
         self.__name__ = name
         self._ops = _sx_ops(ca)
         self._op_names = {
-            getattr(ca, a): a for a in dir(ca) if a.startswith("OP_") and isinstance(getattr(ca, a), int)
+            getattr(ca, a): a
+            for a in dir(ca)
+            if a.startswith("OP_") and isinstance(getattr(ca, a), int)
         }
         self._ca = ca
         self._n_out = int(fun.nnz_out(0))
@@ -357,8 +355,19 @@ class CasadiModel(NonlinearModel):
         )
 
         self._init_attributes(
-            field_py, nx, nu, dt, continuous, substeps, E, nw, name, x_bounds, u_bounds,
-            x_test, u_test,
+            field_py,
+            nx,
+            nu,
+            dt,
+            continuous,
+            substeps,
+            E,
+            nw,
+            name,
+            x_bounds,
+            u_bounds,
+            x_test,
+            u_test,
         )
         self._map_fun, self._lin_fun = self.map_function, self.linearization_function
         self.info: dict[str, Any] = {
@@ -455,8 +464,16 @@ class CasadiModel(NonlinearModel):
                     cg.generate(tmp + os.sep)
                     tmp_lib = Path(tmp) / f"robmpc_{key}.so"
                     subprocess.run(
-                        [*cc.split(), "-O2", "-shared", "-fPIC", "-o", str(tmp_lib),
-                         str(Path(tmp) / cname), "-lm"],
+                        [
+                            *cc.split(),
+                            "-O2",
+                            "-shared",
+                            "-fPIC",
+                            "-o",
+                            str(tmp_lib),
+                            str(Path(tmp) / cname),
+                            "-lm",
+                        ],
                         check=True,
                         capture_output=True,
                         text=True,
@@ -594,9 +611,7 @@ def _column_size(ca: Any, sp: Any, what: str) -> int:
     return int(sp.numel())
 
 
-def _as_function(
-    ca: Any, f: Any, x: Any, u: Any, name: str
-) -> Any:
+def _as_function(ca: Any, f: Any, x: Any, u: Any, name: str) -> Any:
     """A dense one-output CasADi Function ``(x, u) -> y`` from a Function or an expression."""
     if isinstance(f, ca.Function):
         if x is not None or u is not None:
@@ -646,8 +661,7 @@ def _as_function(
                 pass
         return fun
     raise ValidationError(
-        f"f must be a casadi.Function (x, u) -> x+ or an SX/MX expression, got "
-        f"{type(f).__name__}"
+        f"f must be a casadi.Function (x, u) -> x+ or an SX/MX expression, got {type(f).__name__}"
     )
 
 
