@@ -131,43 +131,52 @@ def _warn_fallback(reason: str) -> None:
 
 
 class _Mapped:
-    """A function mapped over ``k`` stages, with its buffer, called on preallocated arrays."""
+    """A function mapped over ``k`` stages, with its buffer bound to persistent arrays.
 
-    __slots__ = ("buf", "k", "sizes", "trigger")
+    The inputs are copied into the bound input arrays and the outputs copied out of the bound
+    output arrays: binding an array (``set_arg``/``set_res``) costs more than copying a few
+    hundred numbers, so it is done once, at construction.
+    """
 
-    def __init__(self, fun: Any, k: int) -> None:
+    __slots__ = ("buf", "k", "outs", "trigger", "u", "x")
+
+    def __init__(self, fun: Any, k: int, nx: int, nu: int) -> None:
         fm = fun.map(k) if k != 1 else fun
         self.buf, self.trigger = fm.buffer()
         self.k = k
-        self.sizes = tuple(int(fm.nnz_out(j)) for j in range(fm.n_out()))
+        self.x = np.zeros((k, nx))  # C order (k, nx) is CasADi's column-major (nx, k)
+        self.u = np.zeros((k, nu))
+        self.buf.set_arg(0, memoryview(self.x.reshape(-1)))
+        self.buf.set_arg(1, memoryview(self.u.reshape(-1)))
+        self.outs = [np.zeros(int(fm.nnz_out(j))) for j in range(fm.n_out())]
+        for j, o in enumerate(self.outs):
+            self.buf.set_res(j, memoryview(o))
 
-    def __call__(self, X: FloatArray, U: FloatArray) -> list[FloatArray]:
-        buf = self.buf
-        buf.set_arg(0, memoryview(X.reshape(-1)))
-        buf.set_arg(1, memoryview(U.reshape(-1)))
-        outs = [np.empty(n) for n in self.sizes]
-        for j, o in enumerate(outs):
-            buf.set_res(j, memoryview(o))
+    def __call__(self, X: Any, U: Any) -> list[FloatArray]:
+        self.x[...] = X
+        self.u[...] = U
         self.trigger()
-        return outs
+        return [o.copy() for o in self.outs]
 
 
-def _dense_points(X: Any, U: Any, nx: int, nu: int, name: str) -> tuple[FloatArray, FloatArray]:
-    """C-contiguous float64 ``(k, nx)``, ``(k, nu)`` (the column-major ``(nx, k)`` layout)."""
-    if np.iscomplexobj(X) or np.iscomplexobj(U):
+def _check_points(X: Any, U: Any, nx: int, nu: int, name: str) -> tuple[Any, Any, int]:
+    """``(X, U, k)`` for real ``X (k, nx)``, ``U (k, nu)`` (copied into the buffers later)."""
+    if not isinstance(X, np.ndarray):
+        X = np.asarray(X, dtype=float)
+    if not isinstance(U, np.ndarray):
+        U = np.asarray(U, dtype=float)
+    if X.dtype.kind == "c" or U.dtype.kind == "c":
         raise ModelError(
             f"{name}: a CasADi model is evaluated in real arithmetic (its Jacobians come from "
             "automatic differentiation, not the complex step)"
         )
-    Xa = np.ascontiguousarray(X, dtype=np.float64)
-    Ua = np.ascontiguousarray(U, dtype=np.float64)
-    if Xa.ndim != 2 or Xa.shape[1] != nx or Ua.ndim != 2 or Ua.shape[1] != nu:
+    if X.ndim != 2 or X.shape[1] != nx or U.ndim != 2 or U.shape[1] != nu:
         raise DimensionError(
-            f"{name}: expected X (k, {nx}) and U (k, {nu}), got {Xa.shape} and {Ua.shape}"
+            f"{name}: expected X (k, {nx}) and U (k, {nu}), got {X.shape} and {U.shape}"
         )
-    if Xa.shape[0] != Ua.shape[0]:
-        raise DimensionError(f"{name}: X has {Xa.shape[0]} rows but U has {Ua.shape[0]}")
-    return Xa, Ua
+    if X.shape[0] != U.shape[0]:
+        raise DimensionError(f"{name}: X has {X.shape[0]} rows but U has {U.shape[0]}")
+    return X, U, X.shape[0]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -501,8 +510,12 @@ class CasadiModel(NonlinearModel):
         X, U = self._check_points(self.x_test, self.u_test)
         X, U = X[:_COMPARE_POINTS], U[:_COMPARE_POINTS]
         k = X.shape[0]
-        ref = _Mapped(self.linearization_function, k)(X, U) + _Mapped(self.map_function, k)(X, U)
-        got = _Mapped(lin_c, k)(X, U) + _Mapped(map_c, k)(X, U)
+        nx, nu = self.nx, self.nu
+        ref = [
+            *_Mapped(self.linearization_function, k, nx, nu)(X, U),
+            *_Mapped(self.map_function, k, nx, nu)(X, U),
+        ]
+        got = [*_Mapped(lin_c, k, nx, nu)(X, U), *_Mapped(map_c, k, nx, nu)(X, U)]
         for what, r, g in zip(("F", "A", "B", "F (values only)"), ref, got):
             ok = np.isfinite(r)
             scale = np.maximum(np.abs(r), 1.0)
@@ -532,14 +545,13 @@ class CasadiModel(NonlinearModel):
     # -- evaluation ----------------------------------------------------------------------------
 
     def _values(self, X: Any, U: Any) -> FloatArray:
-        Xa, Ua = _dense_points(X, U, self.nx, self.nu, self.name)
-        k = Xa.shape[0]
+        X, U, k = _check_points(X, U, self.nx, self.nu, self.name)
         if k == 0:
             return np.zeros((0, self.nx))
         mf = self._mapped_values.get(k)
         if mf is None:
-            mf = self._mapped_values[k] = _Mapped(self._map_fun, k)
-        return mf(Xa, Ua)[0].reshape(k, self.nx)
+            mf = self._mapped_values[k] = _Mapped(self._map_fun, k, self.nx, self.nu)
+        return mf(X, U)[0].reshape(k, self.nx)
 
     def _map(self, X: Any, U: Any) -> Any:
         """Discrete map ``F`` on a batch (values-only mapped function)."""
@@ -549,15 +561,14 @@ class CasadiModel(NonlinearModel):
         self, X: FloatArray, U: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(F (k, nx), A (k, nx, nx), B (k, nx, nu))`` from one mapped buffer call."""
-        Xa, Ua = _dense_points(X, U, self.nx, self.nu, self.name)
-        k = Xa.shape[0]
+        X, U, k = _check_points(X, U, self.nx, self.nu, self.name)
         nx, nu = self.nx, self.nu
         if k == 0:
             return np.zeros((0, nx)), np.zeros((0, nx, nx)), np.zeros((0, nx, nu))
         mf = self._mapped_lin.get(k)
         if mf is None:
-            mf = self._mapped_lin[k] = _Mapped(self._lin_fun, k)
-        F, At, Bt = mf(Xa, Ua)
+            mf = self._mapped_lin[k] = _Mapped(self._lin_fun, k, nx, nu)
+        F, At, Bt = mf(X, U)
         return F.reshape(k, nx), At.reshape(k, nx, nx), Bt.reshape(k, nx, nu)
 
     def _check(self, X: FloatArray, U: FloatArray, A: FloatArray, B: FloatArray) -> int:
