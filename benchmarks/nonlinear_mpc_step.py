@@ -47,15 +47,21 @@ from typing import Any
 import numpy as np
 
 import robmpc
-from robmpc.controllers.nonlinear import NonlinearOCP, SQPSettings, SuccessiveLinearizationMPC
+from robmpc import NonlinearOCP, SQPSettings, SuccessiveLinearizationMPC
 from robmpc.systems.cstr import cstr
 
 N = 20
 TOL = 1e-6
 
 
-def make_problem() -> tuple[Any, NonlinearOCP]:
-    sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
+def make_problem(form: str = "numpy") -> tuple[Any, NonlinearOCP]:
+    """The CSTR OCP with the numpy model or (``form="casadi"``) the compiled CasADi model."""
+    if form == "casadi":
+        from robmpc.systems.casadi_forms import cstr_casadi
+
+        sysc = cstr_casadi(dt=0.1, T_bounds=(300.0, 351.0))
+    else:
+        sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
     ocp = NonlinearOCP(
         sysc.model,
         N,
@@ -307,17 +313,57 @@ def p90(a: np.ndarray) -> str:
     return f"{1e3 * float(np.percentile(a, 90)):8.3f}"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="fewer steps")
-    ap.add_argument("--steps", type=int, default=40)
-    ap.add_argument(
-        "--repeats", type=int, default=3, help="repeats (all methods each, best kept per method)"
-    )
-    args = ap.parse_args()
-    steps = 15 if args.quick else args.steps
-    sysc, ocp = make_problem()
-    starts = [sysc.to_scaled_state(p) for p in [(0.3, 335.0), (0.2, 340.0)]]
+def linearization_microbenchmark(calls: int = 300, repeats: int = 7) -> None:
+    """One linearization of the CSTR at N = 20: numpy complex step vs CasADi VM vs compiled.
+
+    Each path evaluates F and both Jacobians of all N stages in one call (the SQP's
+    linearization; ``linearize_stages`` adds the offsets c = F - A x - B u). Median per call
+    over ``repeats`` blocks of ``calls`` calls, the garbage collector off.
+    """
+    from robmpc.systems.casadi_forms import cstr_casadi
+
+    paths = {
+        "numpy complex step": cstr(dt=0.1, T_bounds=(300.0, 351.0)).model,
+        "CasADi VM, buffer": cstr_casadi(dt=0.1, T_bounds=(300.0, 351.0), compile=False).model,
+        "CasADi compiled, buffer": cstr_casadi(dt=0.1, T_bounds=(300.0, 351.0)).model,
+    }
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-2.0, 0.1, (N, 2))
+    U = rng.uniform(-1.0, 3.0, (N, 1))
+    res: dict[str, dict[str, float]] = {}
+    for name, m in paths.items():
+        res[name] = {}
+        for what, fn in (
+            ("F, A, B", lambda m=m: m._values_and_jacobians(X, U)),
+            ("linearize_stages", lambda m=m: m.linearize_stages(X, U)),
+            ("step (values)", lambda m=m: m.step(X, U)),
+        ):
+            fn()
+            blocks = []
+            gc.collect()
+            gc.disable()
+            try:
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    for _ in range(calls):
+                        fn()
+                    blocks.append((time.perf_counter() - t0) / calls)
+            finally:
+                gc.enable()
+            res[name][what] = float(np.median(blocks))
+    base = res["numpy complex step"]
+    print(f"\none linearization of the CSTR, N = {N} (median us per call)")
+    whats = list(base)
+    print(f"{'path':26s} " + " ".join(f"{w:>18s}" for w in whats))
+    for name, r in res.items():
+        print(
+            f"{name:26s} " + " ".join(f"{1e6 * r[w]:9.1f} ({base[w] / r[w]:5.1f}x)" for w in whats)
+        )
+    print("(in parentheses: numpy time / path time)")
+
+
+def build_controllers(ocp: NonlinearOCP) -> dict[str, SuccessiveLinearizationMPC]:
+    """The RTI and converged-SQP controllers of the table, on ``ocp``."""
     rti = SuccessiveLinearizationMPC(ocp, "osqp", settings=SQPSettings(mode="rti"))
     rti_daqp = SuccessiveLinearizationMPC(ocp, "daqp", settings=SQPSettings(mode="rti"))
     # converged SQP: step tolerance 1e-6 on QPs solved to 1e-8 with OSQP's polishing (the
@@ -362,6 +408,44 @@ def main() -> None:
             settings=SQPSettings(step_tol=1e-6, contraction_stop=False),
         ),
     }
+    return {
+        "rti": rti,
+        "rti_daqp": rti_daqp,
+        "sqp": sqp,
+        "sqp_rate": sqp_rate,
+        **extra_sqp,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer steps")
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="repeats (all methods each, best kept per method)"
+    )
+    args = ap.parse_args()
+    steps = 15 if args.quick else args.steps
+    sysc, ocp = make_problem()
+    starts = [sysc.to_scaled_state(p) for p in [(0.3, 335.0), (0.2, 340.0)]]
+    ctrls = build_controllers(ocp)
+    rti, rti_daqp, sqp, sqp_rate = (ctrls.pop(k) for k in ("rti", "rti_daqp", "sqp", "sqp_rate"))
+    extra_sqp = ctrls
+    have_casadi = True
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        have_casadi = False
+    # the same methods on the CasADi model (AD Jacobians, compiled, buffer calls); the plant
+    # of every closed loop stays the numpy RK4 model, so the states are comparable
+    casadi_ctrls: dict[str, SuccessiveLinearizationMPC] = {}
+    if have_casadi:
+        _sysk, ocpk = make_problem("casadi")
+        casadi_ctrls = build_controllers(ocpk)
+        for ctrl in casadi_ctrls.values():
+            run_robmpc(sysc, ctrl, starts[0], 3)
+    casadi_gap: dict[str, list[float]] = {k: [] for k in casadi_ctrls}
+    casadi_dx: dict[str, list[float]] = {k: [] for k in casadi_ctrls}
     # warm up (imports, first factorization)
     run_robmpc(sysc, rti, starts[0], 3)
     run_robmpc(sysc, rti_daqp, starts[0], 3)
@@ -369,6 +453,7 @@ def main() -> None:
     run_robmpc(sysc, sqp_rate, starts[0], 3)
     for ctrl in extra_sqp.values():
         run_robmpc(sysc, ctrl, starts[0], 3)
+    casadi_its: dict[str, list[np.ndarray]] = {}
     extra_gap: dict[str, list[float]] = {k: [] for k in extra_sqp}
     extra_its: dict[str, list[np.ndarray]] = {k: [] for k in extra_sqp}
     extra_parts: dict[str, list[np.ndarray]] = {k: [] for k in extra_sqp}
@@ -383,11 +468,6 @@ def main() -> None:
     cost_gap_rate: list[float] = []
     ipopt_its: list[np.ndarray] = []
     sqp_its: list[np.ndarray] = []
-    have_casadi = True
-    try:
-        import casadi  # noqa: F401
-    except ImportError:
-        have_casadi = False
 
     def interleaved(fns: dict[Any, tuple[Any, str]]) -> dict[Any, dict[str, Any]]:
         # the machine may be shared: every repeat runs all methods one after the other (so a
@@ -426,6 +506,11 @@ def main() -> None:
             fns[("extra", name)] = (
                 lambda x0=x0, ctrl=ctrl: run_robmpc(sysc, ctrl, x0, steps),
                 "cpu",
+            )
+        for name, ctrl in casadi_ctrls.items():
+            fns[("casadi", name)] = (
+                lambda x0=x0, ctrl=ctrl: run_robmpc(sysc, ctrl, x0, steps),
+                "cpu_feedback" if name.startswith("rti") else "cpu",
             )
         fns["cvxpy"] = (lambda x0=x0: run_cvxpy_rti(sysc, ocp, x0, steps), "cpu")
         if have_casadi:
@@ -467,6 +552,32 @@ def main() -> None:
             extra_its[name].append(e["iterations"][1:])
             extra_parts[name].append(e["parts"][1:])
             J[f"SQP-{name} {x0.round(2)}"] = e["J"]
+        numpy_runs = {"rti": r, "rti_daqp": rd, "sqp": s, "sqp_rate": sr, **extra_runs}
+        for name in casadi_ctrls:
+            e = out[("casadi", name)]
+            if name.startswith("rti"):
+                qp = "OSQP" if name == "rti" else "DAQP"
+                for lab, key in (("feedback", "feedback"), ("feedback+prepare", "wall")):
+                    rows.setdefault(f"robmpc RTI {lab} ({qp}) [CasADi]", []).append(e[key][1:])
+                cpus.setdefault(f"robmpc RTI feedback ({qp}) [CasADi]", []).append(
+                    e["cpu_feedback"][1:]
+                )
+                cpus.setdefault(f"robmpc RTI feedback+prepare ({qp}) [CasADi]", []).append(
+                    e["cpu"][1:]
+                )
+            else:
+                lab = {"sqp": "OSQP", "sqp_rate": "rate stop"}.get(name, name)
+                rows.setdefault(f"robmpc SQP (converged, {lab}) [CasADi]", []).append(e["wall"][1:])
+                cpus.setdefault(f"robmpc SQP (converged, {lab}) [CasADi]", []).append(e["cpu"][1:])
+            parts.setdefault(f"casadi:{name}", []).append(e["parts"][1:])
+            casadi_its.setdefault(f"casadi:{name}", []).append(e["iterations"][1:])
+            casadi_dx[name].append(float(np.max(np.abs(e["X"] - numpy_runs[name]["X"]))))
+            J[f"{name} [CasADi] {x0.round(2)}"] = e["J"]
+            if have_casadi and not name.startswith("rti"):
+                ip_e = run_ipopt_on_states(sysc, ocp, e["X"][:-1], [guess])
+                big = e["costs"] > 1e-3
+                rel_e = np.abs(ip_e["costs"] - e["costs"])[big] / e["costs"][big]
+                casadi_gap[name].append(float(np.max(rel_e)))
         c = out["cvxpy"]
         rows.setdefault("cvxpy RTI (rebuilt/step)", []).append(c["wall"])
         cpus.setdefault("cvxpy RTI (rebuilt/step)", []).append(c["cpu"])
@@ -523,6 +634,7 @@ def main() -> None:
         its_of = {"sqp": sqp_its, "sqp_rate": sqpr_its}
         for name in extra_sqp:
             its_of[_key(name)] = extra_its[name]
+        its_of.update({k: v for k, v in casadi_its.items() if not k.startswith("casadi:rti")})
         nqp = float(np.mean(np.concatenate(its_of[mode]))) if mode in its_of else 1.0
         print(
             f"{mode:14s} {1e3 * np.median(P[:, 0]):10.3f} {1e3 * np.median(P[:, 1]):8.3f} "
@@ -532,6 +644,11 @@ def main() -> None:
         "(RTI: linearize + update are the preparation phase, before the measurement; "
         "solve + glue the feedback phase)"
     )
+    if casadi_ctrls:
+        print(
+            "(casadi:*: the same controllers on the compiled CasADi model of the CSTR, "
+            "AD Jacobians through Function.buffer())"
+        )
     print("\nclosed-loop costs (sum of stage costs on the disturbed RK4 plant)")
     for k, v in J.items():
         print(f"  {k:28s} {v:.10f}")
@@ -551,6 +668,19 @@ def main() -> None:
                 f"{max(extra_gap[name]):.2e}, QPs per step (mean) "
                 f"{np.mean(np.concatenate(extra_its[name])):.2f}"
             )
+        for name in casadi_ctrls:
+            gap = (
+                f"max relative cost difference vs IPOPT on its own states "
+                f"{max(casadi_gap[name]):.2e}, "
+                if casadi_gap[name]
+                else ""
+            )
+            print(
+                f"{name} on the CasADi model: {gap}max |x_casadi - x_numpy| over the closed "
+                f"loop {max(casadi_dx[name]):.2e}"
+            )
+    if have_casadi:
+        linearization_microbenchmark()
 
 
 if __name__ == "__main__":

@@ -64,6 +64,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_vector
+from robmpc.casadi_graph import SXGraphFunction, import_casadi
 from robmpc.derivatives import check_jacobians
 from robmpc.exceptions import DimensionError, ModelError, RobMPCWarning, ValidationError
 from robmpc.models import NonlinearModel
@@ -83,16 +84,6 @@ _COMPARE_RTOL = 1e-12
 
 class CasadiFallbackWarning(RobMPCWarning):
     """A CasADi model runs on the SX virtual machine because it could not be compiled."""
-
-
-def _casadi() -> Any:
-    try:
-        import casadi
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "CasADi models need casadi: pip install 'robmpc[casadi]' (or pip install casadi)"
-        ) from exc
-    return casadi
 
 
 def casadi_cache_dir() -> Path:
@@ -180,118 +171,6 @@ def _check_points(X: Any, U: Any, nx: int, nu: int, name: str) -> tuple[Any, Any
 
 
 # ----------------------------------------------------------------------------------------------
-# the SX graph on numpy-like arrays (interval certificates)
-# ----------------------------------------------------------------------------------------------
-
-
-def _sx_ops(ca: Any) -> dict[int, Any]:
-    """CasADi operation codes -> numpy implementations (elementwise, on any array-like)."""
-    return {
-        ca.OP_ADD: lambda a, b: a + b,
-        ca.OP_SUB: lambda a, b: a - b,
-        ca.OP_MUL: lambda a, b: a * b,
-        ca.OP_DIV: lambda a, b: a / b,
-        ca.OP_NEG: lambda a: -a,
-        ca.OP_EXP: np.exp,
-        ca.OP_LOG: np.log,
-        ca.OP_POW: lambda a, b: a**b,
-        ca.OP_CONSTPOW: lambda a, b: a**b,
-        ca.OP_SQRT: np.sqrt,
-        ca.OP_SQ: np.square,
-        ca.OP_TWICE: lambda a: 2.0 * a,
-        ca.OP_SIN: np.sin,
-        ca.OP_COS: np.cos,
-        ca.OP_TAN: np.tan,
-        ca.OP_ATAN: np.arctan,
-        ca.OP_TANH: np.tanh,
-        ca.OP_SINH: np.sinh,
-        ca.OP_COSH: np.cosh,
-        ca.OP_FABS: np.abs,
-        ca.OP_FMAX: np.maximum,
-        ca.OP_FMIN: np.minimum,
-        ca.OP_INV: lambda a: 1.0 / a,
-        ca.OP_ASSIGN: lambda a: a,
-    }
-
-
-class SXGraphFunction:
-    r"""A CasADi SX ``Function`` ``(x, u) -> y`` evaluated with numpy operations.
-
-    Walks the function's instruction list (``Function.instruction_id`` and friends) and applies
-    the numpy operation of each instruction to the columns ``x[..., i]``, ``u[..., j]``, then
-    stacks the outputs with :func:`numpy.stack` (``axis=-1``). Because only operators and numpy
-    ufuncs are used, it runs on float arrays of any batch shape and on
-    :class:`robmpc.interval.Interval` / :class:`~robmpc.interval.Jet` arrays: this is what the
-    interval-arithmetic certificates evaluate.
-
-    Raises
-    ------
-    robmpc.exceptions.IntervalError
-        (from the interval code) for operations without an enclosure on intervals.
-    ModelError
-        For a CasADi operation that has no numpy counterpart here (``if_else``, comparisons,
-        ...): certify with the numpy model instead.
-    """
-
-    def __init__(self, fun: Any, name: str) -> None:
-        ca = _casadi()
-        self.name = name
-        self.__name__ = name
-        self._ops = _sx_ops(ca)
-        self._op_names = {
-            getattr(ca, a): a
-            for a in dir(ca)
-            if a.startswith("OP_") and isinstance(getattr(ca, a), int)
-        }
-        self._ca = ca
-        self._n_out = int(fun.nnz_out(0))
-        prog = []
-        for k in range(fun.n_instructions()):
-            op = int(fun.instruction_id(k))
-            prog.append(
-                (
-                    op,
-                    list(fun.instruction_input(k)),
-                    list(fun.instruction_output(k)),
-                    float(fun.instruction_constant(k)) if op == ca.OP_CONST else 0.0,
-                )
-            )
-        self._prog = prog
-        self._n_work = int(fun.sz_w())
-
-    def __call__(self, x: Any, u: Any) -> Any:
-        ca = self._ca
-        w: list[Any] = [None] * max(self._n_work, 1)
-        outs: list[Any] = [None] * self._n_out
-        args = (x, u)
-        for op, ins, outs_idx, const in self._prog:
-            if op == ca.OP_INPUT:
-                w[outs_idx[0]] = args[ins[0]][..., ins[1]]
-            elif op == ca.OP_OUTPUT:
-                outs[outs_idx[1]] = w[ins[0]]
-            elif op == ca.OP_CONST:
-                w[outs_idx[0]] = const
-            else:
-                fn = self._ops.get(op)
-                if fn is None:
-                    raise ModelError(
-                        f"{self.name}: the CasADi operation {self._op_names.get(op, op)} has no "
-                        "numpy/interval counterpart; certify with the numpy model "
-                        "(interval_f=) or use method='sampled'"
-                    )
-                w[outs_idx[0]] = fn(*(w[i] for i in ins))
-        zero = None
-        cols = []
-        for o in outs:
-            if o is None or np.ndim(o) == 0:  # a constant output: broadcast over the batch
-                if zero is None:
-                    zero = 0.0 * x[..., 0]
-                o = zero + (0.0 if o is None else o)
-            cols.append(o)
-        return np.stack(cols, axis=-1)
-
-
-# ----------------------------------------------------------------------------------------------
 # CasadiModel
 # ----------------------------------------------------------------------------------------------
 
@@ -345,7 +224,7 @@ class CasadiModel(NonlinearModel):
         cache_dir: str | os.PathLike[str] | None,
         jacobian_check: bool,
     ) -> None:
-        ca = _casadi()
+        ca = import_casadi()
         self.vector_field = vector_field
         sym = vector_field.is_a("SXFunction")
         S = ca.SX if sym else ca.MX
@@ -443,7 +322,7 @@ class CasadiModel(NonlinearModel):
         self.vectorized = True
 
     def _compile(self, cache_dir: Any, explicit: bool) -> None:
-        ca = _casadi()
+        ca = import_casadi()
         cc = _compiler()
         if cc is None:
             self.info["fallback_reason"] = "no C compiler found (cc, gcc, clang or $CC)"
@@ -748,7 +627,7 @@ def from_casadi(
     ModelError
         NaN at the test point, or a compiled function that disagrees with the uncompiled one.
     """
-    ca = _casadi()
+    ca = import_casadi()
     fname = str(name) if name is not None else None
     base = fname or (f.name() if isinstance(f, ca.Function) else "casadi_model")
     safe = "".join(ch if ch.isalnum() or ch == "_" else "_" for ch in base) or "casadi_model"
