@@ -436,6 +436,32 @@ class CasadiModel(NonlinearModel):
         """Discrete map ``F`` on a batch (values-only mapped function)."""
         return self._values(X, U)
 
+    def step(self, x: ArrayLike, u: ArrayLike, w: ArrayLike | None = None) -> FloatArray:
+        """Next state ``F(x, u) + E w``; ``x (k, nx)``, ``u (k, nu)`` give ``(k, nx)``.
+
+        As :meth:`robmpc.NonlinearModel.step`; batches that are already finite float64
+        arrays of matching shapes skip the generic validation.
+        """
+        if (
+            w is None
+            and type(x) is np.ndarray
+            and type(u) is np.ndarray
+            and x.dtype == np.float64
+            and u.dtype == np.float64
+            and x.ndim == 2
+            and u.ndim == 2
+            and x.shape[1] == self.nx
+            and u.shape[1] == self.nu
+            and x.shape[0] == u.shape[0]
+            and np.isfinite(x).all()
+            and np.isfinite(u).all()
+        ):
+            out = self._values(x, u)
+            if not np.isfinite(out).all():
+                raise ModelError(f"{self.name}: the model returned NaN or inf")
+            return out
+        return super().step(x, u, w)
+
     def _values_and_jacobians(
         self, X: FloatArray, U: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
