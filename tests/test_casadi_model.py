@@ -26,6 +26,12 @@ def cache(tmp_path_factory):
     return tmp_path_factory.mktemp("casadi_cache")
 
 
+@pytest.fixture(autouse=True)
+def _private_cache(cache, monkeypatch):
+    """Compiled libraries go to a temporary cache, not the user's."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(cache))
+
+
 def _box_points(system, k, seed=0):
     rng = np.random.default_rng(seed)
     X = system.x_lb + (system.x_ub - system.x_lb) * rng.random((k, system.model.nx))
@@ -250,3 +256,88 @@ def test_converged_sqp_first_input_matches_numpy_model() -> None:
         assert st.info["sqp"].converged
         results.append(st.u)
     np.testing.assert_allclose(results[1], results[0], atol=1e-8, rtol=0)
+
+
+def _ocp(s, N):
+    return robmpc.NonlinearOCP(
+        s.model,
+        N,
+        robmpc.QuadraticCost(s.Q, s.R),
+        state_set=s.state_set(),
+        input_set=s.input_set(),
+        state_reference=s.x_ref,
+        input_reference=s.u_ref,
+    )
+
+
+REGION = ([-0.5, -0.5], [0.5, 0.1])
+
+
+@pytest.mark.parametrize(
+    "make_ctrl",
+    [
+        lambda s, ocp: robmpc.SuccessiveLinearizationMPC(
+            ocp, "osqp", settings=robmpc.SQPSettings(mode="rti")
+        ),
+        lambda s, ocp: robmpc.LipschitzTubeMPC(
+            ocp, s.disturbance_set(), region=REGION, K="lqr", norm="lqr", preset="high"
+        ),
+        lambda s, ocp: robmpc.ContractionTubeMPC(
+            ocp, s.disturbance_set(), region=REGION, preset="high"
+        ),
+        lambda s, ocp: robmpc.RobustSLMPC(
+            ocp,
+            s.disturbance_set(),
+            region=REGION,
+            rho=0.9,
+            robust_settings=robmpc.RobustSLSettings(error_model="nominal"),
+        ),
+    ],
+    ids=["rti", "lipschitz", "contraction", "robust_sl"],
+)
+def test_nonlinear_controllers_accept_the_casadi_model(make_ctrl) -> None:
+    us = []
+    for make in (cstr, cstr_casadi):
+        s = make(dt=0.1, T_bounds=(300.0, 351.0), w_bound=2e-3)
+        ctrl = make_ctrl(s, _ocp(s, 10))
+        x = s.to_scaled_state((0.47, 347.0))
+        st = ctrl.step(x)
+        assert st.success
+        us.append([st.u, ctrl.step(s.model.step(x, st.u)).u])
+    np.testing.assert_allclose(us[1], us[0], atol=1e-6, rtol=0)
+
+
+def test_casadi_parameter_affine_model_agrees_and_drives_adaptive_sl() -> None:
+    sc, sn = cstr_casadi(T_bounds=(300.0, 351.0)), cstr(T_bounds=(300.0, 351.0))
+    pc, pn = sc.parameter_model, sn.parameter_model
+    X, U = _box_points(sn, 200, seed=4)
+    th = np.array([1.03, 0.96])
+    assert _rel(pc.step(X, U, th), pn.step(X, U, th)) <= 1e-12
+    assert _rel(pc.regressor(X, U), pn.regressor(X, U)) <= 1e-12
+    assert _rel(pc.to_nonlinear(th).step(X, U), pn.to_nonlinear(th).step(X, U)) <= 1e-12
+    aug = pc.augmented_model()
+    V = np.hstack([U, np.tile(th, (len(U), 1))])
+    assert isinstance(aug, CasadiModel) and aug.nu == 3
+    assert _rel(aug.step(X, V), pn.step(X, U, th)) <= 1e-12
+    # the adaptive SL controller takes the CasADi parameter model unchanged
+    us = []
+    for s in (
+        cstr(dt=0.1, Tc_bounds=(250.0, 350.0)),
+        cstr_casadi(dt=0.1, Tc_bounds=(250.0, 350.0)),
+    ):
+        ctrl = robmpc.AdaptiveSLMPC(
+            s.parameter_model,
+            robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
+            0.005,
+            x_ref=s.x_ref,
+            u_ref=s.u_ref,
+            state_set=robmpc.Polytope.box(s.x_lb, s.x_ub),
+            input_set=robmpc.Polytope.box(s.u_lb, s.u_ub),
+            horizon=15,
+            region=([-0.6, -0.6], [0.6, 0.6]),
+            settings=robmpc.AdaptiveSettings(rho=0.95, terminal="none"),
+        )
+        st = ctrl.step(s.to_scaled_state((0.47, 347.0)))
+        assert st.success
+        us.append(st.u)
+    np.testing.assert_allclose(us[1], us[0], atol=1e-6, rtol=0)

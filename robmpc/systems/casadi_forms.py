@@ -15,6 +15,7 @@ import dataclasses
 from typing import Any
 
 from robmpc.casadi_model import CasadiModel, from_casadi
+from robmpc.casadi_parameter_affine import parameter_affine_from_casadi
 from robmpc.systems import ExampleSystem
 from robmpc.systems.cartpole import CartpoleParameters, cartpole
 from robmpc.systems.cstr import CSTRSystem, cstr
@@ -22,8 +23,11 @@ from robmpc.systems.cstr import CSTRSystem, cstr
 __all__ = ["cartpole_casadi", "cstr_casadi", "with_casadi_model"]
 
 
-def with_casadi_model(system: ExampleSystem, model: CasadiModel) -> Any:
-    """``system`` with its ``model`` replaced (dimensions, ``dt`` and ``E`` must agree)."""
+def with_casadi_model(system: ExampleSystem, model: CasadiModel, **replace: Any) -> Any:
+    """``system`` with its ``model`` (and the fields in ``replace``) replaced.
+
+    The dimensions and ``dt`` of the new model must be those of the old one.
+    """
     old = system.model
     for attr in ("nx", "nu", "nw", "dt"):
         if getattr(old, attr) != getattr(model, attr):
@@ -31,7 +35,7 @@ def with_casadi_model(system: ExampleSystem, model: CasadiModel) -> Any:
                 f"{system.name}: the CasADi model has {attr}={getattr(model, attr)}, the "
                 f"system's model {getattr(old, attr)}"
             )
-    return dataclasses.replace(system, model=model)
+    return dataclasses.replace(system, model=model, **replace)
 
 
 def _casadi() -> Any:
@@ -54,7 +58,10 @@ def cstr_casadi(*, compile: bool | None = None, **kwargs: Any) -> CSTRSystem:
         \dot x_1 = \frac{1}{s_1}\left(\tfrac qV (T_f - T) + \tfrac{UA}{\rho c_p V}(T_c - T)
                    + \theta_2 e^{-E/T} C\right),
 
-    integrated by RK4 like the numpy model. ``analytic_jacobian`` is not accepted (the
+    integrated by RK4 like the numpy model. ``parameter_model`` is replaced too, by the
+    :class:`~robmpc.casadi_parameter_affine.CasadiParameterAffineModel` of the same
+    :math:`f_0` and :math:`G = \operatorname{diag}(-\theta_1 e^{-E/T} C / s_0,\
+    \theta_2 e^{-E/T} C / s_1)` (nominal :math:`\theta = (1, 1)`). ``analytic_jacobian`` is not accepted (the
     Jacobians come from automatic differentiation); ``compile`` goes to
     :func:`~robmpc.casadi_model.from_casadi`; the other keywords are those of ``cstr``.
     """
@@ -92,7 +99,26 @@ def cstr_casadi(*, compile: bool | None = None, **kwargs: Any) -> CSTRSystem:
         u_bounds=(system.u_lb, system.u_ub),
         compile=compile,
     )
-    result: CSTRSystem = with_casadi_model(system, model)
+    f0 = ca.vertcat(
+        a * (p.CAf - C) / float(xsc[0]), (a * (p.Tf - T) + b * (Tc - T)) / float(xsc[1])
+    )
+    G = ca.SX.zeros(2, 2)
+    G[0, 0] = -float(th[0]) * g / float(xsc[0])
+    G[1, 1] = float(th[1]) * g / float(xsc[1])
+    pm = system.parameter_model
+    pmodel = parameter_affine_from_casadi(
+        f0,
+        G,
+        x=x,
+        u=u,
+        dt=pm.dt,
+        continuous=pm.continuous,
+        E=pm.E,
+        theta_nominal=pm.theta_nominal,
+        name="cstr_parameter_affine_casadi",
+        compile=compile,
+    )
+    result: CSTRSystem = with_casadi_model(system, model, parameter_model=pmodel)
     return result
 
 
