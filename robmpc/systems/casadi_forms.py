@@ -61,8 +61,8 @@ def cstr_casadi(*, compile: bool | None = None, **kwargs: Any) -> CSTRSystem:
     integrated by RK4 like the numpy model. ``parameter_model`` is replaced too, by the
     :class:`~robmpc.casadi_parameter_affine.CasadiParameterAffineModel` of the same
     :math:`f_0` and :math:`G = \operatorname{diag}(-\theta_1 e^{-E/T} C / s_0,\
-    \theta_2 e^{-E/T} C / s_1)` (nominal :math:`\theta = (1, 1)`). ``analytic_jacobian`` is not accepted (the
-    Jacobians come from automatic differentiation); ``compile`` goes to
+    \theta_2 e^{-E/T} C / s_1)` (nominal :math:`\theta = (1, 1)`). ``analytic_jacobian`` is
+    not accepted (the Jacobians come from automatic differentiation); ``compile`` goes to
     :func:`~robmpc.casadi_model.from_casadi`; the other keywords are those of ``cstr``.
     """
     if "analytic_jacobian" in kwargs:
