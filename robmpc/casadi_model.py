@@ -109,7 +109,7 @@ def _warn_fallback(reason: str) -> None:
     # one call site: the default warning filter shows it once per process
     warnings.warn(
         f"CasADi model not compiled ({reason}): using the SX virtual machine through the "
-        "buffer interface (about 10x slower per linearization); install a C compiler (cc) "
+        "buffer interface; install a C compiler (cc) "
         "or pass compile=False to silence this",
         CasadiFallbackWarning,
         stacklevel=2,
@@ -137,11 +137,11 @@ class _Mapped:
         self.k = k
         self.x = np.zeros((k, nx))  # C order (k, nx) is CasADi's column-major (nx, k)
         self.u = np.zeros((k, nu))
-        self.buf.set_arg(0, memoryview(self.x.reshape(-1)))
-        self.buf.set_arg(1, memoryview(self.u.reshape(-1)))
+        self.buf.set_arg(0, self.x.reshape(-1).data)
+        self.buf.set_arg(1, self.u.reshape(-1).data)
         self.outs = [np.zeros(int(fm.nnz_out(j))) for j in range(fm.n_out())]
         for j, o in enumerate(self.outs):
-            self.buf.set_res(j, memoryview(o))
+            self.buf.set_res(j, o.data)
 
     def __call__(self, X: Any, U: Any) -> list[FloatArray]:
         self.x[...] = X
@@ -267,7 +267,7 @@ class CasadiModel(NonlinearModel):
             "fallback_reason": None,
         }
         if compile is None or compile:
-            self._compile(cache_dir, explicit=bool(compile))
+            self._compile(cache_dir)
         else:
             self.info["fallback_reason"] = "compile=False"
         self._mapped_values: dict[int, _Mapped] = {}
@@ -295,11 +295,10 @@ class CasadiModel(NonlinearModel):
         x_test: Any,
         u_test: Any,
     ) -> None:
-        # The parent's constructor evaluates f with numpy at the test point and runs the
-        # complex-step check; a CasADi model does neither, so build a throwaway numpy model
-        # for the validated attributes and copy them.
-        ref = NonlinearModel(
-            lambda X, U: np.zeros((np.shape(X)[0], nx)),
+        # the parent validates the dimensions, dt, E and the bounds; its test evaluation of f
+        # runs on a placeholder (the CasADi map is evaluated at the test point afterwards)
+        super().__init__(
+            _placeholder(nx),
             nx,
             nu,
             dt,
@@ -315,13 +314,12 @@ class CasadiModel(NonlinearModel):
             u_bounds=u_bounds,
             jacobian_check=False,
         )
-        self.__dict__.update(ref.__dict__)
         self.f = field_py
         self.jacobian_function = None
         self.jacobian_method = "automatic-differentiation"
         self.vectorized = True
 
-    def _compile(self, cache_dir: Any, explicit: bool) -> None:
+    def _compile(self, cache_dir: Any) -> None:
         ca = import_casadi()
         cc = _compiler()
         if cc is None:
@@ -499,6 +497,13 @@ class CasadiModel(NonlinearModel):
         with np.errstate(all="ignore"):
             _, A, B = self._values_and_jacobians(Xa, Ua)
         return self._check(Xa, Ua, A, B)
+
+
+def _placeholder(nx: int) -> Any:
+    def zeros(X: Any, U: Any) -> Any:
+        return np.zeros((np.shape(X)[0], nx))
+
+    return zeros
 
 
 def _discrete_map(field: Any, xs: Any, us: Any, continuous: bool, dt: Any, substeps: int) -> Any:
