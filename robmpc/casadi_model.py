@@ -27,7 +27,8 @@ function returns :math:`F` and both Jacobians (for :meth:`CasadiModel.linearize_
 SQP), another only the values (for :meth:`CasadiModel.step`). Each is always called through the
 ``Function.buffer()`` interface with preallocated float64 arrays, which avoids the per-call
 overhead of CasADi's ordinary Python call. The mapped functions and their buffers are cached per
-``k``.
+``k`` (the last few batch sizes). A model holds one set of buffers, so it must not be evaluated
+from several threads at once.
 
 **Compilation.** With a C compiler on the path (``cc``, or ``$CC``) the two stage functions are
 written as C by CasADi's code generator, compiled once (``cc -O2 -shared -fPIC``) and loaded
@@ -39,14 +40,16 @@ compiled functions are checked against the uncompiled ones at a few points (valu
 Jacobians to 1e-12 relative). Without a compiler, or with ``compile=False``, the SX virtual
 machine is used through the same buffer interface (:class:`CasadiFallbackWarning`, once).
 
-**Interval certificates.** For SX graphs (and MX functions that expand to SX),
-``model.f`` is the vector field as a numpy-style callable that walks the SX graph one
-instruction at a time with numpy operations, so it runs on :class:`robmpc.interval.Interval`
-and :class:`~robmpc.interval.Jet` arrays and the certified (``method="interval"``) Lipschitz,
-Jacobian and terminal certificates work. Operations that have no interval form
-(``if_else``, comparisons, ``fmax`` on jets) raise :class:`robmpc.exceptions.IntervalError`
-from the interval code; certify with the numpy model then (``interval_f=`` of the certifying
-function, or ``method="sampled"``).
+**Interval certificates.** For SX graphs (and MX functions that expand to SX), ``model.f`` is
+the vector field as a numpy-style callable that replays the SX graph one instruction at a time
+with numpy operations (:class:`robmpc.casadi_graph.SXGraphFunction`), so it runs on
+:class:`robmpc.interval.Interval` and :class:`~robmpc.interval.Jet` arrays and the certified
+(``method="interval"``) Lipschitz, Jacobian and terminal certificates work. Operations without
+an interval form raise: ``if_else`` and comparisons a :class:`~robmpc.exceptions.ModelError`
+naming the operation, ``fabs``/``fmax`` on jets an :class:`~robmpc.exceptions.IntervalError`;
+an MX model that does not expand has ``f = None`` (the certificate raises
+:class:`~robmpc.exceptions.IntervalError`). Certify with the numpy model then (``interval_f=``
+of the certifying function), or use ``method="sampled"``.
 """
 
 from __future__ import annotations
@@ -80,6 +83,7 @@ FloatArray = NDArray[np.float64]
 
 _COMPARE_POINTS = 6  # points at which compiled and virtual-machine functions are compared
 _COMPARE_RTOL = 1e-12
+_MAPPED_CACHE = 8  # mapped functions kept per model and kind (one per batch size k)
 
 
 class CasadiFallbackWarning(RobMPCWarning):
@@ -427,7 +431,7 @@ class CasadiModel(NonlinearModel):
             return np.zeros((0, self.nx))
         mf = self._mapped_values.get(k)
         if mf is None:
-            mf = self._mapped_values[k] = _Mapped(self._map_fun, k, self.nx, self.nu)
+            mf = _remember(self._mapped_values, k, _Mapped(self._map_fun, k, self.nx, self.nu))
         return mf(X, U)[0].reshape(k, self.nx)
 
     def _map(self, X: Any, U: Any) -> Any:
@@ -470,7 +474,7 @@ class CasadiModel(NonlinearModel):
             return np.zeros((0, nx)), np.zeros((0, nx, nx)), np.zeros((0, nx, nu))
         mf = self._mapped_lin.get(k)
         if mf is None:
-            mf = self._mapped_lin[k] = _Mapped(self._lin_fun, k, nx, nu)
+            mf = _remember(self._mapped_lin, k, _Mapped(self._lin_fun, k, nx, nu))
         F, At, Bt = mf(X, U)
         return F.reshape(k, nx), At.reshape(k, nx, nx), Bt.reshape(k, nx, nu)
 
@@ -487,16 +491,13 @@ class CasadiModel(NonlinearModel):
             remedies="Check the CasADi expression (a non-smooth point, or NaN nearby)",
         )
 
-    def check_jacobians(self, X: ArrayLike, U: ArrayLike) -> int:
-        """Check the AD Jacobians against central differences at ``(X, U)``.
 
-        See :meth:`robmpc.NonlinearModel.check_jacobians`; returns the number of points checked.
-        """
-        Xa = np.atleast_2d(np.asarray(X, dtype=float))
-        Ua = np.atleast_2d(np.asarray(U, dtype=float))
-        with np.errstate(all="ignore"):
-            _, A, B = self._values_and_jacobians(Xa, Ua)
-        return self._check(Xa, Ua, A, B)
+def _remember(cache: dict[int, _Mapped], k: int, mapped: _Mapped) -> _Mapped:
+    """Store ``mapped`` for batch size ``k``, dropping the oldest entry beyond the limit."""
+    if len(cache) >= _MAPPED_CACHE:
+        cache.pop(next(iter(cache)))
+    cache[k] = mapped
+    return mapped
 
 
 def _placeholder(nx: int) -> Any:
