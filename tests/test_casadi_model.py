@@ -15,8 +15,13 @@ import robmpc  # noqa: E402
 from robmpc.casadi_model import CasadiFallbackWarning, CasadiModel, from_casadi  # noqa: E402
 from robmpc.exceptions import DimensionError, IntervalError, ValidationError  # noqa: E402
 from robmpc.systems.cartpole import cartpole  # noqa: E402
-from robmpc.systems.casadi_forms import cartpole_casadi, cstr_casadi  # noqa: E402
+from robmpc.systems.casadi_forms import (  # noqa: E402
+    cartpole_casadi,
+    cstr_casadi,
+    planar_quadrotor_casadi,
+)
 from robmpc.systems.cstr import cstr  # noqa: E402
+from robmpc.systems.zoo_nonlinear import planar_quadrotor  # noqa: E402
 
 N_POINTS = 500
 
@@ -55,8 +60,9 @@ def _rel(a, b):
         # runaway region amplifies rounding differences far beyond 1e-12 relative
         (lambda: cstr_casadi(T_bounds=(300.0, 351.0)), lambda: cstr(T_bounds=(300.0, 351.0))),
         (cartpole_casadi, cartpole),
+        (planar_quadrotor_casadi, planar_quadrotor),
     ],
-    ids=["cstr", "cartpole"],
+    ids=["cstr", "cartpole", "planar_quadrotor"],
 )
 def test_casadi_forms_agree_with_numpy_models(pair) -> None:
     sc, sn = pair[0](), pair[1]()

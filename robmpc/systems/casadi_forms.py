@@ -19,8 +19,9 @@ from robmpc.casadi_parameter_affine import parameter_affine_from_casadi
 from robmpc.systems import ExampleSystem
 from robmpc.systems.cartpole import CartpoleParameters, cartpole
 from robmpc.systems.cstr import CSTRSystem, cstr
+from robmpc.systems.zoo_nonlinear import GRAVITY, planar_quadrotor
 
-__all__ = ["cartpole_casadi", "cstr_casadi", "with_casadi_model"]
+__all__ = ["cartpole_casadi", "cstr_casadi", "planar_quadrotor_casadi", "with_casadi_model"]
 
 
 def with_casadi_model(system: ExampleSystem, model: CasadiModel, **replace: Any) -> Any:
@@ -158,6 +159,61 @@ def cartpole_casadi(*, compile: bool | None = None, **kwargs: Any) -> ExampleSys
         name="cartpole_casadi",
         x_bounds=(system.x_lb, system.x_ub),
         u_bounds=(system.u_lb, system.u_ub),
+        compile=compile,
+    )
+    return with_casadi_model(system, model)
+
+
+def planar_quadrotor_casadi(
+    *,
+    mass: float = 0.468,
+    arm: float = 0.225,
+    inertia: float = 4.856e-3,
+    compile: bool | None = None,
+    **kwargs: Any,
+) -> ExampleSystem:
+    r"""The planar quadrotor of :func:`robmpc.systems.planar_quadrotor` with a CasADi model.
+
+    The vector field in CasADi symbols (:math:`x = (y, z, \phi, \dot y, \dot z, \dot\phi)`,
+    :math:`u = (F_1, F_2)`),
+
+    .. math::
+
+        \ddot y = -\frac{F_1 + F_2}{m}\sin\phi,\qquad
+        \ddot z = \frac{F_1 + F_2}{m}\cos\phi - g,\qquad
+        \ddot\phi = \frac{l\,(F_1 - F_2)}{J},
+
+    integrated by RK4 like the numpy model (nx = 6, nu = 2). ``compile`` goes to
+    :func:`~robmpc.casadi_model.from_casadi`; the other keywords are those of
+    ``planar_quadrotor``.
+    """
+    ca = _casadi()
+    system = planar_quadrotor(mass=mass, arm=arm, inertia=inertia, **kwargs)
+    m, l, J = float(mass), float(arm), float(inertia)
+    x = ca.SX.sym("x", 6)
+    u = ca.SX.sym("u", 2)
+    thrust = (u[0] + u[1]) / m
+    rhs = ca.vertcat(
+        x[3],
+        x[4],
+        x[5],
+        -thrust * ca.sin(x[2]),
+        thrust * ca.cos(x[2]) - GRAVITY,
+        (l / J) * (u[0] - u[1]),
+    )
+    nm = system.model
+    model = from_casadi(
+        rhs,
+        x=x,
+        u=u,
+        dt=nm.dt,
+        continuous=True,
+        substeps=nm.substeps,
+        E=nm.E,
+        name="planar_quadrotor_casadi",
+        x_bounds=(system.x_lb, system.x_ub),
+        u_bounds=(system.u_lb, system.u_ub),
+        u_test=nm.u_test,
         compile=compile,
     )
     return with_casadi_model(system, model)
