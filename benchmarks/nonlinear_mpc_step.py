@@ -76,7 +76,7 @@ def make_problem(form: str = "numpy") -> tuple[Any, NonlinearOCP]:
 
 def stage_cost(sysc: Any, x: np.ndarray, u: np.ndarray) -> float:
     e, v = x - sysc.x_ref, u - sysc.u_ref
-    return float(e @ e + 0.1 * v @ v)
+    return float(e @ sysc.Q @ e + v @ sysc.R @ v)
 
 
 # -- robmpc ------------------------------------------------------------------------------------
@@ -90,14 +90,21 @@ def disturbances(steps: int, seed: int) -> np.ndarray:
 
 
 def run_robmpc(
-    sysc: Any, ctrl: SuccessiveLinearizationMPC, x0: np.ndarray, steps: int, seed: int = 0
+    sysc: Any,
+    ctrl: SuccessiveLinearizationMPC,
+    x0: np.ndarray,
+    steps: int,
+    seed: int = 0,
+    Wd: np.ndarray | None = None,
 ) -> dict[str, Any]:
+    """Closed loop on ``sysc.model`` plus the disturbance rows ``Wd`` (default the CSTR's)."""
     ctrl.reset()
     x = x0.copy()
     X, wall, feedback, prep, parts, costs, its = [x], [], [], [], [], [], []
     cpu, cpu_fb = [], []
     J = 0.0
-    Wd = disturbances(steps, seed)
+    if Wd is None:
+        Wd = disturbances(steps, seed)
     for t in range(steps):
         c0 = time.process_time()
         t0 = time.perf_counter()
@@ -360,6 +367,171 @@ def linearization_microbenchmark(calls: int = 300, repeats: int = 7) -> None:
             f"{name:26s} " + " ".join(f"{1e6 * r[w]:9.1f} ({base[w] / r[w]:5.1f}x)" for w in whats)
         )
     print("(in parentheses: numpy time / path time)")
+
+
+# -- a larger plant: the planar quadrotor (nx = 6, nu = 2), N = 50 --------------------------------
+
+
+def ipopt_from_model(cmodel: Any, ocp: NonlinearOCP, sysq: Any, N_h: int) -> Any:
+    """Warm-started IPOPT (multiple shooting) on the RK4 map of a CasADi model."""
+    import casadi as ca
+
+    nx, nu = cmodel.nx, cmodel.nu
+    Fmap = cmodel.map_function
+    Q, R, P = np.asarray(ocp.cost.Q), np.asarray(ocp.cost.R), np.asarray(ocp.cost.P)
+    xr, ur = ocp.state_reference, ocp.input_reference
+    X = ca.SX.sym("X", nx, N_h + 1)
+    U = ca.SX.sym("U", nu, N_h)
+    x0 = ca.SX.sym("x0", nx)
+    J = 0
+    g = [X[:, 0] - x0]
+    for k in range(N_h):
+        e = X[:, k] - xr[k]
+        v = U[:, k] - ur[k]
+        J += ca.mtimes([e.T, Q, e]) + ca.mtimes([v.T, R, v])
+        g.append(X[:, k + 1] - Fmap(X[:, k], U[:, k]))
+    e = X[:, N_h] - xr[N_h]
+    J += ca.mtimes([e.T, P, e])
+    w = ca.vertcat(ca.reshape(X, -1, 1), ca.reshape(U, -1, 1))
+    opts: dict[str, Any] = {
+        "ipopt.print_level": 0,
+        "print_time": 0,
+        "ipopt.tol": 1e-8,
+        "ipopt.warm_start_init_point": "yes",
+        "ipopt.warm_start_bound_push": 1e-9,
+        "ipopt.warm_start_mult_bound_push": 1e-9,
+        "ipopt.mu_init": 1e-5,
+        "ipopt.sb": "yes",
+    }
+    nlp = {"x": w, "p": x0, "f": J, "g": ca.vertcat(*g)}
+    solver = ca.nlpsol("quad", "ipopt", nlp, opts)  # type: ignore[arg-type]
+    nX = nx * (N_h + 1)
+    lbw = np.concatenate([np.full(nx, -np.inf), np.tile(sysq.x_lb, N_h), np.tile(sysq.u_lb, N_h)])
+    ubw = np.concatenate([np.full(nx, np.inf), np.tile(sysq.x_ub, N_h), np.tile(sysq.u_ub, N_h)])
+    return solver, lbw, ubw, nX
+
+
+def run_ipopt_model(
+    solver_data: Any, ocp: NonlinearOCP, sysq: Any, states: np.ndarray, guess: Any
+) -> dict[str, Any]:
+    """IPOPT at ``states``, warm-started from the shifted previous primal-dual solution."""
+    solver, lbw, ubw, nX = solver_data
+    nx, nu = sysq.model.nx, sysq.model.nu
+    N_h = (nX // nx) - 1
+    w0 = np.concatenate([guess[0].reshape(-1), guess[1].reshape(-1)])
+    lam_x, lam_g = np.zeros(lbw.size), np.zeros(nX)
+    cpu, costs = [], []
+    for x in states:
+        c0 = time.process_time()
+        sol = solver(x0=w0, p=x, lbx=lbw, ubx=ubw, lbg=0, ubg=0, lam_x0=lam_x, lam_g0=lam_g)
+        cpu.append(time.process_time() - c0)
+        assert solver.stats()["success"], solver.stats()["return_status"]
+        wv = np.asarray(sol["x"]).reshape(-1)
+        costs.append(float(sol["f"]))
+        Xs, Us = wv[:nX].reshape(N_h + 1, nx), wv[nX:].reshape(N_h, nu)
+        vN = ocp.input_reference[-1] - ocp.K_terminal @ (Xs[-1] - ocp.state_reference[-1])
+        Xn = np.vstack([Xs[1:], sysq.model.step(Xs[-1], vN)[None]])
+        w0 = np.concatenate([Xn.reshape(-1), np.vstack([Us[1:], vN[None]]).reshape(-1)])
+        lam_x = np.asarray(sol["lam_x"]).reshape(-1)
+        lam_g = np.asarray(sol["lam_g"]).reshape(-1)
+    return {"cpu": np.array(cpu), "costs": np.array(costs)}
+
+
+def larger_plant_table(steps: int, repeats: int, N_h: int = 50) -> None:
+    """Converged SQP and RTI (DAQP) on the planar quadrotor, numpy vs CasADi model, vs IPOPT."""
+    from robmpc.systems.casadi_forms import planar_quadrotor_casadi
+    from robmpc.systems.zoo_nonlinear import planar_quadrotor
+
+    sq, sk = planar_quadrotor(horizon=N_h), planar_quadrotor_casadi(horizon=N_h)
+
+    def ocp_of(s: Any) -> NonlinearOCP:
+        return NonlinearOCP(
+            s.model,
+            N_h,
+            robmpc.QuadraticCost(s.Q, s.R),
+            state_set=s.state_set(),
+            input_set=s.input_set(),
+            state_reference=s.x_ref,
+            input_reference=s.u_ref,
+        )
+
+    ocps = {"numpy": ocp_of(sq), "CasADi": ocp_of(sk)}
+    ctrls = {
+        (form, mode): SuccessiveLinearizationMPC(
+            ocp, "daqp", settings=SQPSettings(mode=mode) if mode == "rti" else None
+        )
+        for form, ocp in ocps.items()
+        for mode in ("sqp", "rti")
+    }
+    x0 = np.asarray(sq.initial_states["far"], dtype=float)
+    rng = np.random.default_rng(5)
+    Wd = rng.uniform(-1.0, 1.0, (steps, sq.model.nw)) * sq.w_bound @ sq.model.E.T
+    for c in ctrls.values():
+        run_robmpc(sq, c, x0, 3, Wd=Wd)
+    best: dict[Any, dict[str, Any]] = {}
+    for _ in range(repeats):
+        for key, c in ctrls.items():
+            gc.collect()
+            gc.disable()
+            try:
+                r = run_robmpc(sq, c, x0, steps, Wd=Wd)
+            finally:
+                gc.enable()
+            stat = "cpu_feedback" if key[1] == "rti" else "cpu"
+            if key not in best or np.median(r[stat][1:]) < np.median(best[key][stat][1:]):
+                best[key] = r
+    ref = best[("numpy", "sqp")]
+    first = ctrls[("numpy", "sqp")]
+    first.reset()
+    st = first.step(x0)
+    assert st.plan is not None
+    data = ipopt_from_model(sk.model, ocps["numpy"], sq, N_h)
+    ip = min(
+        (
+            run_ipopt_model(
+                data, ocps["numpy"], sq, ref["X"][:-1], (st.plan.states, st.plan.inputs)
+            )
+            for _ in range(repeats)
+        ),
+        key=lambda r: float(np.median(r["cpu"][1:])),
+    )
+    base = float(np.median(ip["cpu"][1:]))
+    print(
+        f"\nlarger plant: planar quadrotor (nx = 6, nu = 2), RK4 dt = 0.05 s, N = {N_h}, "
+        f"{steps} steps from 'far', DAQP, default SQPSettings; CPU time per step, best of "
+        f"{repeats}"
+    )
+    print(f"{'method':40s} {'median ms':>9s} {'IPOPT/method':>13s}")
+    for (form, mode), r in best.items():
+        rows = (
+            [("SQP (converged)", r["cpu"][1:])]
+            if mode == "sqp"
+            else [
+                ("RTI feedback", r["cpu_feedback"][1:]),
+                ("RTI feedback+prepare", r["cpu"][1:]),
+            ]
+        )
+        for lab, a in rows:
+            print(f"{lab + ' [' + form + ']':40s} {ms(a)}  {base / float(np.median(a)):11.1f}x")
+    print(f"{'CasADi+IPOPT (warm)':40s} {ms(ip['cpu'][1:])}  {1.0:11.1f}x")
+    print(f"{'mode':22s} {'linearize':>10s} {'update':>8s} {'solve':>8s} {'glue':>8s}  (median ms)")
+    for (form, mode), r in best.items():
+        Pm = np.median(r["parts"][1:], axis=0) * 1e3
+        print(
+            f"{mode + ' [' + form + ']':22s} {Pm[0]:10.3f} {Pm[1]:8.3f} {Pm[2]:8.3f} {Pm[3]:8.3f}"
+        )
+    for form in ocps:
+        r = best[(form, "sqp")]
+        big = r["costs"] > 1e-3
+        gap = np.abs(ip["costs"] - r["costs"])[big] / r["costs"][big] if form == "numpy" else None
+        dx = float(np.max(np.abs(r["X"] - ref["X"])))
+        msg = (
+            f"max relative cost difference vs IPOPT {np.max(gap):.2e}, " if gap is not None else ""
+        )
+        print(
+            f"SQP [{form}]: {msg}max |x - x_numpy| {dx:.2e}, QPs per step (mean) "
+            f"{np.mean(r['iterations'][1:]):.2f}"
+        )
 
 
 def build_controllers(ocp: NonlinearOCP) -> dict[str, SuccessiveLinearizationMPC]:
@@ -681,6 +853,7 @@ def main() -> None:
             )
     if have_casadi:
         linearization_microbenchmark()
+        larger_plant_table(steps, args.repeats)
 
 
 if __name__ == "__main__":
