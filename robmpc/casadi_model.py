@@ -649,6 +649,16 @@ def from_casadi(
     -------
     CasadiModel
 
+    Examples
+    --------
+    A pendulum with friction ``|w| w`` (no complex-step caveat: AD handles ``fabs``):
+
+    >>> import casadi as ca
+    >>> x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    >>> xdot = ca.vertcat(x[1], -ca.sin(x[0]) - 0.1 * ca.fabs(x[1]) * x[1] + u[0])
+    >>> model = from_casadi(xdot, x=x, u=u, dt=0.05, continuous=True, substeps=2)
+    >>> A, B = model.jacobians([[0.1, 0.0]], [[0.0]])  # doctest: +SKIP
+
     Raises
     ------
     ValidationError
