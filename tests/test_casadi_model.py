@@ -13,7 +13,7 @@ ca = pytest.importorskip("casadi")
 
 import robmpc  # noqa: E402
 from robmpc.casadi_model import CasadiFallbackWarning, CasadiModel, from_casadi  # noqa: E402
-from robmpc.exceptions import DimensionError, IntervalError, ValidationError  # noqa: E402
+from robmpc.exceptions import DimensionError, ModelError, ValidationError  # noqa: E402
 from robmpc.systems.cartpole import cartpole  # noqa: E402
 from robmpc.systems.casadi_forms import (  # noqa: E402
     cartpole_casadi,
@@ -188,9 +188,8 @@ def test_interval_certificate_names_the_unsupported_operation(tmp_path) -> None:
     x = ca.SX.sym("x", 1)
     u = ca.SX.sym("u", 1)
     m = from_casadi(ca.if_else(x[0] > 0, x, 0.5 * x) + u, x=x, u=u, cache_dir=tmp_path)
-    with pytest.raises(robmpc.exceptions.ModelError, match="certify with the numpy model"):
+    with pytest.raises(ModelError, match="certify with the numpy model"):
         lipschitz_constant(m, [-1.0], [1.0], [-1.0], [1.0], method="interval")
-    assert IntervalError  # the interval code's own errors derive from ModelError too
 
 
 # -- bad input ----------------------------------------------------------------------------------
