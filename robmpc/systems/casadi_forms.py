@@ -16,6 +16,7 @@ from typing import Any
 
 from robmpc.casadi_model import CasadiModel, from_casadi
 from robmpc.casadi_parameter_affine import parameter_affine_from_casadi
+from robmpc.exceptions import DimensionError, ValidationError
 from robmpc.systems import ExampleSystem
 from robmpc.systems.cartpole import CartpoleParameters, cartpole
 from robmpc.systems.cstr import CSTRSystem, cstr
@@ -32,7 +33,7 @@ def with_casadi_model(system: ExampleSystem, model: CasadiModel, **replace: Any)
     old = system.model
     for attr in ("nx", "nu", "nw", "dt"):
         if getattr(old, attr) != getattr(model, attr):
-            raise ValueError(
+            raise DimensionError(
                 f"{system.name}: the CasADi model has {attr}={getattr(model, attr)}, the "
                 f"system's model {getattr(old, attr)}"
             )
@@ -67,7 +68,7 @@ def cstr_casadi(*, compile: bool | None = None, **kwargs: Any) -> CSTRSystem:
     :func:`~robmpc.casadi_model.from_casadi`; the other keywords are those of ``cstr``.
     """
     if "analytic_jacobian" in kwargs:
-        raise TypeError("cstr_casadi: analytic_jacobian does not apply (AD Jacobians)")
+        raise ValidationError("cstr_casadi: analytic_jacobian does not apply (AD Jacobians)")
     ca = _casadi()
     system = cstr(**kwargs)
     p = system.params
