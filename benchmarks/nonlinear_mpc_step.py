@@ -654,10 +654,11 @@ def main() -> None:
                     runs[k].append(fn())
                 finally:
                     gc.enable()
-        return {
-            k: min(runs[k], key=lambda r, key=key: float(np.median(r[key])))
-            for k, (_fn, key) in fns.items()
-        }
+
+        def best_of(k: Any, stat: str) -> dict[str, Any]:
+            return min(runs[k], key=lambda r: float(np.median(r[stat])))
+
+        return {k: best_of(k, stat) for k, (_fn, stat) in fns.items()}
 
     for x0 in starts:
         guess = None
