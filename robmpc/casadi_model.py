@@ -230,6 +230,23 @@ class CasadiModel(NonlinearModel):
     ) -> None:
         ca = import_casadi()
         self.vector_field = vector_field
+        self._arguments = {
+            "nx": nx,
+            "nu": nu,
+            "dt": dt,
+            "continuous": continuous,
+            "substeps": substeps,
+            "E": E,
+            "nw": nw,
+            "name": name,
+            "x_bounds": x_bounds,
+            "u_bounds": u_bounds,
+            "x_test": x_test,
+            "u_test": u_test,
+            "compile": compile,
+            "cache_dir": None if cache_dir is None else str(cache_dir),
+            "jacobian_check": False,
+        }
         sym = vector_field.is_a("SXFunction")
         S = ca.SX if sym else ca.MX
         xs, us = S.sym("x", nx), S.sym("u", nu)
@@ -416,6 +433,14 @@ class CasadiModel(NonlinearModel):
                 "x_test/u_test inside the model's domain"
             )
 
+    def __reduce__(self) -> tuple[Any, tuple[str, dict[str, Any]]]:
+        """Pickle as the serialized vector field and the construction arguments.
+
+        The buffers and compiled functions are not picklable; unpickling rebuilds the model
+        (a compiled library is found in the cache).
+        """
+        return _rebuild, (self.vector_field.serialize(), self._arguments)
+
     def __repr__(self) -> str:
         kind = "continuous, RK4" if self.continuous else "discrete"
         return (
@@ -490,6 +515,12 @@ class CasadiModel(NonlinearModel):
             name=self.name,
             remedies="Check the CasADi expression (a non-smooth point, or NaN nearby)",
         )
+
+
+def _rebuild(serialized: str, arguments: dict[str, Any]) -> CasadiModel:
+    """Unpickle a :class:`CasadiModel` (see :meth:`CasadiModel.__reduce__`)."""
+    ca = import_casadi()
+    return CasadiModel(ca.Function.deserialize(serialized), **arguments)
 
 
 def _remember(cache: dict[int, _Mapped], k: int, mapped: _Mapped) -> _Mapped:

@@ -346,3 +346,14 @@ def test_casadi_parameter_affine_model_agrees_and_drives_adaptive_sl() -> None:
         assert st.success
         us.append(st.u)
     np.testing.assert_allclose(us[1], us[0], atol=1e-6, rtol=0)
+
+
+def test_pickle_round_trip(tmp_path) -> None:
+    import pickle
+
+    m = _model(tmp_path, 1.5)
+    m2 = pickle.loads(pickle.dumps(m))
+    assert isinstance(m2, CasadiModel) and not m2.info["compiled_now"]  # from the cache
+    X = np.array([[0.1, 0.2], [0.3, -0.4]])
+    U = np.array([[0.5], [-0.5]])
+    np.testing.assert_array_equal(m2.step(X, U), m.step(X, U))
