@@ -47,14 +47,15 @@ from typing import Any
 import numpy as np
 
 import robmpc
-from robmpc import NonlinearOCP, SQPSettings, SuccessiveLinearizationMPC
+from robmpc import OCP, SQPSettings, SuccessiveLinearizationMPC
 from robmpc.systems.cstr import cstr
+from robmpc.systems.zoo_nonlinear import planar_quadrotor
 
 N = 20
 TOL = 1e-6
 
 
-def make_problem(form: str = "numpy") -> tuple[Any, NonlinearOCP]:
+def make_problem(form: str = "numpy") -> tuple[Any, OCP]:
     """The CSTR OCP with the numpy model or (``form="casadi"``) the compiled CasADi model."""
     if form == "casadi":
         from robmpc.systems.casadi_forms import cstr_casadi
@@ -62,7 +63,7 @@ def make_problem(form: str = "numpy") -> tuple[Any, NonlinearOCP]:
         sysc = cstr_casadi(dt=0.1, T_bounds=(300.0, 351.0))
     else:
         sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
-    ocp = NonlinearOCP(
+    ocp = OCP(
         sysc.model,
         N,
         robmpc.QuadraticCost(sysc.Q, sysc.R),
@@ -149,9 +150,7 @@ def run_robmpc(
 # -- cvxpy rebuilt each step -------------------------------------------------------------------
 
 
-def run_cvxpy_rti(
-    sysc: Any, ocp: NonlinearOCP, x0: np.ndarray, steps: int, seed: int = 0
-) -> dict[str, Any]:
+def run_cvxpy_rti(sysc: Any, ocp: OCP, x0: np.ndarray, steps: int, seed: int = 0) -> dict[str, Any]:
     """RTI with the linearized QP written in cvxpy and rebuilt every step (OSQP)."""
     import cvxpy as cp
 
@@ -200,7 +199,7 @@ def run_cvxpy_rti(
 # -- CasADi + IPOPT ----------------------------------------------------------------------------
 
 
-def casadi_solver(sysc: Any, ocp: NonlinearOCP) -> Any:
+def casadi_solver(sysc: Any, ocp: OCP) -> Any:
     import casadi as ca
 
     p = sysc.params
@@ -268,7 +267,7 @@ def casadi_solver(sysc: Any, ocp: NonlinearOCP) -> Any:
 
 
 def run_ipopt_on_states(
-    sysc: Any, ocp: NonlinearOCP, states: np.ndarray, guesses: list[Any]
+    sysc: Any, ocp: OCP, states: np.ndarray, guesses: list[Any]
 ) -> dict[str, Any]:
     """IPOPT at the given states, warm-started from the shifted previous IPOPT solution."""
     solver, lbw, ubw, nX = casadi_solver(sysc, ocp)
@@ -372,7 +371,7 @@ def linearization_microbenchmark(calls: int = 300, repeats: int = 7) -> None:
 # -- a larger plant: the planar quadrotor (nx = 6, nu = 2), N = 50 --------------------------------
 
 
-def ipopt_from_model(cmodel: Any, ocp: NonlinearOCP, sysq: Any, N_h: int) -> Any:
+def ipopt_from_model(cmodel: Any, ocp: OCP, sysq: Any, N_h: int) -> Any:
     """Warm-started IPOPT (multiple shooting) on the RK4 map of a CasADi model."""
     import casadi as ca
 
@@ -412,7 +411,7 @@ def ipopt_from_model(cmodel: Any, ocp: NonlinearOCP, sysq: Any, N_h: int) -> Any
 
 
 def run_ipopt_model(
-    solver_data: Any, ocp: NonlinearOCP, sysq: Any, states: np.ndarray, guess: Any
+    solver_data: Any, ocp: OCP, sysq: Any, states: np.ndarray, guess: Any
 ) -> dict[str, Any]:
     """IPOPT at ``states``, warm-started from the shifted previous primal-dual solution."""
     solver, lbw, ubw, nX = solver_data
@@ -439,13 +438,12 @@ def run_ipopt_model(
 
 def larger_plant_table(steps: int, repeats: int, N_h: int = 50) -> None:
     """Converged SQP and RTI (DAQP) on the planar quadrotor, numpy vs CasADi model, vs IPOPT."""
-    from robmpc.systems.casadi_forms import planar_quadrotor_casadi
-    from robmpc.systems.zoo_nonlinear import planar_quadrotor
+    from robmpc.systems.casadi_forms import planar_quadrotor_casadi  # needs casadi
 
     sq, sk = planar_quadrotor(horizon=N_h), planar_quadrotor_casadi(horizon=N_h)
 
-    def ocp_of(s: Any) -> NonlinearOCP:
-        return NonlinearOCP(
+    def ocp_of(s: Any) -> OCP:
+        return OCP(
             s.model,
             N_h,
             robmpc.QuadraticCost(s.Q, s.R),
@@ -534,7 +532,7 @@ def larger_plant_table(steps: int, repeats: int, N_h: int = 50) -> None:
         )
 
 
-def build_controllers(ocp: NonlinearOCP) -> dict[str, SuccessiveLinearizationMPC]:
+def build_controllers(ocp: OCP) -> dict[str, SuccessiveLinearizationMPC]:
     """The RTI and converged-SQP controllers of the table, on ``ocp``."""
     rti = SuccessiveLinearizationMPC(ocp, "osqp", settings=SQPSettings(mode="rti"))
     rti_daqp = SuccessiveLinearizationMPC(ocp, "daqp", settings=SQPSettings(mode="rti"))

@@ -247,7 +247,7 @@ def test_converged_sqp_first_input_matches_numpy_model() -> None:
     results = []
     for make in (cstr, cstr_casadi):
         s = make(dt=0.1, T_bounds=(300.0, 351.0))
-        ocp = robmpc.NonlinearOCP(
+        ocp = robmpc.OCP(
             s.model,
             N,
             robmpc.QuadraticCost(s.Q, s.R),
@@ -264,7 +264,7 @@ def test_converged_sqp_first_input_matches_numpy_model() -> None:
 
 
 def _ocp(s, N):
-    return robmpc.NonlinearOCP(
+    return robmpc.OCP(
         s.model,
         N,
         robmpc.QuadraticCost(s.Q, s.R),
