@@ -46,6 +46,7 @@ LAYERS: dict[str, int] = {
     "robmpc.lqr": 2,
     "robmpc.casadi_model": 2,
     "robmpc.casadi_graph": 2,
+    "robmpc.casadi_parameter_affine": 2,
     # L3 sets
     "robmpc.sets": 3,
     # L4 tubes and estimation (robmpc.tightening: deprecated alias of robmpc.tubes)
