@@ -15,18 +15,22 @@ import numpy as np
 
 from robmpc.exceptions import ModelError
 
+_casadi_module: Any
+try:  # the optional dependency robmpc[casadi]: this module imports without it
+    import casadi as _casadi_module
+except ImportError:  # pragma: no cover - depends on the environment
+    _casadi_module = None
+
 __all__ = ["SXGraphFunction", "import_casadi"]
 
 
 def import_casadi() -> Any:
     """The casadi module, or an ImportError that says how to install it."""
-    try:
-        import casadi
-    except ImportError as exc:  # pragma: no cover - depends on the environment
+    if _casadi_module is None:  # pragma: no cover - depends on the environment
         raise ImportError(
             "CasADi models need casadi: pip install 'robmpc[casadi]' (or pip install casadi)"
-        ) from exc
-    return casadi
+        )
+    return _casadi_module
 
 
 # ----------------------------------------------------------------------------------------------

@@ -66,6 +66,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+try:  # the optional dependency robmpc[casadi] (the functions say how to install it)
+    import casadi  # noqa: F401
+except ImportError:  # pragma: no cover - depends on the environment
+    pass
+
 from robmpc._validation import as_vector
 from robmpc.casadi_graph import SXGraphFunction, import_casadi
 from robmpc.derivatives import check_jacobians
