@@ -28,7 +28,7 @@ horizon, the cost, the sets, the references and the margins:
 * ``"linear"``: ``F(x, u) = A x + B u + c`` (:class:`robmpc.LinearModel`, anything with
   ``A`` and ``B``). The OCP also holds ``A``, ``B``, ``c``; a missing terminal weight is the
   LQR cost-to-go of ``(A, B)``. The linear controllers, the transcription
-  (:mod:`robmpc.transcribe`) and the cvxpy export (:meth:`OCP.to_cvxpy`) read this.
+  (:mod:`robmpc.transcription`) and the cvxpy export (:meth:`OCP.to_cvxpy`) read this.
 * ``"nonlinear"``: :class:`robmpc.NonlinearModel` or anything with ``nx``, ``nu``,
   ``step(x, u)`` and ``linearize_stages(X, U)``. A missing terminal weight is the LQR
   cost-to-go of the model linearized at the terminal reference ``(r_N, s_{N-1})``, whose gain
@@ -69,6 +69,7 @@ from robmpc.exceptions import (
 )
 from robmpc.sets import Polytope, max_positively_invariant, max_robust_positively_invariant
 from robmpc.transcription.cvxpy_export import to_cvxpy
+from robmpc.transcription.linear import transcribe
 
 if TYPE_CHECKING:
     from robmpc.transcription.cvxpy_export import CvxpyOCP
@@ -579,15 +580,12 @@ class OCP:
         return self.replace(terminal_set=ti.terminal_set)
 
     def to_cvxpy(self) -> CvxpyOCP:
-        """Export to a parametrized cvxpy Problem; see :func:`robmpc.cvxpy_export.to_cvxpy`."""
+        """Export to a parametrized cvxpy Problem; see :func:`robmpc.transcription.to_cvxpy`."""
         self._require_linear("OCP.to_cvxpy")
         return to_cvxpy(self)
 
     def transcribe(self, form: str = "sparse") -> Any:
-        """Transcribe to QP data; see :func:`robmpc.transcribe.transcribe` (linear models)."""
-        # robmpc.transcription sits above this module (it reads an OCP): imported on use
-        from robmpc.transcription.linear import transcribe
-
+        """Transcribe to QP data; see :func:`robmpc.transcription.transcribe` (linear models)."""
         self._require_linear("OCP.transcribe")
         return transcribe(self, form=form)  # type: ignore[arg-type]
 

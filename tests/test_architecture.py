@@ -2,7 +2,10 @@
 
 (a) No module in ``robmpc/`` is over 800 lines (docstrings count).
 (b) No import cycle among robmpc modules. Every import statement counts, at the top of a module
-    or inside a function; imports under ``if TYPE_CHECKING:`` do not (they never run). The
+    or inside a function, except the function-local imports allowed by (c) (the ``.plot()``
+    and ``from_casadi`` hand-offs to an optional dependency: they run on use, never at import,
+    and point up by design); imports under ``if TYPE_CHECKING:`` do not count (they never
+    run). The
     graph is read with :mod:`ast` and its strongly connected components are found by Tarjan's
     algorithm, written out here. An import of ``robmpc.a.b`` is an edge to ``robmpc.a.b`` only,
     not to the package ``robmpc.a`` that Python also initializes (counting those would join
@@ -44,9 +47,9 @@ LAYERS: dict[str, int] = {
     # L2 models
     "robmpc.models": 2,
     "robmpc.lqr": 2,
-    "robmpc.casadi_model": 2,
-    "robmpc.casadi_graph": 2,
-    "robmpc.casadi_parameter_affine": 2,
+    "robmpc.models.casadi": 2,
+    "robmpc.models.casadi_graph": 2,
+    "robmpc.models.casadi_parameter_affine": 2,
     # L3 sets
     "robmpc.sets": 3,
     # L4 tubes and estimation (robmpc.tightening: deprecated alias of robmpc.tubes)
@@ -61,12 +64,13 @@ LAYERS: dict[str, int] = {
     # L7 the problem statement
     "robmpc.cost": 7,
     "robmpc.ocp": 7,
-    # L8 transcription of an OCP into programs (+ the deprecated module paths and the scaling
-    # of the SQP's variables)
-    "robmpc.transcription": 8,
-    "robmpc.transcribe": 8,
-    "robmpc.sl_transcribe": 8,
-    "robmpc.cvxpy_export": 8,
+    # L7 also: transcription of an OCP into programs. It reads an OCP by its attributes (robmpc.ocp
+    # only under TYPE_CHECKING), and robmpc.ocp imports it for OCP.transcribe and OCP.to_cvxpy.
+    "robmpc.transcription": 7,
+    "robmpc.transcribe": 7,
+    "robmpc.sl_transcribe": 7,
+    "robmpc.cvxpy_export": 7,
+    # L8 the scaling of the SQP's variables (deprecated module path)
     "robmpc.scaling": 8,
     # L9 controllers
     "robmpc.controllers": 9,
@@ -85,12 +89,8 @@ LAYERS: dict[str, int] = {
     "robmpc": 13,
 }
 
-#: Modules placed off their package's layer. The cvxpy export is used by ``OCP.to_cvxpy`` and
-#: imports ``robmpc.ocp`` only for type hints, so it sits with the OCP.
-LAYER_OVERRIDES: dict[str, int] = {
-    "robmpc.transcription.cvxpy_export": 7,
-    "robmpc.cvxpy_export": 7,
-}
+#: Modules placed off their package's layer (none today).
+LAYER_OVERRIDES: dict[str, int] = {}
 
 #: Third-party packages that are optional extras or slow to import (cvxpy: about a second).
 OPTIONAL_PACKAGES = frozenset(
@@ -288,8 +288,11 @@ def strongly_connected_components(graph: dict[str, set[str]]) -> list[list[str]]
 def import_cycles(imports: list[Import] | None = None) -> list[list[str]]:
     """Every strongly connected component with more than one module (or a self-import)."""
     imports = robmpc_imports() if imports is None else imports
+    allowed = optional_modules()
     graph: dict[str, set[str]] = {}
     for imp in imports:
+        if imp.local and imp.target in allowed:
+            continue
         graph.setdefault(imp.source, set()).add(imp.target)
         graph.setdefault(imp.target, set())
     comps = strongly_connected_components(graph)

@@ -1,4 +1,4 @@
-"""CasADi models (robmpc.casadi_model.from_casadi): agreement with the numpy plants, AD
+"""CasADi models (robmpc.models.casadi.from_casadi): agreement with the numpy plants, AD
 Jacobians of non-smooth models, compiled vs virtual machine, the library cache, bad input, and
 the converged SQP with a CasADi model."""
 
@@ -12,8 +12,8 @@ import pytest
 ca = pytest.importorskip("casadi")
 
 import robmpc  # noqa: E402
-from robmpc.casadi_model import CasadiFallbackWarning, CasadiModel, from_casadi  # noqa: E402
 from robmpc.exceptions import DimensionError, ModelError, ValidationError  # noqa: E402
+from robmpc.models.casadi import CasadiFallbackWarning, CasadiModel, from_casadi  # noqa: E402
 from robmpc.systems.cartpole import cartpole  # noqa: E402
 from robmpc.systems.casadi_forms import (  # noqa: E402
     cartpole_casadi,

@@ -408,6 +408,24 @@ class NonlinearModel:
             )
         return A, B
 
+    @classmethod
+    def from_casadi(cls, f: Any, **options: Any) -> NonlinearModel:
+        """A model from a CasADi Function or expression, with AD Jacobians and compiled code.
+
+        See :func:`robmpc.models.casadi.from_casadi` for the arguments (``x``, ``u``, ``dt``,
+        ``continuous``, ``substeps``, ``E``, ``compile``, ...). Needs the optional
+        dependency casadi (``pip install robmpc[casadi]``).
+
+        Returns
+        -------
+        robmpc.models.casadi.CasadiModel
+            A subclass of :class:`NonlinearModel`: every nonlinear controller accepts it.
+        """
+        # optional dependency: casadi is imported only when a CasADi model is asked for
+        from robmpc.models.casadi import from_casadi
+
+        return from_casadi(f, **options)
+
     # -- discrete map --------------------------------------------------------------------------
 
     def _map(self, X: Any, U: Any) -> Any:

@@ -118,6 +118,18 @@ class ParameterAffineModel:
                     "x_test/u_test inside the model's domain"
                 )
 
+    @classmethod
+    def from_casadi(cls, f0: Any, G: Any, **options: Any) -> ParameterAffineModel:
+        """A parameter-affine model from CasADi expressions or Functions ``f0`` and ``G``.
+
+        See :func:`robmpc.models.casadi_parameter_affine.parameter_affine_from_casadi` for the
+        arguments. Needs the optional dependency casadi (``pip install robmpc[casadi]``).
+        """
+        # optional dependency: casadi is imported only when a CasADi model is asked for
+        from robmpc.models.casadi_parameter_affine import parameter_affine_from_casadi
+
+        return parameter_affine_from_casadi(f0, G, **options)
+
     def __repr__(self) -> str:
         return (
             f"ParameterAffineModel({self.name}, nx={self.nx}, nu={self.nu}, "

@@ -1,7 +1,7 @@
 r"""CasADi forms of the example plants: the same systems with a :class:`CasadiModel`.
 
 Each constructor takes the keywords of its numpy counterpart, builds that system, and returns it
-with ``model`` replaced by :func:`robmpc.casadi_model.from_casadi` of the same equations written
+with ``model`` replaced by :func:`robmpc.models.casadi.from_casadi` of the same equations written
 in CasADi symbols (same ``dt``, ``substeps``, RK4, ``E`` and bounds). Constraints, weights,
 references and ``extra`` are those of the numpy system, so the two forms are interchangeable in
 every controller; their maps and Jacobians agree to rounding (the tests check 1e-12).
@@ -14,10 +14,10 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from robmpc.casadi_model import CasadiModel, from_casadi
-from robmpc.casadi_parameter_affine import parameter_affine_from_casadi
 from robmpc.exceptions import DimensionError, ValidationError
-from robmpc.systems import ExampleSystem
+from robmpc.models.casadi import CasadiModel, from_casadi
+from robmpc.models.casadi_parameter_affine import parameter_affine_from_casadi
+from robmpc.systems.base import ExampleSystem
 from robmpc.systems.cartpole import CartpoleParameters, cartpole
 from robmpc.systems.cstr import CSTRSystem, cstr
 from robmpc.systems.zoo_nonlinear import GRAVITY, planar_quadrotor
@@ -61,11 +61,11 @@ def cstr_casadi(*, compile: bool | None = None, **kwargs: Any) -> CSTRSystem:
                    + \theta_2 e^{-E/T} C\right),
 
     integrated by RK4 like the numpy model. ``parameter_model`` is replaced too, by the
-    :class:`~robmpc.casadi_parameter_affine.CasadiParameterAffineModel` of the same
+    :class:`~robmpc.models.casadi_parameter_affine.CasadiParameterAffineModel` of the same
     :math:`f_0` and :math:`G = \operatorname{diag}(-\theta_1 e^{-E/T} C / s_0,\
     \theta_2 e^{-E/T} C / s_1)` (nominal :math:`\theta = (1, 1)`). ``analytic_jacobian`` is
     not accepted (the Jacobians come from automatic differentiation); ``compile`` goes to
-    :func:`~robmpc.casadi_model.from_casadi`; the other keywords are those of ``cstr``.
+    :func:`~robmpc.models.casadi.from_casadi`; the other keywords are those of ``cstr``.
     """
     if "analytic_jacobian" in kwargs:
         raise ValidationError("cstr_casadi: analytic_jacobian does not apply (AD Jacobians)")
@@ -136,7 +136,7 @@ def cartpole_casadi(*, compile: bool | None = None, **kwargs: Any) -> ExampleSys
         \ddot\phi = \frac{(M + m) g s - F c - m l \dot\phi^2 s c}{l d},
 
     integrated by RK4 with the numpy model's ``dt`` and ``substeps``. ``compile`` goes to
-    :func:`~robmpc.casadi_model.from_casadi`; the other keywords are those of ``cartpole``.
+    :func:`~robmpc.models.casadi.from_casadi`; the other keywords are those of ``cartpole``.
     """
     ca = _casadi()
     system = cartpole(**kwargs)
@@ -185,7 +185,7 @@ def planar_quadrotor_casadi(
         \ddot\phi = \frac{l\,(F_1 - F_2)}{J},
 
     integrated by RK4 like the numpy model (nx = 6, nu = 2). ``compile`` goes to
-    :func:`~robmpc.casadi_model.from_casadi`; the other keywords are those of
+    :func:`~robmpc.models.casadi.from_casadi`; the other keywords are those of
     ``planar_quadrotor``.
     """
     ca = _casadi()

@@ -11,11 +11,11 @@ discretized by forward Euler for estimation and prediction,
 
 the only one-step scheme that keeps the model affine in :math:`\theta`.
 
-``f0`` and ``G`` are exposed as numpy-style callables (:class:`robmpc.casadi_graph.
+``f0`` and ``G`` are exposed as numpy-style callables (:class:`robmpc.models.casadi_graph.
 SXGraphFunction`, the SX graph replayed with numpy operations), so every consumer of a
 :class:`~robmpc.ParameterAffineModel` works unchanged, including complex-step Jacobians
 (analytic operations only) and interval certificates. Two constructors give the fast
-:class:`~robmpc.casadi_model.CasadiModel` path (AD Jacobians, compiled, buffer calls):
+:class:`~robmpc.models.casadi.CasadiModel` path (AD Jacobians, compiled, buffer calls):
 
 * :meth:`CasadiParameterAffineModel.to_nonlinear`: the plant with a fixed :math:`\theta`
   (RK4 for continuous models);
@@ -38,10 +38,10 @@ except ImportError:  # pragma: no cover - depends on the environment
     pass
 
 from robmpc._validation import as_vector
-from robmpc.casadi_graph import SXGraphFunction, import_casadi
-from robmpc.casadi_model import CasadiModel, from_casadi
 from robmpc.exceptions import DimensionError, ValidationError
-from robmpc.models import ParameterAffineModel
+from robmpc.models.casadi import CasadiModel, from_casadi
+from robmpc.models.casadi_graph import SXGraphFunction, import_casadi
+from robmpc.models.parameter_affine import ParameterAffineModel
 
 __all__ = ["CasadiParameterAffineModel", "parameter_affine_from_casadi"]
 
@@ -110,7 +110,7 @@ class CasadiParameterAffineModel(ParameterAffineModel):
         u_test: ArrayLike | None = None,
         jacobian: str | None = None,
     ) -> CasadiModel:
-        r"""The model with fixed :math:`\theta` as a :class:`~robmpc.casadi_model.CasadiModel`.
+        r"""The model with fixed :math:`\theta` as a :class:`~robmpc.models.casadi.CasadiModel`.
 
         Continuous models are integrated by RK4 (not Euler), as
         :meth:`robmpc.ParameterAffineModel.to_nonlinear`. ``jacobian`` is accepted for the
@@ -220,7 +220,7 @@ def parameter_affine_from_casadi(
     dt, continuous, E, theta_nominal, name, x_test, u_test
         As :class:`robmpc.ParameterAffineModel`.
     compile, cache_dir
-        As :func:`robmpc.casadi_model.from_casadi`, for the models of :meth:`~Casadi
+        As :func:`robmpc.models.casadi.from_casadi`, for the models of :meth:`~Casadi
         ParameterAffineModel.to_nonlinear` and :meth:`~CasadiParameterAffineModel.
         augmented_model`.
 

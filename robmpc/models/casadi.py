@@ -42,7 +42,7 @@ machine is used through the same buffer interface (:class:`CasadiFallbackWarning
 
 **Interval certificates.** For SX graphs (and MX functions that expand to SX), ``model.f`` is
 the vector field as a numpy-style callable that replays the SX graph one instruction at a time
-with numpy operations (:class:`robmpc.casadi_graph.SXGraphFunction`), so it runs on
+with numpy operations (:class:`robmpc.models.casadi_graph.SXGraphFunction`), so it runs on
 :class:`robmpc.interval.Interval` and :class:`~robmpc.interval.Jet` arrays and the certified
 (``method="interval"``) Lipschitz, Jacobian and terminal certificates work. Operations without
 an interval form raise: ``if_else`` and comparisons a :class:`~robmpc.exceptions.ModelError`
@@ -72,10 +72,10 @@ except ImportError:  # pragma: no cover - depends on the environment
     pass
 
 from robmpc._validation import as_vector
-from robmpc.casadi_graph import SXGraphFunction, import_casadi
 from robmpc.derivatives import check_jacobians
 from robmpc.exceptions import DimensionError, ModelError, RobMPCWarning, ValidationError
-from robmpc.models import NonlinearModel
+from robmpc.models.casadi_graph import SXGraphFunction, import_casadi
+from robmpc.models.nonlinear import NonlinearModel
 
 __all__ = [
     "CasadiFallbackWarning",
