@@ -146,7 +146,7 @@ def test_bounds_and_hessian_follow_the_equations() -> None:
     state = slice(NX + N * NX, NX + N * NX + 4 * N)
     np.testing.assert_allclose(up[state], 3.0 - 0.25)  # f - margin
     assert np.all(np.isneginf(lo[state]))
-    H = 2.0 * sp.block_diag([Q] * N + [P] + [R] * N).toarray()
+    H = 2.0 * sp.block_diag([Q] * N + [P] + [R for _ in range(N)]).toarray()
     np.testing.assert_array_equal(lqp.H.toarray(), H)
 
 
