@@ -47,16 +47,22 @@ from typing import Any
 import numpy as np
 
 import robmpc
-from robmpc.controllers.sqp import SQPSettings, SuccessiveLinearizationMPC
-from robmpc.ocp import OCP
+from robmpc import OCP, SQPSettings, SuccessiveLinearizationMPC
 from robmpc.systems.cstr import cstr
+from robmpc.systems.zoo_nonlinear import planar_quadrotor
 
 N = 20
 TOL = 1e-6
 
 
-def make_problem() -> tuple[Any, OCP]:
-    sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
+def make_problem(form: str = "numpy") -> tuple[Any, OCP]:
+    """The CSTR OCP with the numpy model or (``form="casadi"``) the compiled CasADi model."""
+    if form == "casadi":
+        from robmpc.systems.casadi_forms import cstr_casadi
+
+        sysc = cstr_casadi(dt=0.1, T_bounds=(300.0, 351.0))
+    else:
+        sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
     ocp = OCP(
         sysc.model,
         N,
@@ -71,7 +77,7 @@ def make_problem() -> tuple[Any, OCP]:
 
 def stage_cost(sysc: Any, x: np.ndarray, u: np.ndarray) -> float:
     e, v = x - sysc.x_ref, u - sysc.u_ref
-    return float(e @ e + 0.1 * v @ v)
+    return float(e @ sysc.Q @ e + v @ sysc.R @ v)
 
 
 # -- robmpc ------------------------------------------------------------------------------------
@@ -85,14 +91,21 @@ def disturbances(steps: int, seed: int) -> np.ndarray:
 
 
 def run_robmpc(
-    sysc: Any, ctrl: SuccessiveLinearizationMPC, x0: np.ndarray, steps: int, seed: int = 0
+    sysc: Any,
+    ctrl: SuccessiveLinearizationMPC,
+    x0: np.ndarray,
+    steps: int,
+    seed: int = 0,
+    Wd: np.ndarray | None = None,
 ) -> dict[str, Any]:
+    """Closed loop on ``sysc.model`` plus the disturbance rows ``Wd`` (default the CSTR's)."""
     ctrl.reset()
     x = x0.copy()
     X, wall, feedback, prep, parts, costs, its = [x], [], [], [], [], [], []
     cpu, cpu_fb = [], []
     J = 0.0
-    Wd = disturbances(steps, seed)
+    if Wd is None:
+        Wd = disturbances(steps, seed)
     for t in range(steps):
         c0 = time.process_time()
         t0 = time.perf_counter()
@@ -306,17 +319,221 @@ def p90(a: np.ndarray) -> str:
     return f"{1e3 * float(np.percentile(a, 90)):8.3f}"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="fewer steps")
-    ap.add_argument("--steps", type=int, default=40)
-    ap.add_argument(
-        "--repeats", type=int, default=3, help="repeats (all methods each, best kept per method)"
+def linearization_microbenchmark(calls: int = 300, repeats: int = 7) -> None:
+    """One linearization of the CSTR at N = 20: numpy complex step vs CasADi VM vs compiled.
+
+    Each path evaluates F and both Jacobians of all N stages in one call (the SQP's
+    linearization; ``linearize_stages`` adds the offsets c = F - A x - B u). Median per call
+    over ``repeats`` blocks of ``calls`` calls, the garbage collector off.
+    """
+    from robmpc.systems.casadi_forms import cstr_casadi
+
+    paths = {
+        "numpy complex step": cstr(dt=0.1, T_bounds=(300.0, 351.0)).model,
+        "CasADi VM, buffer": cstr_casadi(dt=0.1, T_bounds=(300.0, 351.0), compile=False).model,
+        "CasADi compiled, buffer": cstr_casadi(dt=0.1, T_bounds=(300.0, 351.0)).model,
+    }
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-2.0, 0.1, (N, 2))
+    U = rng.uniform(-1.0, 3.0, (N, 1))
+    res: dict[str, dict[str, float]] = {}
+    for name, m in paths.items():
+        res[name] = {}
+        for what, fn in (
+            ("F, A, B", lambda m=m: m._values_and_jacobians(X, U)),
+            ("linearize_stages", lambda m=m: m.linearize_stages(X, U)),
+            ("step (values)", lambda m=m: m.step(X, U)),
+        ):
+            fn()
+            blocks = []
+            gc.collect()
+            gc.disable()
+            try:
+                for _ in range(repeats):
+                    t0 = time.perf_counter()
+                    for _ in range(calls):
+                        fn()
+                    blocks.append((time.perf_counter() - t0) / calls)
+            finally:
+                gc.enable()
+            res[name][what] = float(np.median(blocks))
+    base = res["numpy complex step"]
+    print(f"\none linearization of the CSTR, N = {N} (median us per call)")
+    whats = list(base)
+    print(f"{'path':26s} " + " ".join(f"{w:>18s}" for w in whats))
+    for name, r in res.items():
+        print(
+            f"{name:26s} " + " ".join(f"{1e6 * r[w]:9.1f} ({base[w] / r[w]:5.1f}x)" for w in whats)
+        )
+    print("(in parentheses: numpy time / path time)")
+
+
+# -- a larger plant: the planar quadrotor (nx = 6, nu = 2), N = 50 --------------------------------
+
+
+def ipopt_from_model(cmodel: Any, ocp: OCP, sysq: Any, N_h: int) -> Any:
+    """Warm-started IPOPT (multiple shooting) on the RK4 map of a CasADi model."""
+    import casadi as ca
+
+    nx, nu = cmodel.nx, cmodel.nu
+    Fmap = cmodel.map_function
+    Q, R, P = np.asarray(ocp.cost.Q), np.asarray(ocp.cost.R), np.asarray(ocp.cost.P)
+    xr, ur = ocp.state_reference, ocp.input_reference
+    X = ca.SX.sym("X", nx, N_h + 1)
+    U = ca.SX.sym("U", nu, N_h)
+    x0 = ca.SX.sym("x0", nx)
+    J = 0
+    g = [X[:, 0] - x0]
+    for k in range(N_h):
+        e = X[:, k] - xr[k]
+        v = U[:, k] - ur[k]
+        J += ca.mtimes([e.T, Q, e]) + ca.mtimes([v.T, R, v])
+        g.append(X[:, k + 1] - Fmap(X[:, k], U[:, k]))
+    e = X[:, N_h] - xr[N_h]
+    J += ca.mtimes([e.T, P, e])
+    w = ca.vertcat(ca.reshape(X, -1, 1), ca.reshape(U, -1, 1))
+    opts: dict[str, Any] = {
+        "ipopt.print_level": 0,
+        "print_time": 0,
+        "ipopt.tol": 1e-8,
+        "ipopt.warm_start_init_point": "yes",
+        "ipopt.warm_start_bound_push": 1e-9,
+        "ipopt.warm_start_mult_bound_push": 1e-9,
+        "ipopt.mu_init": 1e-5,
+        "ipopt.sb": "yes",
+    }
+    nlp = {"x": w, "p": x0, "f": J, "g": ca.vertcat(*g)}
+    solver = ca.nlpsol("quad", "ipopt", nlp, opts)  # type: ignore[arg-type]
+    nX = nx * (N_h + 1)
+    lbw = np.concatenate([np.full(nx, -np.inf), np.tile(sysq.x_lb, N_h), np.tile(sysq.u_lb, N_h)])
+    ubw = np.concatenate([np.full(nx, np.inf), np.tile(sysq.x_ub, N_h), np.tile(sysq.u_ub, N_h)])
+    return solver, lbw, ubw, nX
+
+
+def run_ipopt_model(
+    solver_data: Any, ocp: OCP, sysq: Any, states: np.ndarray, guess: Any
+) -> dict[str, Any]:
+    """IPOPT at ``states``, warm-started from the shifted previous primal-dual solution."""
+    solver, lbw, ubw, nX = solver_data
+    nx, nu = sysq.model.nx, sysq.model.nu
+    N_h = (nX // nx) - 1
+    w0 = np.concatenate([guess[0].reshape(-1), guess[1].reshape(-1)])
+    lam_x, lam_g = np.zeros(lbw.size), np.zeros(nX)
+    cpu, costs = [], []
+    for x in states:
+        c0 = time.process_time()
+        sol = solver(x0=w0, p=x, lbx=lbw, ubx=ubw, lbg=0, ubg=0, lam_x0=lam_x, lam_g0=lam_g)
+        cpu.append(time.process_time() - c0)
+        assert solver.stats()["success"], solver.stats()["return_status"]
+        wv = np.asarray(sol["x"]).reshape(-1)
+        costs.append(float(sol["f"]))
+        Xs, Us = wv[:nX].reshape(N_h + 1, nx), wv[nX:].reshape(N_h, nu)
+        vN = ocp.input_reference[-1] - ocp.K_terminal @ (Xs[-1] - ocp.state_reference[-1])
+        Xn = np.vstack([Xs[1:], sysq.model.step(Xs[-1], vN)[None]])
+        w0 = np.concatenate([Xn.reshape(-1), np.vstack([Us[1:], vN[None]]).reshape(-1)])
+        lam_x = np.asarray(sol["lam_x"]).reshape(-1)
+        lam_g = np.asarray(sol["lam_g"]).reshape(-1)
+    return {"cpu": np.array(cpu), "costs": np.array(costs)}
+
+
+def larger_plant_table(steps: int, repeats: int, N_h: int = 50) -> None:
+    """Converged SQP and RTI (DAQP) on the planar quadrotor, numpy vs CasADi model, vs IPOPT."""
+    from robmpc.systems.casadi_forms import planar_quadrotor_casadi  # needs casadi
+
+    sq, sk = planar_quadrotor(horizon=N_h), planar_quadrotor_casadi(horizon=N_h)
+
+    def ocp_of(s: Any) -> OCP:
+        return OCP(
+            s.model,
+            N_h,
+            robmpc.QuadraticCost(s.Q, s.R),
+            state_set=s.state_set(),
+            input_set=s.input_set(),
+            state_reference=s.x_ref,
+            input_reference=s.u_ref,
+        )
+
+    ocps = {"numpy": ocp_of(sq), "CasADi": ocp_of(sk)}
+    ctrls = {
+        (form, mode): SuccessiveLinearizationMPC(
+            ocp, "daqp", settings=SQPSettings(mode=mode) if mode == "rti" else None
+        )
+        for form, ocp in ocps.items()
+        for mode in ("sqp", "rti")
+    }
+    x0 = np.asarray(sq.initial_states["far"], dtype=float)
+    rng = np.random.default_rng(5)
+    Wd = rng.uniform(-1.0, 1.0, (steps, sq.model.nw)) * sq.w_bound @ sq.model.E.T
+    for c in ctrls.values():
+        run_robmpc(sq, c, x0, 3, Wd=Wd)
+    best: dict[Any, dict[str, Any]] = {}
+    for _ in range(repeats):
+        for key, c in ctrls.items():
+            gc.collect()
+            gc.disable()
+            try:
+                r = run_robmpc(sq, c, x0, steps, Wd=Wd)
+            finally:
+                gc.enable()
+            stat = "cpu_feedback" if key[1] == "rti" else "cpu"
+            if key not in best or np.median(r[stat][1:]) < np.median(best[key][stat][1:]):
+                best[key] = r
+    ref = best[("numpy", "sqp")]
+    first = ctrls[("numpy", "sqp")]
+    first.reset()
+    st = first.step(x0)
+    assert st.plan is not None
+    data = ipopt_from_model(sk.model, ocps["numpy"], sq, N_h)
+    ip = min(
+        (
+            run_ipopt_model(
+                data, ocps["numpy"], sq, ref["X"][:-1], (st.plan.states, st.plan.inputs)
+            )
+            for _ in range(repeats)
+        ),
+        key=lambda r: float(np.median(r["cpu"][1:])),
     )
-    args = ap.parse_args()
-    steps = 15 if args.quick else args.steps
-    sysc, ocp = make_problem()
-    starts = [sysc.to_scaled_state(p) for p in [(0.3, 335.0), (0.2, 340.0)]]
+    base = float(np.median(ip["cpu"][1:]))
+    print(
+        f"\nlarger plant: planar quadrotor (nx = 6, nu = 2), RK4 dt = 0.05 s, N = {N_h}, "
+        f"{steps} steps from 'far', DAQP, default SQPSettings; CPU time per step, best of "
+        f"{repeats}"
+    )
+    print(f"{'method':40s} {'median ms':>9s} {'IPOPT/method':>13s}")
+    for (form, mode), r in best.items():
+        rows = (
+            [("SQP (converged)", r["cpu"][1:])]
+            if mode == "sqp"
+            else [
+                ("RTI feedback", r["cpu_feedback"][1:]),
+                ("RTI feedback+prepare", r["cpu"][1:]),
+            ]
+        )
+        for lab, a in rows:
+            print(f"{lab + ' [' + form + ']':40s} {ms(a)}  {base / float(np.median(a)):11.1f}x")
+    print(f"{'CasADi+IPOPT (warm)':40s} {ms(ip['cpu'][1:])}  {1.0:11.1f}x")
+    print(f"{'mode':22s} {'linearize':>10s} {'update':>8s} {'solve':>8s} {'glue':>8s}  (median ms)")
+    for (form, mode), r in best.items():
+        Pm = np.median(r["parts"][1:], axis=0) * 1e3
+        print(
+            f"{mode + ' [' + form + ']':22s} {Pm[0]:10.3f} {Pm[1]:8.3f} {Pm[2]:8.3f} {Pm[3]:8.3f}"
+        )
+    for form in ocps:
+        r = best[(form, "sqp")]
+        big = r["costs"] > 1e-3
+        gap = np.abs(ip["costs"] - r["costs"])[big] / r["costs"][big] if form == "numpy" else None
+        dx = float(np.max(np.abs(r["X"] - ref["X"])))
+        msg = (
+            f"max relative cost difference vs IPOPT {np.max(gap):.2e}, " if gap is not None else ""
+        )
+        print(
+            f"SQP [{form}]: {msg}max |x - x_numpy| {dx:.2e}, QPs per step (mean) "
+            f"{np.mean(r['iterations'][1:]):.2f}"
+        )
+
+
+def build_controllers(ocp: OCP) -> dict[str, SuccessiveLinearizationMPC]:
+    """The RTI and converged-SQP controllers of the table, on ``ocp``."""
     rti = SuccessiveLinearizationMPC(ocp, "osqp", settings=SQPSettings(mode="rti"))
     rti_daqp = SuccessiveLinearizationMPC(ocp, "daqp", settings=SQPSettings(mode="rti"))
     # converged SQP: step tolerance 1e-6 on QPs solved to 1e-8 with OSQP's polishing (the
@@ -361,6 +578,44 @@ def main() -> None:
             settings=SQPSettings(step_tol=1e-6, contraction_stop=False),
         ),
     }
+    return {
+        "rti": rti,
+        "rti_daqp": rti_daqp,
+        "sqp": sqp,
+        "sqp_rate": sqp_rate,
+        **extra_sqp,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer steps")
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="repeats (all methods each, best kept per method)"
+    )
+    args = ap.parse_args()
+    steps = 15 if args.quick else args.steps
+    sysc, ocp = make_problem()
+    starts = [sysc.to_scaled_state(p) for p in [(0.3, 335.0), (0.2, 340.0)]]
+    ctrls = build_controllers(ocp)
+    rti, rti_daqp, sqp, sqp_rate = (ctrls.pop(k) for k in ("rti", "rti_daqp", "sqp", "sqp_rate"))
+    extra_sqp = ctrls
+    have_casadi = True
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        have_casadi = False
+    # the same methods on the CasADi model (AD Jacobians, compiled, buffer calls); the plant
+    # of every closed loop stays the numpy RK4 model, so the states are comparable
+    casadi_ctrls: dict[str, SuccessiveLinearizationMPC] = {}
+    if have_casadi:
+        _sysk, ocpk = make_problem("casadi")
+        casadi_ctrls = build_controllers(ocpk)
+        for ctrl in casadi_ctrls.values():
+            run_robmpc(sysc, ctrl, starts[0], 3)
+    casadi_gap: dict[str, list[float]] = {k: [] for k in casadi_ctrls}
+    casadi_dx: dict[str, list[float]] = {k: [] for k in casadi_ctrls}
     # warm up (imports, first factorization)
     run_robmpc(sysc, rti, starts[0], 3)
     run_robmpc(sysc, rti_daqp, starts[0], 3)
@@ -368,6 +623,7 @@ def main() -> None:
     run_robmpc(sysc, sqp_rate, starts[0], 3)
     for ctrl in extra_sqp.values():
         run_robmpc(sysc, ctrl, starts[0], 3)
+    casadi_its: dict[str, list[np.ndarray]] = {}
     extra_gap: dict[str, list[float]] = {k: [] for k in extra_sqp}
     extra_its: dict[str, list[np.ndarray]] = {k: [] for k in extra_sqp}
     extra_parts: dict[str, list[np.ndarray]] = {k: [] for k in extra_sqp}
@@ -382,11 +638,6 @@ def main() -> None:
     cost_gap_rate: list[float] = []
     ipopt_its: list[np.ndarray] = []
     sqp_its: list[np.ndarray] = []
-    have_casadi = True
-    try:
-        import casadi  # noqa: F401
-    except ImportError:
-        have_casadi = False
 
     def interleaved(fns: dict[Any, tuple[Any, str]]) -> dict[Any, dict[str, Any]]:
         # the machine may be shared: every repeat runs all methods one after the other (so a
@@ -401,10 +652,11 @@ def main() -> None:
                     runs[k].append(fn())
                 finally:
                     gc.enable()
-        return {
-            k: min(runs[k], key=lambda r, key=key: float(np.median(r[key])))
-            for k, (_fn, key) in fns.items()
-        }
+
+        def best_of(k: Any, stat: str) -> dict[str, Any]:
+            return min(runs[k], key=lambda r: float(np.median(r[stat])))
+
+        return {k: best_of(k, stat) for k, (_fn, stat) in fns.items()}
 
     for x0 in starts:
         guess = None
@@ -425,6 +677,11 @@ def main() -> None:
             fns[("extra", name)] = (
                 lambda x0=x0, ctrl=ctrl: run_robmpc(sysc, ctrl, x0, steps),
                 "cpu",
+            )
+        for name, ctrl in casadi_ctrls.items():
+            fns[("casadi", name)] = (
+                lambda x0=x0, ctrl=ctrl: run_robmpc(sysc, ctrl, x0, steps),
+                "cpu_feedback" if name.startswith("rti") else "cpu",
             )
         fns["cvxpy"] = (lambda x0=x0: run_cvxpy_rti(sysc, ocp, x0, steps), "cpu")
         if have_casadi:
@@ -466,6 +723,32 @@ def main() -> None:
             extra_its[name].append(e["iterations"][1:])
             extra_parts[name].append(e["parts"][1:])
             J[f"SQP-{name} {x0.round(2)}"] = e["J"]
+        numpy_runs = {"rti": r, "rti_daqp": rd, "sqp": s, "sqp_rate": sr, **extra_runs}
+        for name in casadi_ctrls:
+            e = out[("casadi", name)]
+            if name.startswith("rti"):
+                qp = "OSQP" if name == "rti" else "DAQP"
+                for lab, key in (("feedback", "feedback"), ("feedback+prepare", "wall")):
+                    rows.setdefault(f"robmpc RTI {lab} ({qp}) [CasADi]", []).append(e[key][1:])
+                cpus.setdefault(f"robmpc RTI feedback ({qp}) [CasADi]", []).append(
+                    e["cpu_feedback"][1:]
+                )
+                cpus.setdefault(f"robmpc RTI feedback+prepare ({qp}) [CasADi]", []).append(
+                    e["cpu"][1:]
+                )
+            else:
+                lab = {"sqp": "OSQP", "sqp_rate": "rate stop"}.get(name, name)
+                rows.setdefault(f"robmpc SQP (converged, {lab}) [CasADi]", []).append(e["wall"][1:])
+                cpus.setdefault(f"robmpc SQP (converged, {lab}) [CasADi]", []).append(e["cpu"][1:])
+            parts.setdefault(f"casadi:{name}", []).append(e["parts"][1:])
+            casadi_its.setdefault(f"casadi:{name}", []).append(e["iterations"][1:])
+            casadi_dx[name].append(float(np.max(np.abs(e["X"] - numpy_runs[name]["X"]))))
+            J[f"{name} [CasADi] {x0.round(2)}"] = e["J"]
+            if have_casadi and not name.startswith("rti"):
+                ip_e = run_ipopt_on_states(sysc, ocp, e["X"][:-1], [guess])
+                big = e["costs"] > 1e-3
+                rel_e = np.abs(ip_e["costs"] - e["costs"])[big] / e["costs"][big]
+                casadi_gap[name].append(float(np.max(rel_e)))
         c = out["cvxpy"]
         rows.setdefault("cvxpy RTI (rebuilt/step)", []).append(c["wall"])
         cpus.setdefault("cvxpy RTI (rebuilt/step)", []).append(c["cpu"])
@@ -522,6 +805,7 @@ def main() -> None:
         its_of = {"sqp": sqp_its, "sqp_rate": sqpr_its}
         for name in extra_sqp:
             its_of[_key(name)] = extra_its[name]
+        its_of.update({k: v for k, v in casadi_its.items() if not k.startswith("casadi:rti")})
         nqp = float(np.mean(np.concatenate(its_of[mode]))) if mode in its_of else 1.0
         print(
             f"{mode:14s} {1e3 * np.median(P[:, 0]):10.3f} {1e3 * np.median(P[:, 1]):8.3f} "
@@ -531,6 +815,11 @@ def main() -> None:
         "(RTI: linearize + update are the preparation phase, before the measurement; "
         "solve + glue the feedback phase)"
     )
+    if casadi_ctrls:
+        print(
+            "(casadi:*: the same controllers on the compiled CasADi model of the CSTR, "
+            "AD Jacobians through Function.buffer())"
+        )
     print("\nclosed-loop costs (sum of stage costs on the disturbed RK4 plant)")
     for k, v in J.items():
         print(f"  {k:28s} {v:.10f}")
@@ -550,6 +839,20 @@ def main() -> None:
                 f"{max(extra_gap[name]):.2e}, QPs per step (mean) "
                 f"{np.mean(np.concatenate(extra_its[name])):.2f}"
             )
+        for name in casadi_ctrls:
+            gap = (
+                f"max relative cost difference vs IPOPT on its own states "
+                f"{max(casadi_gap[name]):.2e}, "
+                if casadi_gap[name]
+                else ""
+            )
+            print(
+                f"{name} on the CasADi model: {gap}max |x_casadi - x_numpy| over the closed "
+                f"loop {max(casadi_dx[name]):.2e}"
+            )
+    if have_casadi:
+        linearization_microbenchmark()
+        larger_plant_table(steps, args.repeats)
 
 
 if __name__ == "__main__":
