@@ -12,6 +12,9 @@ The cost of a predicted trajectory ``x_0..x_N``, ``u_0..u_{N-1}`` with reference
 
 No factor 1/2: with ``P`` the solution of the discrete algebraic Riccati equation (``dlqr``),
 ``x^T P x`` is the infinite-horizon LQR cost-to-go of the same stage cost.
+
+Public names: :class:`QuadraticCost` and :func:`riccati_terminal_weight` (the LQR gain and
+cost-to-go used as the default terminal weight).
 """
 
 from __future__ import annotations

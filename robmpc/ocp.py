@@ -46,6 +46,10 @@ models only).
 
 The robust controllers build their tightened OCP from yours with :meth:`OCP.replace`
 (margins, initial set, terminal set).
+
+Public names: :class:`OCP` (and its deprecated alias :class:`NonlinearOCP`),
+:func:`model_kind`, :class:`SoftConstraints`, :class:`LiftedSet`, :func:`constraint_rows`,
+:func:`lqr_terminal_ingredients` and its :class:`TerminalIngredients`.
 """
 
 from __future__ import annotations

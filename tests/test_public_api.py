@@ -92,6 +92,7 @@ PACKAGES = [
     "robmpc.backends",
     "robmpc.benchmarking",
     "robmpc.controllers",
+    "robmpc.controllers.sqp",
     "robmpc.cost",
     "robmpc.derivatives",
     "robmpc.disturbances",
@@ -102,7 +103,6 @@ PACKAGES = [
     "robmpc.models",
     "robmpc.ocp",
     "robmpc.programs",
-    "robmpc.scaling",
     "robmpc.sets",
     "robmpc.simulate",
     "robmpc.solution",
@@ -116,6 +116,9 @@ PACKAGES = [
 #: Packages whose module docstring already names every public name (the others are pending).
 DOCUMENTED = {
     "robmpc.controllers",
+    "robmpc.controllers.sqp",
+    "robmpc.cost",
+    "robmpc.ocp",
     "robmpc.programs",
     "robmpc.status",
     "robmpc.studies",
