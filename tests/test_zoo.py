@@ -117,7 +117,19 @@ def _controller(plant: str, family: str) -> Any:
 
 def lp_support(H: np.ndarray, h: np.ndarray, d: np.ndarray) -> float:
     """``max d'x s.t. H x <= h`` by scipy HiGHS."""
-    res = linprog(-d, A_ub=H, b_ub=h, bounds=[(None, None)] * H.shape[1], method="highs")
+    # rows normalized (the same polytope); HiGHS' default choice can stop with "Not Set" on the
+    # large hulls of the badly scaled plants (dc_motor), so the simplex and the IPM are tried too
+    scale = np.linalg.norm(H, axis=1)
+    for method in ("highs", "highs-ds", "highs-ipm"):
+        res = linprog(
+            -d,
+            A_ub=H / scale[:, None],
+            b_ub=h / scale,
+            bounds=[(None, None)] * H.shape[1],
+            method=method,
+        )
+        if res.status == 0:
+            break
     assert res.status == 0, res.message
     return float(-res.fun)
 
