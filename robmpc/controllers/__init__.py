@@ -34,6 +34,7 @@ from robmpc.controllers.robust import (
     TerminalDesign,
 )
 from robmpc.controllers.sqp import SQPReport, SQPSettings, SuccessiveLinearizationMPC
+from robmpc.controllers.stochastic import StochasticMPC
 
 __all__ = [
     "MPC",
@@ -53,6 +54,7 @@ __all__ = [
     "SQPReport",
     "SQPSettings",
     "StageModel",
+    "StochasticMPC",
     "SuccessiveLinearizationMPC",
     "TerminalDesign",
     "TubeDesign",
