@@ -320,6 +320,40 @@ def test_fallback_is_the_shifted_plan():
     np.testing.assert_allclose(ctrl.nominal_state, prev.states[2])
 
 
+def test_expected_cost_offset():
+    """E[J(x, u)] - J(z, v) over sampled errors of the prediction equals the closed form."""
+    ctrl = StochasticMPC(_ocp(), SIGMA_W, preset="high")
+    plan = ctrl.step(np.zeros(2)).plan
+    N, K, c = ctrl.horizon, ctrl.K, ctrl.ocp.cost
+    xr = np.array([3.0, 0.0])
+    rng = np.random.default_rng(11)
+    n = 40000
+    e = np.zeros((n, 2))
+    J = np.zeros(n)
+    AK = A - B @ K
+    for i in range(N + 1):
+        dx = plan.states[i] + e - xr
+        if i == N:
+            J += np.einsum("ri,ij,rj->r", dx, c.P, dx)
+            break
+        du = plan.inputs[i] - e @ K.T
+        J += np.einsum("ri,ij,rj->r", dx, c.Q, dx) + np.einsum("ri,ij,rj->r", du, c.R, du)
+        e = e @ AK.T + _gaussian(rng, (n, 1))[:, 0]
+    J0 = c.trajectory_cost(plan.states, plan.inputs, np.tile(xr, (N + 1, 1)), np.zeros((N, 1)))
+    se = J.std() / np.sqrt(n)
+    assert abs(J.mean() - J0 - ctrl.expected_cost_offset(0)) < 4 * se
+
+
+def test_stationary_option():
+    ctrl = StochasticMPC(_ocp(), SIGMA_W, transient=False)
+    mx, mu = ctrl.margins_at(0)
+    np.testing.assert_allclose(mx, np.tile(ctrl.state_margins, (ctrl.horizon + 1, 1)))
+    np.testing.assert_allclose(mu, np.tile(ctrl.input_margins, (ctrl.horizon, 1)))
+    X, U, _, _ = _closed_loop(ctrl, _gaussian, seed=4, runs=200, steps=30)
+    vx, _ = _violations(ctrl, X, U)
+    assert _lower_bound(int(vx[:, :, 0].sum()), vx[:, :, 0].size) <= P_STATE
+
+
 def test_cantelli_is_tight_for_one_side():
     """The two-point law with mean 0, variance s^2 reaches P(X >= gamma s) = p."""
     p, s = 0.07, 0.3

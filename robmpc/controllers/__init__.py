@@ -13,6 +13,9 @@ Nonlinear family: :class:`SuccessiveLinearizationMPC` (SQP / real-time iteration
 Robust adaptive family: :class:`AdaptiveTubeMPC`, :class:`AdaptiveSLMPC`,
 :class:`AdaptiveSettings`, :class:`TubeDesign`, :class:`StageModel`.
 
+Stochastic: :class:`StochasticMPC` (chance constraints by probabilistic reachable sets,
+indirect feedback; Hewing, Wabersich & Zeilinger 2020).
+
 Shared machinery: :class:`Controller` (base class), :class:`ControllerOptions`,
 :class:`ControlStep`, :class:`Plan` (:mod:`robmpc.controllers.base`).
 """

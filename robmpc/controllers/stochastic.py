@@ -263,11 +263,12 @@ class StochasticMPC(LinearMPCBase):
         max_iter: int,
     ) -> Polytope | None:
         """Maximal positively invariant set of ``A_K`` in the stationary tightened sets."""
-        rows, rhs = [], []
-        if mu is not None:
+        rows: list[FloatArray] = []
+        rhs: list[FloatArray] = []
+        if mu is not None and ocp.F is not None and ocp.f is not None:
             rows.append(ocp.F)
             rhs.append(ocp.f - mu)
-        if nu_m is not None:
+        if nu_m is not None and ocp.G is not None and ocp.g is not None:
             rows.append(-ocp.G @ K)
             rhs.append(ocp.g - nu_m)
         if not rows:
@@ -290,11 +291,9 @@ class StochasticMPC(LinearMPCBase):
 
     def covariance_at(self, k: int) -> FloatArray:
         r""":math:`\Sigma_k` as used by the tightening (:math:`\Sigma_\infty` after
-        :attr:`settling_steps`, and for every ``k >= 1`` with ``transient=False``)."""
+        :attr:`settling_steps`, and for every ``k`` with ``transient=False``)."""
         if self.transient and k <= self.settling_steps:
             return np.asarray(self._covariances[k])
-        if not self.transient and k == 0:
-            return np.zeros_like(self.tube.stationary)
         return self.tube.stationary
 
     def margins_at(self, t: int) -> tuple[FloatArray | None, FloatArray | None]:

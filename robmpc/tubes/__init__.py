@@ -38,6 +38,11 @@ Tubes
 :class:`LipschitzTube`, :class:`PrestabilizedLipschitzTube`
     Limón Marruedo, Álamo, Camacho (CDC 2002): norm-ball tubes of radius
     :math:`r_k = \mu (L^k - 1)/(L - 1)`.
+:class:`ProbabilisticTube`
+    Hewing & Zeilinger (CDC 2018): chance-constraint margins
+    :math:`\gamma \sqrt{F_j \Sigma_k F_j^T}` from the error covariance (Gaussian or
+    Chebyshev); :func:`chance_multiplier`, :func:`error_covariances`,
+    :func:`stationary_covariance`, :func:`prs_margins`, :func:`probabilistic_reachable_set`.
 :class:`ContractionTube`
     Köhler, Soloperto, Müller, Allgöwer (IEEE TAC 2021); Bayer, Bürger, Allgöwer (ECC 2013):
     scalar tube :math:`s_{k+1} = \rho s_k + \bar w` in a contraction metric :math:`\|\cdot\|_P`.
