@@ -19,7 +19,7 @@ import pytest
 from scipy import linalg as sla
 from scipy import stats
 
-from robmpc import OCP, LinearModel, Polytope, QuadraticCost
+from robmpc import OCP, LinearModel, Polytope, QuadraticCost, simulate
 from robmpc.controllers import ConstraintTighteningMPC, StochasticMPC
 from robmpc.exceptions import (
     BackendError,
@@ -295,6 +295,64 @@ def test_plan_does_not_depend_on_the_measurement():
         ]
     ctrls[0].reset()
     assert ctrls[0].nominal_state is None
+
+
+def test_vectorized_loop_matches_simulate():
+    """robmpc.simulate with the same noise reproduces run 0 of the vectorized closed loop."""
+    ctrl = StochasticMPC(_ocp(), SIGMA_W)
+    X, U, _, _ = _closed_loop(ctrl, _gaussian, seed=7, runs=3, steps=20)
+    W = _gaussian(np.random.default_rng(7), (3, 20))
+    for r in range(3):
+        traj = simulate(LinearModel(A, B), ctrl, np.zeros(2), 20, disturbance=W[r])
+        np.testing.assert_allclose(traj.states, X[r], atol=1e-9)
+        np.testing.assert_allclose(traj.inputs, U[r], atol=1e-9)
+
+
+def test_flat_noise_input():
+    """E = [0; 1] (noise on the speed only): Sigma_1 is singular; margins and rates hold."""
+    E = np.array([[0.0], [1.0]])
+    sw = np.array([[0.02]])
+    ocp = _ocp().replace(model=LinearModel(A, B, E=E))
+    ctrl = StochasticMPC(ocp, sw, joint=True)
+    AK = A - B @ ctrl.K
+    S = [np.zeros((2, 2))]
+    for _ in range(ctrl.horizon):
+        S.append(AK @ S[-1] @ AK.T + E @ sw @ E.T)
+    g = np.sqrt(stats.chi2.ppf(0.95, 2))
+    mx, _ = ctrl.margins_at(0)
+    want = np.array([[g * np.sqrt(Fj @ Si @ Fj) for Fj in ocp.F] for Si in S])
+    k = min(ctrl.settling_steps, ctrl.horizon) + 1  # Sigma_k itself up to settling
+    np.testing.assert_allclose(mx[:k], want[:k], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(mx, want, rtol=1e-5, atol=1e-14)
+    assert np.all(mx >= want - 1e-14)
+    rng = np.random.default_rng(8)
+    runs, steps = 400, 40
+    X = np.zeros((runs, steps + 1, 2))
+    ctrl.reset()
+    for t in range(steps):
+        st = ctrl.step(X[0, t])
+        u = st.plan.inputs[0] - (X[:, t] - st.plan.states[0]) @ ctrl.K.T
+        X[:, t + 1] = X[:, t] @ A.T + u @ B.T + np.sqrt(0.02) * rng.standard_normal((runs, 1)) @ E.T
+    viol = (np.einsum("mn,rtn->rtm", ocp.F, X[:, 1:]) > ocp.f).any(axis=2)
+    assert _lower_bound(int(viol.sum()), viol.size) <= P_STATE
+
+
+def test_saturate_projects_onto_the_input_set():
+    ctrl = StochasticMPC(_ocp(), SIGMA_W, saturate=True)
+    free = StochasticMPC(_ocp(), SIGMA_W)
+    x = np.array([-1.0, -2.5])  # far from the nominal z_0 = 0 after the first step
+    for c in (ctrl, free):
+        c.step(np.zeros(2))
+    a, b = ctrl.step(x), free.step(x)
+    assert abs(b.u[0]) > 1.0 and "input_excess" in b.info
+    np.testing.assert_allclose(a.u, np.clip(b.u, -1.0, 1.0))
+    assert a.projected
+
+
+def test_to_cvxpy_exports_the_stationary_problem():
+    ctrl = StochasticMPC(_ocp(), SIGMA_W)
+    np.testing.assert_allclose(ctrl.ocp.state_margins[1], ctrl.state_margins)
+    assert ctrl.to_cvxpy() is not None
 
 
 def test_backends_agree():
