@@ -279,6 +279,25 @@ def test_tightening_smaller_than_robust():
     assert np.all(sto.state_margins < rob.state_margins[-1])
 
 
+def test_chebyshev_against_robust_for_truncated_gaussian():
+    """Distribution-free margins pay for the unknown support (docs/theory.md §9.2).
+
+    Noise: the Gaussian of covariance SIGMA_W truncated to the box |w_i| <= 3 SIGMA (its
+    covariance is below SIGMA_W, so both designs are valid for it). The Cantelli margin
+    4.359 sigma exceeds the robust 3 sigma at stage 1 but not at the stationary stage, where
+    variances add (l2) and worst cases add (l1).
+    """
+    W = Polytope.box([-3 * SIGMA] * 2, [3 * SIGMA] * 2)
+    rob = ConstraintTighteningMPC(_ocp(), W)
+    gau = StochasticMPC(_ocp(), SIGMA_W, K=rob.K)
+    che = StochasticMPC(_ocp(), SIGMA_W, K=rob.K, distribution="chebyshev")
+    mg, _ = gau.margins_at(0)
+    mc, _ = che.margins_at(0)
+    assert np.all(mg[1:] < rob.state_margins[1:])
+    assert np.all(mc[1] > rob.state_margins[1])
+    assert np.all(che.state_margins < rob.state_margins[-1])
+
+
 def test_plan_does_not_depend_on_the_measurement():
     """Indirect feedback: different noise, same plans; u = v_0 - K (x - z_t); z_{t+1} = z_{1|t}."""
     ctrls = [StochasticMPC(_ocp(), SIGMA_W) for _ in range(3)]
