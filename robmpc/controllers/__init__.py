@@ -13,6 +13,9 @@ Nonlinear family: :class:`SuccessiveLinearizationMPC` (SQP / real-time iteration
 Robust adaptive family: :class:`AdaptiveTubeMPC`, :class:`AdaptiveSLMPC`,
 :class:`AdaptiveSettings`, :class:`TubeDesign`, :class:`StageModel`.
 
+Stochastic: :class:`StochasticMPC` (chance constraints by probabilistic reachable sets,
+indirect feedback; Hewing, Wabersich & Zeilinger 2020).
+
 Shared machinery: :class:`Controller` (base class), :class:`ControllerOptions`,
 :class:`ControlStep`, :class:`Plan` (:mod:`robmpc.controllers.base`).
 """
@@ -34,6 +37,7 @@ from robmpc.controllers.robust import (
     TerminalDesign,
 )
 from robmpc.controllers.sqp import SQPReport, SQPSettings, SuccessiveLinearizationMPC
+from robmpc.controllers.stochastic import StochasticMPC
 
 __all__ = [
     "MPC",
@@ -53,6 +57,7 @@ __all__ = [
     "SQPReport",
     "SQPSettings",
     "StageModel",
+    "StochasticMPC",
     "SuccessiveLinearizationMPC",
     "TerminalDesign",
     "TubeDesign",
