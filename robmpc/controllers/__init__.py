@@ -36,6 +36,7 @@ from robmpc.controllers.robust import (
     RobustSLSettings,
     TerminalDesign,
 )
+from robmpc.controllers.safety import SafetyFilter
 from robmpc.controllers.sqp import SQPReport, SQPSettings, SuccessiveLinearizationMPC
 from robmpc.controllers.stochastic import StochasticMPC
 
@@ -56,6 +57,7 @@ __all__ = [
     "RobustSLSettings",
     "SQPReport",
     "SQPSettings",
+    "SafetyFilter",
     "StageModel",
     "StochasticMPC",
     "SuccessiveLinearizationMPC",
