@@ -43,6 +43,9 @@ NONLINEAR_TUBES: dict[str, Callable[..., Any]] = {
     "lipschitz": design_lipschitz_tube,
     "contraction": design_contraction_tube,
 }
+#: Accuracy asked of the filter QP's solver (see :meth:`ControllerOptions.backend`).
+HIGH_ACCURACY = 1e-9
+
 #: Keywords of the linear tube controllers that shape the tube (the rest are solver options).
 LINEAR_TUBE_KEYWORDS = {
     "rigid": ("K", "Z", "eps", "max_s", "initial_constraint", "max_iter_terminal"),
@@ -272,7 +275,9 @@ class SafetyFilter(Controller):
         self.K = np.asarray(ctrl.K, dtype=float)
         self.filter_qp = LinearFilterQP(self.ocp, self.K, self.weight, self.options.form)
         qp = self.filter_qp.qp
-        name, kwargs = self.options.backend(qp, self.options.form)
+        # the distance is resolved to about the square root of the solver's gap tolerance:
+        # "auto" runs clarabel at the high preset (ControllerOptions.backend)
+        name, kwargs = self.options.backend(qp, self.options.form, inner_tol=HIGH_ACCURACY)
         self.solver = Solver(qp, name, **kwargs)
         self.kind = "linear"
 
