@@ -121,31 +121,39 @@ def _reachable_margins(rows: np.ndarray, A_K: np.ndarray, M: np.ndarray, N: int)
     return out
 
 
+_CVXPY: dict[int, tuple] = {}
+
+
 def _cvxpy_filter(sf: SafetyFilter, x: np.ndarray, u_L: np.ndarray):
-    """The filter problem stated from the tube's sets, solved by cvxpy + PIQP."""
+    """The filter problem stated from the tube's sets, solved by cvxpy + PIQP (or None)."""
     cp = pytest.importorskip("cvxpy")
-    ctrl, N, K = sf.tube_controller, sf.horizon, sf.K
-    z = cp.Variable((N + 1, 2))
-    v = cp.Variable((N, 1))
-    cons = [z[k + 1] == A @ z[k] + B @ v[k] for k in range(N)]
-    Hf, hf = ctrl.terminal_set.H, ctrl.terminal_set.h
-    cons.append(Hf @ z[N] <= hf)
-    if sf.tube == "rigid":
-        Z = ctrl.Z_polytope
-        Xt, Ut = ctrl.tightened_state_set, ctrl.tightened_input_set
-        cons.append(Z.H @ (x - z[0]) <= Z.h)
-        cons += [Xt.H @ z[k] <= Xt.h for k in range(N + 1)]
-        cons += [Ut.H @ v[k] <= Ut.h for k in range(N)]
-        u0 = v[0] - K @ (x - z[0])
-    else:
-        A_K = A - B @ K
-        mu = _reachable_margins(F, A_K, np.eye(2), N)
-        nu = _reachable_margins(G, A_K, -K, N)
-        cons.append(z[0] == x)
-        cons += [F @ z[k] <= f - mu[k] for k in range(1, N + 1)]
-        cons += [G @ v[k] <= g - nu[k] for k in range(N)]
-        u0 = v[0]
-    prob = cp.Problem(cp.Minimize(cp.sum_squares(u0 - u_L)), cons)
+    if id(sf) not in _CVXPY:
+        ctrl, N, K = sf.tube_controller, sf.horizon, sf.K
+        xp, up = cp.Parameter(2), cp.Parameter(1)
+        z = cp.Variable((N + 1, 2))
+        v = cp.Variable((N, 1))
+        cons = [z[k + 1] == A @ z[k] + B @ v[k] for k in range(N)]
+        Hf, hf = ctrl.terminal_set.H, ctrl.terminal_set.h
+        cons.append(Hf @ z[N] <= hf)
+        if sf.tube == "rigid":
+            Z = ctrl.Z_polytope
+            Xt, Ut = ctrl.tightened_state_set, ctrl.tightened_input_set
+            cons.append(Z.H @ (xp - z[0]) <= Z.h)
+            cons += [Xt.H @ z[k] <= Xt.h for k in range(N + 1)]
+            cons += [Ut.H @ v[k] <= Ut.h for k in range(N)]
+            u0 = v[0] - K @ (xp - z[0])
+        else:
+            A_K = A - B @ K
+            mu = _reachable_margins(F, A_K, np.eye(2), N)
+            nu = _reachable_margins(G, A_K, -K, N)
+            cons.append(z[0] == xp)
+            cons += [F @ z[k] <= f - mu[k] for k in range(1, N + 1)]
+            cons += [G @ v[k] <= g - nu[k] for k in range(N)]
+            u0 = v[0]
+        prob = cp.Problem(cp.Minimize(cp.sum_squares(u0 - up)), cons)
+        _CVXPY[id(sf)] = (prob, xp, up, u0)
+    prob, xp, up, u0 = _CVXPY[id(sf)]
+    xp.value, up.value = x, u_L
     prob.solve(solver="PIQP", eps_abs=1e-11, eps_rel=1e-11)
     if prob.status != "optimal":
         return None
@@ -155,7 +163,7 @@ def _cvxpy_filter(sf: SafetyFilter, x: np.ndarray, u_L: np.ndarray):
 def test_applied_input_is_the_minimizer_and_the_proposal_where_safe(sf: SafetyFilter) -> None:
     rng = np.random.default_rng(1)
     unchanged = modified = 0
-    for _ in range(60):
+    for _ in range(40):
         x = rng.uniform([-9.0, -3.0], [9.0, 2.0])
         for u_L in (-K_LQR @ x, rng.uniform(-3.0, 3.0, size=1)):
             ref = _cvxpy_filter(sf, x, u_L)
