@@ -39,7 +39,9 @@ TOL = 1e-7  # constraint tolerance of the closed-loop checks (solver accuracy)
 
 
 def _ocp() -> OCP:
-    return OCP(SYS.model, SYS.horizon, QuadraticCost(SYS.Q, SYS.R), SYS.state_set(), SYS.input_set())
+    return OCP(
+        SYS.model, SYS.horizon, QuadraticCost(SYS.Q, SYS.R), SYS.state_set(), SYS.input_set()
+    )
 
 
 @pytest.fixture(scope="module", params=["rigid", "tightening"])
@@ -218,9 +220,9 @@ def test_bad_input_names_the_argument() -> None:
         good.step([0.0, 0.0])
     with pytest.raises(DimensionError, match=r"proposal must be an input vector"):
         good.step([0.0, 0.0], proposal=[1.0, 2.0])
-    with pytest.raises(ValidationError, match="proposal.*finite"):
+    with pytest.raises(ValidationError, match=r"proposal.*finite"):
         good.step([0.0, 0.0], proposal=[np.nan])
-    with pytest.raises(ValidationError, match="proposal.*numeric"):
+    with pytest.raises(ValidationError, match=r"proposal.*numeric"):
         good.step([0.0, 0.0], proposal="fast")
     with pytest.raises(ValidationError, match="proposal law raised"):
         good.step([0.0, 0.0], proposal=lambda x: 1.0 / 0.0)
@@ -237,7 +239,7 @@ def test_bad_input_names_the_argument() -> None:
         SafetyFilter(ocp, W, tube="ellipsoid")
     with pytest.raises(OptionError, match=r"unexpected keyword.*\['Z'\]"):
         SafetyFilter(ocp, W, tube="tightening", Z=W)
-    with pytest.raises(ValidationError, match="problem must be a robmpc.OCP"):
+    with pytest.raises(ValidationError, match=r"problem must be a robmpc\.OCP"):
         SafetyFilter("ocp", W)
     with pytest.raises(ValidationError, match="disturbance_set"):
         SafetyFilter(ocp)

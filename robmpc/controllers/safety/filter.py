@@ -220,13 +220,14 @@ class SafetyFilter(Controller):
             self.tube = "rigid" if tube is None else tube
             if self.tube not in LINEAR_TUBES:
                 raise OptionError(
-                    f"tube must be one of {sorted(LINEAR_TUBES)} for a linear plant, got "
-                    f"{tube!r}"
+                    f"tube must be one of {sorted(LINEAR_TUBES)} for a linear plant, got {tube!r}"
                 )
             if disturbance_set is None:
                 raise ValidationError("pass the disturbance_set W of the plant")
             _check_keywords(self.tube, tube_keywords, LINEAR_TUBE_KEYWORDS[self.tube])
-            self.tube_controller = LINEAR_TUBES[self.tube](problem, disturbance_set, **tube_keywords)
+            self.tube_controller = LINEAR_TUBES[self.tube](
+                problem, disturbance_set, **tube_keywords
+            )
         elif problem.kind == "nonlinear":
             if given_design is None:
                 if tube not in NONLINEAR_TUBES:
@@ -247,8 +248,7 @@ class SafetyFilter(Controller):
         else:
             raise ValidationError(
                 f"problem: SafetyFilter supports linear and nonlinear OCPs, got an OCP of a "
-                f"{problem.kind} model"
-                + ("" if given_design is None else " with a design=")
+                f"{problem.kind} model" + ("" if given_design is None else " with a design=")
             )
         ocp0 = problem if isinstance(problem, OCP) else problem.ocp
         nu = ocp0.nu
