@@ -49,7 +49,10 @@ def sf() -> SafetyFilter:
     return SafetyFilter(ocp, design=design)
 
 
+@pytest.mark.filterwarnings("ignore::robmpc.exceptions.SolverFailureWarning")
 def test_zero_violations_whatever_the_proposal(sf: SafetyFilter) -> None:
+    # some SQP solves stop at their iteration limit (the minimal input drives the plant along
+    # a curved part of the feasible set); the fallback (the shifted safe plan) covers them
     rng = np.random.default_rng(0)
     laws = {
         "random": lambda x: rng.uniform(U_LB - 2.0, U_UB + 2.0, size=1),
@@ -120,9 +123,25 @@ def test_first_input_is_a_local_minimizer(sf: SafetyFilter) -> None:
             assert c.min() >= -1e-8
             d_filter = float((st.u[0] - u_L[0]) ** 2)
             assert res.fun >= d_filter - 1e-6
-            np.testing.assert_allclose(res.x[0], st.u[0], atol=1e-4)
+            np.testing.assert_allclose(res.x[0], st.u[0], atol=1e-6)
             checked += 1
     assert checked >= 6
+
+
+def test_proposal_on_the_input_bound(sf: SafetyFilter) -> None:
+    # T_c at its lower bound from two starts: SLSQP finds a feasible plan that starts with
+    # it (distance 0), so the filter must apply it; from the first start it is unsafe
+    u_L = np.array([U_LB])
+    for p, safe in zip(STARTS_PHYS, (False, True, True)):
+        x = SYSC.to_scaled_state(p)
+        sf.reset()
+        st = sf.step(x, proposal=u_L)
+        assert not st.fallback
+        res, c = _slsqp(sf, x, u_L, st.plan.inputs[:, 0])
+        assert c.min() >= -1e-8
+        assert (res.fun < 1e-12) == safe
+        np.testing.assert_allclose(st.u, res.x[:1], atol=1e-6)
+        assert st.info["modified"] != safe
 
 
 def test_safe_proposal_is_applied_unchanged(sf: SafetyFilter) -> None:

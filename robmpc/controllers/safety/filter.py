@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -43,7 +44,9 @@ NONLINEAR_TUBES: dict[str, Callable[..., Any]] = {
     "lipschitz": design_lipschitz_tube,
     "contraction": design_contraction_tube,
 }
-#: Accuracy asked of the filter QP's solver (see :meth:`ControllerOptions.backend`).
+#: Accuracy asked of the linear filter QP's solver with ``solver="auto"``: the distance is
+#: resolved to about the square root of the solver's gap tolerance, so the default solver runs
+#: at the high preset (:meth:`ControllerOptions.backend`).
 HIGH_ACCURACY = 1e-9
 
 #: Keywords of the linear tube controllers that shape the tube (the rest are solver options).
@@ -51,6 +54,20 @@ LINEAR_TUBE_KEYWORDS = {
     "rigid": ("K", "Z", "eps", "max_s", "initial_constraint", "max_iter_terminal"),
     "tightening": ("K", "max_iter_terminal"),
 }
+
+
+def engine_options(options: ControllerOptions) -> ControllerOptions:
+    """The options of the nonlinear filter's QPs: the high preset for an untuned ``"auto"``.
+
+    A QP solver stops at a duality gap ``eps``; with the distance objective that leaves the
+    first input about ``sqrt(eps)`` from the minimizer (and the SQP's step test does not see
+    it: every QP makes the same error), so ``solver="auto"`` without a preset or tolerances
+    runs at ``"high"`` (1e-9), as the linear filter does (:meth:`ControllerOptions.backend`).
+    """
+    untuned = options.preset is None and options.eps_abs is None and options.eps_rel is None
+    if options.solver == "auto" and untuned:
+        return replace(options, preset="high")
+    return options
 
 
 def _keywords_of(fn: Callable[..., Any], skip: int) -> tuple[str, ...]:
@@ -275,8 +292,6 @@ class SafetyFilter(Controller):
         self.K = np.asarray(ctrl.K, dtype=float)
         self.filter_qp = LinearFilterQP(self.ocp, self.K, self.weight, self.options.form)
         qp = self.filter_qp.qp
-        # the distance is resolved to about the square root of the solver's gap tolerance:
-        # "auto" runs clarabel at the high preset (ControllerOptions.backend)
         name, kwargs = self.options.backend(qp, self.options.form, inner_tol=HIGH_ACCURACY)
         self.solver = Solver(qp, name, **kwargs)
         self.kind = "linear"
@@ -303,7 +318,9 @@ class SafetyFilter(Controller):
             )
         self.nx, self.nu, self.horizon = self.ocp.nx, self.ocp.nu, self.ocp.horizon
         self.K = None if K is None else np.asarray(K, dtype=float)
-        self.engine = ProposalSLMPC(self.ocp, self.weight, self.K, self._settings, self.options)
+        self.engine = ProposalSLMPC(
+            self.ocp, self.weight, self.K, self._settings, engine_options(self.options)
+        )
         self.solver = self.engine.solver
         self.kind = "nonlinear"
 
@@ -409,7 +426,9 @@ class SafetyFilter(Controller):
     def _rebuild_solvers(self) -> None:
         """Set up the filter problem's solver again from :attr:`options`."""
         if self.engine is not None:
-            engine = ProposalSLMPC(self.ocp, self.weight, self.K, self._settings, self.options)
+            engine = ProposalSLMPC(
+                self.ocp, self.weight, self.K, self._settings, engine_options(self.options)
+            )
             self.engine = engine
             self.solver = engine.solver
         else:

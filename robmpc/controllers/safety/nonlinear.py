@@ -8,9 +8,14 @@ tightened OCP (``design.tightened_ocp``) with the cost replaced by the proposal 
 
 is the nonlinear filter problem (docs/theory.md §11.3). :class:`ProposalSLMPC` solves it with
 the SQP of :class:`~robmpc.controllers.sqp.SuccessiveLinearizationMPC` (Gauss-Newton
-Hessian; here exact, since the cost is quadratic); its subproblem is
+Hessian: the curvature of the dynamics is left out); its subproblem is
 :class:`ProposalLinearizedQP`, the SL QP with the Hessian ``2 R`` on the block of ``v_0``
 and zero elsewhere. Each step starts from the shifted previous plan (the safe candidate).
+
+The Hessian is singular (the rest of the plan is free), and where the minimizer sits on a
+curved part of the feasible set the SQP steps stop resolving ``v_0`` at about ``1e-5``. A
+first input that close to the proposal is therefore checked directly: the plan with
+``v_0 = u_L`` is rolled out on the model and applied if it meets every row exactly.
 """
 
 from __future__ import annotations
@@ -21,9 +26,9 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from robmpc.controllers.base import ControllerOptions, _Outcome
+from robmpc.controllers.base import ControllerOptions, Plan, _Outcome
 from robmpc.controllers.sqp import SQPSettings, SuccessiveLinearizationMPC
-from robmpc.exceptions import OptionError
+from robmpc.exceptions import ModelError, OptionError
 from robmpc.ocp import OCP, SoftConstraints
 from robmpc.programs import QP
 from robmpc.transcription import LinearizedQP
@@ -31,6 +36,10 @@ from robmpc.transcription import LinearizedQP
 __all__ = ["ProposalLinearizedQP", "ProposalSLMPC"]
 
 FloatArray = NDArray[np.float64]
+
+#: Largest gap ``|v_0 - u_L|_inf / (1 + |u_L|_inf)`` at which the proposal itself is tried
+#: (rolled out and checked exactly, :meth:`ProposalSLMPC.solve_proposal`).
+SNAP_TOL = 1e-3
 
 
 class ProposalLinearizedQP(LinearizedQP):
@@ -98,8 +107,8 @@ class ProposalSLMPC(SuccessiveLinearizationMPC):
     K : (nu, nx) ndarray or None
         The tube gain of the design (used by the fallback: ``u = v - K (x - z)``).
     settings : SQPSettings or None
-        ``mode="sqp"`` (default) or ``"rti"``; the form must be sparse (the Hessian is
-        singular, which the condensed form cannot factor).
+        ``mode="sqp"`` (the converged SQP; the real-time iteration is not supported) and
+        the sparse form (the Hessian is singular, which the condensed form cannot factor).
     options : ControllerOptions
     """
 
@@ -112,6 +121,11 @@ class ProposalSLMPC(SuccessiveLinearizationMPC):
         options: ControllerOptions,
     ) -> None:
         if settings is not None and isinstance(settings, SQPSettings):
+            if settings.mode != "sqp":
+                raise OptionError(
+                    "settings: the nonlinear safety filter runs the converged SQP "
+                    "(SQPSettings(mode='sqp')); the real-time iteration is not supported"
+                )
             if settings.form == "condensed":
                 raise OptionError(
                     "settings: the nonlinear safety filter needs SQPSettings(form='sparse') "
@@ -154,9 +168,58 @@ class ProposalSLMPC(SuccessiveLinearizationMPC):
         return xr, ur, lqp.proposal_vector(self._proposal)
 
     def solve_proposal(self, x: FloatArray, u_L: FloatArray) -> _Outcome:
-        """Solve the filter problem at the measured state ``x`` for the proposal ``u_L``."""
-        self._proposal = np.asarray(u_L, dtype=float)
-        return self._solve(x, None, None)
+        """Solve the filter problem at the measured state ``x`` for the proposal ``u_L``.
+
+        When the SQP stops with ``v_0`` within :data:`SNAP_TOL` of ``u_L`` (its steps do not
+        resolve the last digits: the Hessian is singular, see the module docstring), the
+        plan with ``v_0 = u_L`` and the same later inputs is rolled out on the nominal model
+        and applied if it satisfies every tightened row and the terminal set exactly
+        (:meth:`certify_inputs`); ``info["snapped"]`` says so.
+        """
+        u_L = np.asarray(u_L, dtype=float)
+        self._proposal = u_L
+        out = self._solve(x, None, None)
+        plan = out.plan
+        out.info["snapped"] = False
+        if plan is None or not out.status.is_success:
+            return out
+        gap = float(np.max(np.abs(plan.inputs[0] - u_L)))
+        if 0.0 < gap <= SNAP_TOL * (1.0 + float(np.max(np.abs(u_L)))):
+            V = np.array(plan.inputs, dtype=float)
+            V[0] = u_L
+            Z = self.certify_inputs(x, V)
+            if Z is not None:
+                out.plan = Plan(Z, V, plan.solution, plan.slacks, 0, plan.cost_fn)
+                out.info["snapped"] = True
+                self._after_solve(Z, V)
+        return out
+
+    def certify_inputs(self, x: FloatArray, V: FloatArray) -> FloatArray | None:
+        """The nominal rollout from ``x`` under the inputs ``V`` if it meets every tightened
+        row (states ``1..N``, inputs ``0..N-1``) and the terminal set, else None."""
+        ocp = self.ocp
+        N = self.horizon
+        Z = np.empty((N + 1, self.nx))
+        Z[0] = x
+        try:
+            with np.errstate(all="ignore"):
+                for k in range(N):
+                    Z[k + 1] = self.model.step(Z[k], V[k])
+        except ModelError:
+            return None
+        if not np.all(np.isfinite(Z)):
+            return None
+        if ocp.F is not None and ocp.f is not None:
+            mX = 0.0 if ocp.state_margins is None else ocp.state_margins[1:]
+            if np.any(Z[1:] @ ocp.F.T > ocp.f - mX):
+                return None
+        if ocp.G is not None and ocp.g is not None:
+            mU = 0.0 if ocp.input_margins is None else ocp.input_margins
+            if np.any(V @ ocp.G.T > ocp.g - mU):
+                return None
+        if ocp.Hf is not None and ocp.hf is not None and np.any(ocp.Hf @ Z[N] > ocp.hf):
+            return None
+        return Z
 
     def continue_from(self, states: FloatArray, inputs: FloatArray) -> None:
         """Linearize the next step along this plan shifted (the fallback's safe plan)."""
