@@ -131,6 +131,7 @@ def _cvxpy_filter(sf: SafetyFilter, x: np.ndarray, u_L: np.ndarray):
     cp = pytest.importorskip("cvxpy")
     if id(sf) not in _CVXPY:
         ctrl, N, K = sf.tube_controller, sf.horizon, sf.K
+        assert K is not None
         xp, up = cp.Parameter(2), cp.Parameter(1)
         z = cp.Variable((N + 1, 2))
         v = cp.Variable((N, 1))
@@ -207,6 +208,7 @@ def test_backends_agree(sf: SafetyFilter) -> None:
     assert ref is not None and abs(ref[0] - 1.0) > 1e-2  # unsafe: modified
     for solver, form in [("osqp", "sparse"), ("daqp", "condensed"), ("clarabel", "condensed")]:
         other = sf.with_options(solver=solver, form=form, preset="high")
+        assert isinstance(other, SafetyFilter)
         np.testing.assert_allclose(other.step(x, proposal=u_L).u, ref, atol=1e-5)
 
 
@@ -214,7 +216,7 @@ def test_backends_agree(sf: SafetyFilter) -> None:
 def test_bad_input_names_the_argument() -> None:
     ocp = _ocp()
     with pytest.raises(ValidationError, match="proposal must be a callable"):
-        SafetyFilter(ocp, W, proposal=np.array([1.0]))
+        SafetyFilter(ocp, W, proposal=np.array([1.0]))  # type: ignore[arg-type]
     good = SafetyFilter(ocp, W, proposal=lambda x: np.zeros(2))
     with pytest.raises(DimensionError, match=r"proposal\(x\).*shape \(1,\)"):
         good.step([0.0, 0.0])

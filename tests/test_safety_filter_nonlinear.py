@@ -23,7 +23,9 @@ from scipy.optimize import minimize
 
 import robmpc
 from robmpc.controllers import SafetyFilter
-from robmpc.controllers.robust import design_contraction_tube
+from robmpc.controllers.robust import ContractionTubeMPC, design_contraction_tube
+from robmpc.controllers.sqp import SQPSettings
+from robmpc.exceptions import OptionError, ValidationError
 from robmpc.systems.cstr import cstr
 
 REGION = ([-0.5, -0.5], [0.5, 0.1])
@@ -34,9 +36,8 @@ WV = np.asarray(SYSC.disturbance_set().vertices(), dtype=float)
 U_LB, U_UB = float(SYSC.u_lb[0]), float(SYSC.u_ub[0])
 
 
-@pytest.fixture(scope="module")
-def sf() -> SafetyFilter:
-    ocp = robmpc.OCP(
+def _ocp() -> robmpc.OCP:
+    return robmpc.OCP(
         SYSC.model,
         10,
         robmpc.QuadraticCost(SYSC.Q, SYSC.R),
@@ -45,6 +46,11 @@ def sf() -> SafetyFilter:
         state_reference=SYSC.x_ref,
         input_reference=SYSC.u_ref,
     )
+
+
+@pytest.fixture(scope="module")
+def sf() -> SafetyFilter:
+    ocp = _ocp()
     design = design_contraction_tube(ocp, SYSC.disturbance_set(), region=REGION)
     return SafetyFilter(ocp, design=design)
 
@@ -113,7 +119,7 @@ def test_first_input_is_a_local_minimizer(sf: SafetyFilter) -> None:
         for u_L in rng.uniform(U_LB, U_UB, size=(3, 1)):
             sf.reset()
             st = sf.step(x, proposal=u_L)
-            if st.fallback:
+            if st.fallback or st.plan is None:
                 continue
             V = st.plan.inputs[:, 0]
             # the plan is feasible for the nonlinear rollout (to the SQP's tolerance)
@@ -136,7 +142,7 @@ def test_proposal_on_the_input_bound(sf: SafetyFilter) -> None:
         x = SYSC.to_scaled_state(p)
         sf.reset()
         st = sf.step(x, proposal=u_L)
-        assert not st.fallback
+        assert not st.fallback and st.plan is not None
         res, c = _slsqp(sf, x, u_L, st.plan.inputs[:, 0])
         assert c.min() >= -1e-8
         assert (res.fun < 1e-12) == safe
@@ -157,3 +163,27 @@ def test_safe_proposal_is_applied_unchanged(sf: SafetyFilter) -> None:
         assert not st.fallback
         np.testing.assert_allclose(st.u, u_L, atol=1e-6)
         assert not st.info["modified"]
+
+
+def test_nonlinear_construction_paths_and_bad_input(sf: SafetyFilter) -> None:
+    ocp = _ocp()
+    W = SYSC.disturbance_set()
+    with pytest.raises(OptionError, match="needs tube="):
+        SafetyFilter(ocp, W)
+    with pytest.raises(OptionError, match=r"unexpected keyword.*\['Z'\]"):
+        SafetyFilter(ocp, W, tube="contraction", Z=1.0)
+    with pytest.raises(OptionError, match="mode='sqp'"):
+        SafetyFilter(ocp, design=sf.design, settings=SQPSettings(mode="rti"))
+    with pytest.raises(OptionError, match="form='sparse'"):
+        SafetyFilter(ocp, design=sf.design, settings=SQPSettings(form="condensed"))
+    with pytest.raises(ValidationError, match="design must be"):
+        SafetyFilter(ocp, design="contraction")
+    with pytest.raises(ValidationError, match="pass no disturbance_set"):
+        SafetyFilter(ocp, W, design=sf.design)
+    # from a tube controller: the same design, the same answer
+    ctrl = ContractionTubeMPC(ocp, design=sf.design)
+    other = SafetyFilter(ctrl, proposal=lambda x: np.array([U_UB]))
+    assert other.design is sf.design and other.tube == "contraction"
+    x = SYSC.to_scaled_state(STARTS_PHYS[0])
+    sf.reset()
+    np.testing.assert_allclose(other(x), sf.step(x, proposal=[U_UB]).u, atol=1e-6)
