@@ -16,6 +16,8 @@ Robust adaptive family: :class:`AdaptiveTubeMPC`, :class:`AdaptiveSLMPC`,
 Stochastic: :class:`StochasticMPC` (chance constraints by probabilistic reachable sets,
 indirect feedback; Hewing, Wabersich & Zeilinger 2020).
 
+Safety filter: :class:`SafetyFilter` (Wabersich & Zeilinger 2018, 2021).
+
 Shared machinery: :class:`Controller` (base class), :class:`ControllerOptions`,
 :class:`ControlStep`, :class:`Plan` (:mod:`robmpc.controllers.base`).
 """

@@ -3,8 +3,9 @@
 :class:`SafetyFilter` applies the input closest to a proposal (a learned policy, a human, an
 aggressive controller) for which a robust tube MPC problem stays feasible: one QP per step
 for linear plants (:class:`LinearFilterQP`, rigid or constraint-tightening tube), successive
-linearization for nonlinear plants (:class:`ProposalSLMPC`, Lipschitz or contraction tube).
-Theory: docs/theory.md §11.
+linearization for nonlinear plants (:class:`ProposalSLMPC` with its subproblem
+:class:`ProposalLinearizedQP`, Lipschitz or contraction tube). The proposal is checked by
+:func:`check_proposal_law` and :func:`evaluate_proposal`. Theory: docs/theory.md §11.
 """
 
 from robmpc.controllers.safety.filter import SafetyFilter
