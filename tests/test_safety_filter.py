@@ -19,6 +19,8 @@ Checked here:
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 import pytest
 
@@ -123,13 +125,14 @@ def _reachable_margins(rows: np.ndarray, A_K: np.ndarray, M: np.ndarray, N: int)
     return out
 
 
-_CVXPY: dict[int, tuple] = {}
+# keyed by the filter itself (an id could be reused by the next module-scoped fixture)
+_CVXPY: weakref.WeakKeyDictionary[SafetyFilter, tuple] = weakref.WeakKeyDictionary()
 
 
 def _cvxpy_filter(sf: SafetyFilter, x: np.ndarray, u_L: np.ndarray):
     """The filter problem stated from the tube's sets, solved by cvxpy + PIQP (or None)."""
     cp = pytest.importorskip("cvxpy")
-    if id(sf) not in _CVXPY:
+    if sf not in _CVXPY:
         ctrl, N, K = sf.tube_controller, sf.horizon, sf.K
         assert K is not None
         xp, up = cp.Parameter(2), cp.Parameter(1)
@@ -154,8 +157,8 @@ def _cvxpy_filter(sf: SafetyFilter, x: np.ndarray, u_L: np.ndarray):
             cons += [G @ v[k] <= g - nu[k] for k in range(N)]
             u0 = v[0]
         prob = cp.Problem(cp.Minimize(cp.sum_squares(u0 - up)), cons)
-        _CVXPY[id(sf)] = (prob, xp, up, u0)
-    prob, xp, up, u0 = _CVXPY[id(sf)]
+        _CVXPY[sf] = (prob, xp, up, u0)
+    prob, xp, up, u0 = _CVXPY[sf]
     xp.value, up.value = x, u_L
     prob.solve(solver="PIQP", eps_abs=1e-11, eps_rel=1e-11)
     if prob.status != "optimal":
