@@ -12,7 +12,10 @@ Checked here:
 - the applied input is a local minimizer of the filter problem: an independent single-shooting
   statement of it (the nominal RK4 rollout, the design's margins and terminal set) solved by
   scipy's SLSQP from the filter's plan reaches no smaller distance and the same first input;
-- where the proposal is safe it is applied unchanged (the terminal law near the target).
+- where the proposal is safe it is applied unchanged (the terminal law near the target, and
+  the minimal coolant temperature where SLSQP finds a plan that starts with it);
+- the Lipschitz tube (N = 3, a small disturbance): no violation under the maximal input;
+- the construction paths (tube=, design=, a ContractionTubeMPC) and their bad input.
 """
 
 from __future__ import annotations
@@ -187,3 +190,38 @@ def test_nonlinear_construction_paths_and_bad_input(sf: SafetyFilter) -> None:
     x = SYSC.to_scaled_state(STARTS_PHYS[0])
     sf.reset()
     np.testing.assert_allclose(other(x), sf.step(x, proposal=[U_UB]).u, atol=1e-6)
+
+
+def test_lipschitz_tube_closed_loop_and_other_backend() -> None:
+    # the Lipschitz tube grows like L^k: a short horizon and a small disturbance (as in
+    # tests/test_nonlinear_tubes.py); the maximal coolant temperature pushes T into its bound
+    sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0), w_bound=1e-4)
+    ocp = robmpc.OCP(
+        sysc.model,
+        3,
+        robmpc.QuadraticCost(sysc.Q, sysc.R),
+        state_set=sysc.state_set(),
+        input_set=sysc.input_set(),
+        state_reference=sysc.x_ref,
+        input_reference=sysc.u_ref,
+    )
+    W = sysc.disturbance_set()
+    sf = SafetyFilter(
+        ocp, W, tube="lipschitz", L=2.5, region=REGION, proposal=lambda x: np.array([U_UB])
+    )
+    assert sf.tube == "lipschitz" and sf.K is None
+    V = np.asarray(W.vertices(), dtype=float)
+    rng = np.random.default_rng(5)
+    for p in STARTS_PHYS:
+        sf.reset()
+        x = sysc.to_scaled_state(p)
+        for _ in range(20):
+            st = sf.step(x)
+            assert st.info["modified"]
+            x = sysc.model.step(x, st.u, V[rng.integers(len(V))])
+            assert sysc.state_set().contains(x, tol=1e-9)
+    assert sf.n_fallbacks == 0
+    x = sysc.to_scaled_state(STARTS_PHYS[0])
+    other = sf.with_options(solver="osqp", preset="high")
+    sf.reset()
+    np.testing.assert_allclose(other(x), sf(x), atol=1e-5)
