@@ -14,12 +14,15 @@ Checked here:
     reachable-set tube) solved by PIQP agrees to 1e-6 at sampled states, the proposal is
     applied unchanged where the minimizer is the proposal (mild LQR proposals deep inside the
     feasible set) and modified where it is not;
-(c) bad input raises robmpc errors that name the argument.
+(c) bad input raises robmpc errors that name the argument;
+(d) when every solve fails the filter applies the shifted plan with tube feedback, and the
+    closed loop stays in the constraints.
 """
 
 from __future__ import annotations
 
 import weakref
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -28,6 +31,7 @@ from robmpc import OCP, ConstraintTighteningMPC, QuadraticCost, TubeMPC
 from robmpc.controllers import ControllerOptions, SafetyFilter
 from robmpc.exceptions import DimensionError, OptionError, ValidationError
 from robmpc.lqr import dlqr
+from robmpc.status import Status
 from robmpc.systems import double_integrator
 
 SYS = double_integrator()
@@ -112,6 +116,43 @@ def test_callable_proposal_and_feedback_law_interface(sf: SafetyFilter) -> None:
     u = other(x)  # Controller.__call__ uses the law given at construction
     np.testing.assert_allclose(u, sf.step(x, proposal=law).u, atol=1e-7)
     assert other.tube == sf.tube and other.K is not None
+
+
+class _FailingSolver:
+    """Stands in for the filter's solver: every solve stops at its iteration limit."""
+
+    name = "failing"
+
+    def solve(self, **_: object) -> SimpleNamespace:
+        return SimpleNamespace(
+            status=Status.MAX_ITER, x=None, iterations=0, wall_time=0.0, solve_time=0.0
+        )
+
+
+@pytest.mark.filterwarnings("ignore::robmpc.exceptions.SolverFailureWarning")
+def test_fallback_is_the_shifted_safe_plan(sf: SafetyFilter) -> None:
+    # after one solved step every solve fails: the filter keeps applying the shifted plan with
+    # tube feedback, which stays feasible for every disturbance (docs/theory.md §11.2)
+    clone = sf.with_options(preset="high")
+    assert isinstance(clone, SafetyFilter)
+    rng = np.random.default_rng(6)
+    x = np.array([-3.0, 1.5])
+    st = clone.step(x, proposal=[1.0])
+    assert not st.fallback and st.plan is not None
+    plan = st.plan
+    clone.solver = _FailingSolver()  # type: ignore[assignment]
+    for k in range(25):
+        x = A @ x + B @ st.u + WV[rng.integers(len(WV))]
+        assert np.all(F @ x <= f + TOL)
+        st = clone.step(x, proposal=[1.0])
+        assert st.fallback and st.info["fallback"] == "shifted_plan" and st.info["modified"]
+        assert st.plan is not None and st.plan.shifted == k + 1
+        expected = clone.shift_plan(plan)
+        np.testing.assert_allclose(st.plan.states, expected.states, atol=1e-12)
+        u = expected.inputs[0] - sf.K @ (x - expected.states[0])
+        np.testing.assert_allclose(st.u, np.clip(u, -1.0, 1.0), atol=1e-12)
+        assert np.all(G @ st.u <= g + TOL)
+        plan = st.plan
 
 
 # -- the minimizer, by an independent formulation -------------------------------------------------
