@@ -71,7 +71,12 @@ from robmpc.exceptions import (
     TighteningError,
     ValidationError,
 )
-from robmpc.sets import Polytope, max_positively_invariant, max_robust_positively_invariant
+from robmpc.sets import (
+    Ellipsoid,
+    Polytope,
+    max_positively_invariant,
+    max_robust_positively_invariant,
+)
 from robmpc.transcription.cvxpy_export import to_cvxpy
 from robmpc.transcription.linear import transcribe
 
@@ -343,10 +348,12 @@ class OCP:
         vector is the same margin at every stage.
     input_margins : (N, m_U) or (m_U,) array_like, optional
         Per-stage tightening ``nu_k`` of the rows of ``input_set``.
-    initial_set : Polytope or LiftedSet, optional
+    initial_set : Polytope, LiftedSet or Ellipsoid, optional
         Linear models only. If given, ``x_0`` is a decision variable with ``x_hat - x_0`` in
         this set (rigid tube MPC, Mayne et al. 2005); otherwise ``x_0 = x_hat``. A
-        :class:`LiftedSet` adds the variables ``w_i`` of its lifted representation.
+        :class:`LiftedSet` adds the variables ``w_i`` of its lifted representation; an
+        :class:`Ellipsoid` ``E(c, S)`` is the cone ``||S^{-1/2}(x_hat - x_0 - c)|| <= 1``, and
+        the transcription is then an SOCP (``Transcription.program``; docs/theory.md §10.2).
 
     Attributes
     ----------
@@ -448,12 +455,12 @@ class OCP:
                 f"initial_set needs a linear model (x_0 free in an initial set), got a {kind} "
                 f"model {type(self.model).__name__}"
             )
-        if isinstance(self.initial_set, LiftedSet):
+        if isinstance(self.initial_set, (LiftedSet, Ellipsoid)):  # an ellipsoid: one cone
             if self.initial_set.dim != nx:
                 raise DimensionError(
                     f"initial_set has dimension {self.initial_set.dim}, expected {nx}"
                 )
-            lifted = self.initial_set
+            lifted = self.initial_set if isinstance(self.initial_set, LiftedSet) else None
         elif self.initial_set is not None:
             Hz, hz = constraint_rows("initial_set", self.initial_set, nx)
         s(self, "lifted", lifted)
@@ -479,6 +486,11 @@ class OCP:
     def free_initial_state(self) -> bool:
         """True when ``x_0`` is a decision variable (an initial set is given)."""
         return self.initial_set is not None
+
+    @property
+    def initial_ellipsoid(self) -> Ellipsoid | None:
+        """The initial set when it is an :class:`Ellipsoid` (an SOCP; else None)."""
+        return self.initial_set if isinstance(self.initial_set, Ellipsoid) else None
 
     @property
     def N(self) -> int:
@@ -586,6 +598,8 @@ class OCP:
     def to_cvxpy(self) -> CvxpyOCP:
         """Export to a parametrized cvxpy Problem; see :func:`robmpc.transcription.to_cvxpy`."""
         self._require_linear("OCP.to_cvxpy")
+        if self.initial_ellipsoid is not None:
+            raise SetError("OCP.to_cvxpy does not export an ellipsoidal initial_set yet")
         return to_cvxpy(self)
 
     def transcribe(self, form: str = "sparse") -> Any:

@@ -25,6 +25,7 @@ from robmpc.controllers.adaptive import (
     TubeDesign,
 )
 from robmpc.controllers.base import Controller, ControllerOptions, ControlStep, Plan
+from robmpc.controllers.ellipsoidal import EllipsoidalTubeMPC
 from robmpc.controllers.linear import MPC, ConstraintTighteningMPC, LinearMPCBase, TubeMPC
 from robmpc.controllers.robust import (
     ContractionTubeMPC,
@@ -45,6 +46,7 @@ __all__ = [
     "ControlStep",
     "Controller",
     "ControllerOptions",
+    "EllipsoidalTubeMPC",
     "LinearMPCBase",
     "LipschitzTubeMPC",
     "Plan",

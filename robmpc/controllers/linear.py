@@ -29,9 +29,14 @@ from robmpc.exceptions import (
     ValidationError,
 )
 from robmpc.ocp import OCP, LiftedSet, constraint_rows
-from robmpc.sets import Polytope, max_positively_invariant, max_robust_positively_invariant
+from robmpc.sets import (
+    Ellipsoid,
+    Polytope,
+    max_positively_invariant,
+    max_robust_positively_invariant,
+)
 from robmpc.transcription import Transcription, transcribe
-from robmpc.tubes import ReachableSetTube, RigidTube, check_nonempty
+from robmpc.tubes import ReachableSetTube, RigidTube, check_nonempty, ellipsoid_rpi_margin
 
 __all__ = ["MPC", "ConstraintTighteningMPC", "LinearMPCBase", "TubeMPC"]
 
@@ -199,6 +204,27 @@ def _check_rpi(
     )
 
 
+def _check_ellipsoid_rpi(Z: Ellipsoid, A_K: FloatArray, E: FloatArray | None, W: Any) -> None:
+    """Raise TighteningError unless the ellipsoid ``Z`` is RPI: ``A_K Z + E W`` inside ``Z``.
+
+    By :func:`robmpc.tubes.ellipsoid_rpi_margin` (an S-lemma test per vertex of ``W``;
+    docs/theory.md §10.1); ``Z`` must be centred at the origin.
+    """
+    if np.any(Z.center != 0.0):
+        raise SetError(
+            "Z: an ellipsoidal tube must be centred at 0 (x - z in Z); pass Ellipsoid(0, shape)"
+        )
+    Em = np.eye(A_K.shape[0]) if E is None else E
+    margin = ellipsoid_rpi_margin(A_K, np.linalg.inv(Z.shape), 1.0, W, Em)
+    if margin < -1e-9:
+        raise TighteningError(
+            "Z is not robustly positively invariant for A_K = A - B K and E W (A_K Z + E W is "
+            f"not inside the ellipsoid Z; S-procedure margin {margin:.3g} < 0). Enlarge Z, or "
+            "design Z and K together with robmpc.tubes.design_ellipsoidal_tube (or use "
+            "EllipsoidalTubeMPC)"
+        )
+
+
 class LinearMPCBase(Controller):
     """Shared machinery of the linear controllers (transcribe once, persistent solver).
 
@@ -222,7 +248,7 @@ class LinearMPCBase(Controller):
         self.K = K
         self.A_K = ocp.A - ocp.B @ K
         self.transcription = transcribe(ocp, options.form)  # type: ignore[arg-type]
-        qp = self.transcription.qp(np.zeros(ocp.nx))
+        qp = self.transcription.program(np.zeros(ocp.nx))  # an SOCP for an ellipsoidal Z
         name, kwargs = options.backend(qp, options.form)
         self.solver = Solver(qp, name, **kwargs)
         self._refs = (ocp.state_reference, ocp.input_reference)
@@ -235,7 +261,11 @@ class LinearMPCBase(Controller):
             xr, ur = ocp.references(state_reference, input_reference)
         tr = self.transcription
         q, l, u = tr.vectors(x, xr, ur, check=False)
-        sol = self.solver.solve(q=q, l=l, u=u, warm_start=self.options.warm_start)
+        if tr.initial_cone is None:
+            sol = self.solver.solve(q=q, l=l, u=u, warm_start=self.options.warm_start)
+        else:  # ellipsoidal initial set: only the cone offset depends on x
+            g = tr.initial_cone.offset(x)
+            sol = self.solver.solve(q=q, l=l, u=u, g=g, warm_start=self.options.warm_start)
         info: dict[str, Any] = {"iterations": sol.iterations, "solver_wall_time": sol.wall_time}
         if not sol.status.is_success or sol.x is None:
             return _Outcome(sol.status, None, sol.solve_time, info)
@@ -476,7 +506,12 @@ class TubeMPC(LinearMPCBase):
         ``to_polytope()``); default ``mrpi_outer(A_K, W, eps, E=E)``, which handles a
         low-rank ``E`` (a flat ``E W``) too. A given ``Z`` is checked:
         ``h_Z(A_K^T H_i) + h_W(E^T H_i) <= h_i`` for every row ``H_i z <= h_i`` of ``Z``
-        (``A_K Z ⊕ E W ⊆ Z``), else :class:`TighteningError` names the worst row.
+        (``A_K Z ⊕ E W ⊆ Z``), else :class:`TighteningError` names the worst row. A centred
+        :class:`robmpc.Ellipsoid` ``Z = E(0, S)`` is checked by the S-procedure
+        (:func:`robmpc.tubes.ellipsoid_rpi_margin`, docs/theory.md §10) and makes
+        ``x - z_0 in Z`` the cone ``||S^{-1/2}(x - z_0)|| <= 1``: the program is then an
+        SOCP (clarabel or a ``cvxpy:*`` route); see :class:`EllipsoidalTubeMPC` for the LMI
+        design of ``Z`` and ``K``.
     eps : float
         Accuracy of the mRPI outer approximation.
     max_s : int
@@ -498,8 +533,8 @@ class TubeMPC(LinearMPCBase):
         The tube cross-section (``OuterMRPI``; ``Z.to_polytope()`` for plots).
     Z_polytope : Polytope or None
         H-representation used for ``x - z_0 in Z`` (None with the lifted form).
-    initial_set : Polytope or LiftedSet
-        The representation of ``Z`` in the QP.
+    initial_set : Polytope, LiftedSet or Ellipsoid
+        The representation of ``Z`` in the QP (the ellipsoid: a cone of the SOCP).
     tightened_state_set, tightened_input_set : Polytope or None
         ``X ⊖ Z`` and ``U ⊖ K Z``.
     terminal_set : Polytope or None
@@ -563,16 +598,19 @@ class TubeMPC(LinearMPCBase):
         if initial_constraint == "lifted" and not lifted_ok:
             raise OptionError("initial_constraint='lifted' needs the default Z (mrpi_outer)")
         hrep = None
-        if initial_constraint == "hrep" or not lifted_ok:
+        if isinstance(Z, Ellipsoid):  # x - z0 in Z is a second-order cone (an SOCP)
+            _check_ellipsoid_rpi(Z, A_K, E, W)
+        elif initial_constraint == "hrep" or not lifted_ok:
             hrep = _z_hrep(self.Z, ocp.nx, None)
         elif initial_constraint == "auto" and ocp.nx <= 4:
             hrep = _z_hrep(self.Z, ocp.nx, _lifted_size(self.Z))
-        if Z is not None:
-            assert hrep is not None
+        if Z is not None and hrep is not None:
             _check_rpi(hrep[0], hrep[1], self.Z, A_K, E, W)
         self.Z_polytope: Any = None
         initial: Any
-        if hrep is None:
+        if isinstance(Z, Ellipsoid):
+            initial = Z
+        elif hrep is None:
             initial = LiftedSet(self.Z.generators, self.Z.W)
         else:
             self.Z_polytope = Polytope(*hrep)

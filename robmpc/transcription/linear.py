@@ -42,12 +42,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_vector
 from robmpc.exceptions import OptionError, SetError
-from robmpc.programs import QP
+from robmpc.programs import QP, SOCP, SecondOrderCone
 
 if TYPE_CHECKING:  # robmpc.ocp imports this package (OCP.transcribe, OCP.to_cvxpy)
     from robmpc.ocp import OCP
 
-__all__ = ["Transcription", "merge_opposite_rows", "transcribe"]
+__all__ = ["InitialCone", "Transcription", "merge_opposite_rows", "transcribe"]
 
 FloatArray = NDArray[np.float64]
 Form = Literal["sparse", "condensed"]
@@ -197,6 +197,7 @@ class Transcription:
     slack: slice
     rows: dict[str, slice]
     soft_rows: dict[str, tuple[slice, int]]
+    initial_cone: InitialCone | None = None
 
     def __post_init__(self) -> None:
         # hot-path operators: small maps as dense arrays (a dense mat-vec has a far smaller
@@ -283,9 +284,25 @@ class Transcription:
         state_reference: ArrayLike | None = None,
         input_reference: ArrayLike | None = None,
     ) -> Any:
-        """A :class:`robmpc.QP` for ``x0`` (and references)."""
+        """A :class:`robmpc.QP` for ``x0`` (and references); see :meth:`program`."""
+        if self.initial_cone is not None:
+            raise SetError("an ellipsoidal initial_set needs Transcription.program (an SOCP)")
         q, l, u = self.vectors(x0, state_reference, input_reference)
         return QP(self.P, q, self.A, l, u, check_convexity=False)
+
+    def program(
+        self,
+        x0: ArrayLike,
+        state_reference: ArrayLike | None = None,
+        input_reference: ArrayLike | None = None,
+    ) -> Any:
+        """:meth:`qp`, or with an ellipsoidal initial set the :class:`robmpc.SOCP` with its cone."""
+        cone = self.initial_cone
+        if cone is None:
+            return self.qp(x0, state_reference, input_reference)
+        q, l, u = self.vectors(x0, state_reference, input_reference)
+        soc = SecondOrderCone(cone.G, cone.offset(np.asarray(x0, dtype=float)))
+        return SOCP(self.P, q, self.A, l, u, [soc], check_convexity=False)
 
     def unpack(
         self, z: ArrayLike, x0: ArrayLike
@@ -419,7 +436,7 @@ def transcribe(ocp: OCP, form: Form = "sparse") -> Transcription:
                 "initial_W", CW, np.full(mw, -np.inf), np.tile(hW, n_gen), sp.csr_matrix((mw, nx))
             )
         )
-    elif free_x0:
+    elif free_x0 and ocp.initial_ellipsoid is None:
         assert ocp.Hz is not None and ocp.hz is not None
         Hz = ocp.Hz
         C0 = (sp.csr_matrix(Hz) @ T[:nx]).tocsr()
@@ -543,4 +560,36 @@ def transcribe(ocp: OCP, form: Form = "sparse") -> Transcription:
         slack=slice(n_core, n),
         rows=rows,
         soft_rows=soft_rows,
+        initial_cone=_initial_cone(ocp, T[:nx], n),
     )
+
+
+@dataclass(frozen=True, eq=False)
+class InitialCone:
+    """``x_hat - x_0 in E(c, S)`` as ``||R (x_hat - x_0 - c)|| <= 1``, ``R^T R = S^{-1}``.
+
+    The cone block is ``s = G z + g0 + g_x x_hat`` (row 0 the constant 1); only the offset
+    depends on ``x_hat`` (docs/theory.md §10.2).
+    """
+
+    G: sp.csc_matrix
+    g0: FloatArray
+    g_x: FloatArray
+
+    def offset(self, x0: FloatArray) -> FloatArray:
+        """``g0 + g_x x_hat``."""
+        return self.g0 + self.g_x @ x0
+
+
+def _initial_cone(ocp: OCP, T0: sp.csr_matrix, n: int) -> InitialCone | None:
+    """The cone of an ellipsoidal initial set (None for the other initial conditions)."""
+    Z = ocp.initial_ellipsoid
+    if Z is None:
+        return None
+    nx = ocp.nx
+    lam, V = np.linalg.eigh(np.asarray(Z.shape, dtype=float))
+    R = (V / np.sqrt(lam)).T  # R^T R = S^{-1}
+    T0n = sp.hstack([T0, sp.csr_matrix((nx, n - T0.shape[1]))], format="csr")
+    G = sp.vstack([sp.csr_matrix((1, n)), sp.csr_matrix(-R) @ T0n], format="csc")
+    g0 = np.concatenate([[1.0], -R @ np.asarray(Z.center, dtype=float)])
+    return InitialCone(G, g0, np.vstack([np.zeros((1, nx)), R]))

@@ -66,6 +66,11 @@ from robmpc.tubes.contraction import (
     ContractionTube,
     contraction_metric,
 )
+from robmpc.tubes.ellipsoidal import (
+    EllipsoidalTubeDesign,
+    design_ellipsoidal_tube,
+    ellipsoid_rpi_margin,
+)
 from robmpc.tubes.estimates import (
     JacobianPolytope,
     LinearizationErrorEstimate,
@@ -98,6 +103,7 @@ from robmpc.tubes.terminal import (
 __all__ = [
     "ContractionMetric",
     "ContractionTube",
+    "EllipsoidalTubeDesign",
     "JacobianPolytope",
     "LinearizationErrorEstimate",
     "LipschitzEstimate",
@@ -111,9 +117,11 @@ __all__ = [
     "certify_terminal",
     "check_nonempty",
     "contraction_metric",
+    "design_ellipsoidal_tube",
     "disturbance_bound",
     "disturbance_bound_P",
     "dual_norm",
+    "ellipsoid_rpi_margin",
     "jacobian_polytope",
     "linearization_error_bound",
     "lipschitz_constant",
