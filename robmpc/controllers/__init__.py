@@ -3,7 +3,8 @@
 Public names
 ------------
 Linear family: :class:`MPC` (nominal), :class:`ConstraintTighteningMPC` (Chisci, Rossiter,
-Zappa 2001), :class:`TubeMPC` (Mayne, Seron, Raković 2005), their base :class:`LinearMPCBase`.
+Zappa 2001), :class:`TubeMPC` (Mayne, Seron, Raković 2005), their base :class:`LinearMPCBase`;
+:class:`EllipsoidalTubeMPC` (an LMI-designed ellipsoidal tube, Kothare et al. 1996; an SOCP).
 
 Nonlinear family: :class:`SuccessiveLinearizationMPC` (SQP / real-time iteration) with
 :class:`SQPSettings` and the per-step :class:`SQPReport`; the robust controllers

@@ -41,6 +41,9 @@ Tubes
 :class:`ContractionTube`
     Köhler, Soloperto, Müller, Allgöwer (IEEE TAC 2021); Bayer, Bürger, Allgöwer (ECC 2013):
     scalar tube :math:`s_{k+1} = \rho s_k + \bar w` in a contraction metric :math:`\|\cdot\|_P`.
+:func:`design_ellipsoidal_tube` (:class:`EllipsoidalTubeDesign`)
+    Kothare, Balakrishnan, Morari (1996): an LMI-designed RPI ellipsoid and gain, checked by
+    :func:`ellipsoid_rpi_margin` (docs/theory.md §10).
 
 Offline design (estimates, not certificates, wherever sampling is involved):
 :func:`contraction_metric`, :func:`jacobian_polytope`, :func:`disturbance_bound_P`,

@@ -8,7 +8,7 @@ tube law :math:`u = v - K (x - z)` (robmpc's sign), :math:`e^+ = A_K e + E w` wi
 
 and :func:`design_ellipsoidal_tube` finds :math:`Q \succ 0` and :math:`Y = -K Q` from the LMI
 (Kothare, Balakrishnan, Morari, *Automatica* 32(10):1361-1379, 1996; Boyd, El Ghaoui, Feron,
-Balakrishnan, *Linear Matrix Inequalities in System and Control Theory*, SIAM 1994, §5.2),
+Balakrishnan, *Linear Matrix Inequalities in System and Control Theory*, SIAM 1994),
 for a given contraction rate :math:`\lambda \in (0, 1)` and every vertex :math:`w_i` of a
 polytope :math:`W`,
 
