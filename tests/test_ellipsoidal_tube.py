@@ -256,3 +256,30 @@ def test_design_for_another_model(ctrl):
     other = OCP(LinearModel(2 * A, B), N, QuadraticCost(np.eye(2), np.eye(1)), X, U)
     with pytest.raises(ValidationError, match="design"):
         EllipsoidalTubeMPC(other, W, design=ctrl.design)
+
+
+def test_rate_search_is_no_worse_than_fixed_rates():
+    best = design_ellipsoidal_tube(A, B, W, rate=None, state_set=X, input_set=U)
+    assert 0.05 <= best.rate <= 0.995
+    for r in (0.5, 0.8, 0.9):
+        d = design_ellipsoidal_tube(A, B, W, rate=r, state_set=X, input_set=U)
+        assert best.objective_value <= d.objective_value * (1 + 1e-6)
+
+
+def test_disturbance_input_matrix_and_scs():
+    """x+ = A x + B u + E w with a scalar w; the SDP solved by SCS; the loop stays feasible."""
+    E = np.array([[0.0], [1.0]])
+    W1 = Polytope.box([-0.15], [0.15])
+    ocp = _ocp(E)
+    c = EllipsoidalTubeMPC(ocp, W1, rate=0.7, sdp_solver="SCS")
+    d = c.design
+    AK = A - B @ d.K
+    assert ellipsoid_rpi_margin(AK, d.P, d.delta, W1, E) >= 0
+    rng = np.random.default_rng(3)
+    x = np.array([-4.0, 1.8])
+    for _ in range(25):
+        st = c.step(x)
+        assert st.status is Status.OPTIMAL
+        assert U.contains(st.u, tol=1e-7)
+        x = A @ x + B @ st.u + E @ rng.choice([-0.15, 0.15], size=1)
+        assert X.contains(x, tol=1e-7)

@@ -91,8 +91,9 @@ class EllipsoidalTubeMPC(TubeMPC):
     design : EllipsoidalTubeDesign, optional
         The offline design; default ``design_ellipsoidal_tube(A, B, W, rate=rate, E=E,
         state_set=..., input_set=..., objective=objective, solver=sdp_solver)``.
-    rate : float
-        Contraction rate of the default design, in (0, 1).
+    rate : float or None
+        Contraction rate of the default design, in (0, 1); None searches for the rate with
+        the smallest design objective (:func:`robmpc.tubes.design_ellipsoidal_tube`).
     objective : {"auto", "tightening", "trace"}
         Objective of the default design.
     sdp_solver : str
@@ -128,7 +129,7 @@ class EllipsoidalTubeMPC(TubeMPC):
         form: str | None = None,
         *,
         design: EllipsoidalTubeDesign | None = None,
-        rate: float = 0.9,
+        rate: float | None = 0.9,
         objective: str = "auto",
         sdp_solver: str = "CLARABEL",
         options: ControllerOptions | None = None,

@@ -39,6 +39,7 @@ Public names: :func:`design_ellipsoidal_tube`, :class:`EllipsoidalTubeDesign`,
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -261,7 +262,7 @@ def design_ellipsoidal_tube(
     B: ArrayLike,
     W: Any,
     *,
-    rate: float = 0.9,
+    rate: float | None = 0.9,
     E: ArrayLike | None = None,
     K: ArrayLike | None = None,
     state_set: Any = None,
@@ -290,9 +291,12 @@ def design_ellipsoidal_tube(
         The model ``x+ = A x + B u + E w``.
     W : Polytope or Ellipsoid
         Disturbance set (its vertices enter the LMI; an ellipsoid must be centred at 0).
-    rate : float
+    rate : float or None
         Contraction rate :math:`\lambda \in (0, 1)`. Small rates ask for a strong gain (large
-        input tightening), rates near 1 for a large tube.
+        input tightening), rates near 1 for a large tube. None: the rate with the smallest
+        SDP objective, by a grid of 8 rates in [0.05, 0.995] and a golden-section search
+        around the best (a heuristic; about 15 SDPs, one cvxpy problem with the rate as a
+        parameter).
     E : array_like, optional
         Disturbance input (default: the identity).
     K : array_like, optional
@@ -319,7 +323,7 @@ def design_ellipsoidal_tube(
     """
     import cvxpy as cp  # optional dependency
 
-    lam = _check_rate(rate)
+    lam = 0.9 if rate is None else _check_rate(rate)
     Am = as_square("A", A)
     nx = Am.shape[0]
     Bm = as_matrix("B", B, (nx, None))
@@ -348,6 +352,7 @@ def design_ellipsoidal_tube(
     if not s > 0:
         raise SetError("disturbance_set is {0}: no tube is needed (use robmpc.MPC)")
     Dn = D / s
+    l2 = cp.Parameter(nonneg=True, value=0.81)  # rate^2: one problem for every rate
     Q = cp.Variable((nx, nx), symmetric=True)
     Y = -Kfix @ Q if Kfix is not None else cp.Variable((nu, nx))
     AQBY = Am @ Q + Bm @ Y
@@ -357,58 +362,85 @@ def design_ellipsoidal_tube(
         m = Dg.shape[1]
         Mb = cp.bmat(
             [
-                [lam**2 * Q, np.zeros((nx, m)), AQBY.T],
-                [np.zeros((m, nx)), (1 - lam**2) * np.eye(m), Dg.T],
+                [l2 * Q, np.zeros((nx, m)), AQBY.T],
+                [np.zeros((m, nx)), (1 - l2) * np.eye(m), Dg.T],
                 [AQBY, Dg, Q],
             ]
         )
         cons.append(0.5 * (Mb + Mb.T) >> 0)
-    if objective == "trace":
-        obj: Any = cp.trace(Q)
-    else:
-        terms = []
-        if Xr is not None:
-            F, f = Xr
-            fin = np.isfinite(f)
-            F, f = F[fin], f[fin]
-            wF = np.where(f > 0, f, 1.0) / s
-            sx = cp.Variable(F.shape[0])
-            cons.append(
-                cp.hstack([F[j] @ Q @ F[j] for j in range(F.shape[0])]) <= cp.multiply(sx, wF**2)
-            )
-            terms.append(cp.sum(sx))
-        if Ur is not None:
-            G, g = Ur
-            fin = np.isfinite(g)
-            G, g = G[fin], g[fin]
-            wG = np.where(g > 0, g, 1.0) / s
-            su = cp.Variable(G.shape[0])
-            for j in range(G.shape[0]):
-                GY = cp.reshape(G[j] @ Y, (1, nx), order="C")
-                Mj = cp.bmat([[cp.reshape(su[j] * wG[j] ** 2, (1, 1), order="C"), GY], [GY.T, Q]])
+    terms: list[Any] = [cp.trace(Q)] if objective == "trace" else []
+    if objective == "tightening":
+        for rows, M in ((Xr, None), (Ur, Y)):
+            if rows is None or not np.any(np.isfinite(rows[1])):
+                continue
+            fin = np.isfinite(rows[1])
+            C, c = rows[0][fin], rows[1][fin]
+            wC = (np.where(c > 0, c, 1.0) / s) ** 2
+            sc = cp.Variable(C.shape[0])
+            for j in range(C.shape[0]):
+                if M is None:  # F_j Q F_j^T <= s_j f_j^2
+                    cons.append(C[j] @ Q @ C[j] <= sc[j] * wC[j])
+                    continue
+                GY = cp.reshape(C[j] @ M, (1, nx), order="C")  # G_j K Q K^T G_j^T <= s_j g_j^2
+                Mj = cp.bmat([[cp.reshape(sc[j] * wC[j], (1, 1), order="C"), GY], [GY.T, Q]])
                 cons.append(0.5 * (Mj + Mj.T) >> 0)
-            terms.append(cp.sum(su))
-        obj = cp.sum(cp.hstack(terms))
-    prob = cp.Problem(cp.Minimize(obj), cons)
-    try:
-        prob.solve(solver=solver_name, **(solver_options or {}))
-    except cp.error.SolverError as exc:
+            terms.append(cp.sum(sc))
+        if not terms:
+            raise ValidationError("objective='tightening' needs a finite constraint row")
+    prob = cp.Problem(cp.Minimize(cp.sum(cp.hstack(terms))), cons)
+
+    def solve_at(lam: float) -> tuple[FloatArray, FloatArray, float, str]:
+        l2.value = lam * lam
+        try:
+            prob.solve(solver=solver_name, **(solver_options or {}))
+        except cp.error.SolverError as exc:
+            raise TighteningError(
+                f"the SDP solver {solver_name} failed on the ellipsoidal tube LMI ({exc}); "
+                "try solver='SCS' or another rate"
+            ) from exc
+        if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or Q.value is None:
+            raise TighteningError(_infeasible_message(Am, Bm, lam, Kfix, str(prob.status)))
+        Qv = 0.5 * (Q.value + Q.value.T) * s * s
+        if float(np.linalg.eigvalsh(Qv)[0]) <= 0:
+            raise TighteningError(
+                f"the SDP solver {solver_name} returned a Q that is not positive definite at "
+                f"rate={lam}; try solver='SCS' or a rate closer to 1"
+            )
+        Kv = Kfix if Kfix is not None else -(np.asarray(Y.value) * s * s) @ np.linalg.inv(Qv)
+        return Qv, Kv, float(prob.value), str(prob.status)
+
+    if rate is None:
+        lam = _search_rate(solve_at)
+    Qv, Km, value, status = solve_at(lam)
+    return _finish(Am, Bm, Em, Km, Qv, lam, W, objective, value, solver_name, status)
+
+
+def _search_rate(solve_at: Any) -> float:
+    """The rate in [0.05, 0.995] with the smallest SDP objective (a golden-section search).
+
+    A heuristic: the objective need not be unimodal in the rate; infeasible rates count as
+    ``1e30``. Raises :class:`TighteningError` when no rate on a coarse grid is feasible.
+    """
+
+    def score(lam: float) -> float:
+        try:
+            with warnings.catch_warnings():  # cvxpy's "may be inaccurate" at extreme rates
+                warnings.simplefilter("ignore", UserWarning)
+                return solve_at(float(lam))[2]
+        except TighteningError:
+            return 1e30
+
+    grid = np.linspace(0.05, 0.995, 8)
+    vals = np.array([score(r) for r in grid])
+    k = int(np.argmin(vals))
+    if vals[k] >= 1e30:
         raise TighteningError(
-            f"the SDP solver {solver_name} failed on the ellipsoidal tube LMI ({exc}); try "
-            "solver='SCS' or another rate"
-        ) from exc
-    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or Q.value is None:
-        raise TighteningError(_infeasible_message(Am, Bm, lam, Kfix, str(prob.status)))
-    Qv = 0.5 * (Q.value + Q.value.T) * s * s
-    if float(np.linalg.eigvalsh(Qv)[0]) <= 0:
-        raise TighteningError(
-            f"the SDP solver {solver_name} returned a Q that is not positive definite at "
-            f"rate={lam}; try solver='SCS' or a rate closer to 1"
+            "rate=None: the ellipsoidal tube LMI is infeasible at every rate in [0.05, 0.995]; "
+            "check that (A, B) is stabilizable"
         )
-    Km = Kfix if Kfix is not None else -(np.asarray(Y.value) * s * s) @ np.linalg.inv(Qv)
-    return _finish(
-        Am, Bm, Em, Km, Qv, lam, W, objective, float(prob.value), solver_name, str(prob.status)
-    )
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+    res = minimize_scalar(score, bounds=(lo, hi), method="bounded", options={"xatol": 2e-3})
+    return float(res.x) if res.fun <= vals[k] else float(grid[k])
 
 
 def _infeasible_message(A: FloatArray, B: FloatArray, lam: float, K: Any, status: str) -> str:
