@@ -283,3 +283,20 @@ def test_disturbance_input_matrix_and_scs():
         assert U.contains(st.u, tol=1e-7)
         x = A @ x + B @ st.u + E @ rng.choice([-0.15, 0.15], size=1)
         assert X.contains(x, tol=1e-7)
+
+
+@pytest.mark.parametrize("route", ["cvxpy:CLARABEL", "cvxpy:ECOS", "cvxpy:SCS"])
+def test_cvxpy_routes_agree(ctrl, route):
+    x = np.array([-4.0, 1.5])
+    st = ctrl.with_solver(route).step(x)
+    assert st.status is Status.OPTIMAL
+    np.testing.assert_allclose(st.u, ctrl.step(x).u, atol=1e-4)
+
+
+def test_given_terminal_set_is_checked(ctrl):
+    Xf = ctrl.terminal_set
+    half = Polytope(Xf.H, 0.5 * np.asarray(Xf.h))  # A_K (Xf / 2) = (A_K Xf) / 2: invariant
+    ok = EllipsoidalTubeMPC(_ocp().replace(terminal_set=half), W, design=ctrl.design)
+    assert ok.terminal_excess <= 1e-9
+    with pytest.raises(TighteningError, match="terminal set"):
+        EllipsoidalTubeMPC(_ocp().replace(terminal_set=X), W, design=ctrl.design)
