@@ -144,12 +144,43 @@ def ellipsoid_rpi_margin(
     nx = AK.shape[0]
     Pm = as_square("P", P, nx)
     Em = np.eye(nx) if E is None else as_matrix("E", E, (nx, None))
-    kind, D = disturbance_generators(W, Em)
-    Ph, Pih = _sym_sqrt(Pm), _sym_sqrt(Pm, inverse=True)
-    M = Ph @ AK @ Pih
+    M, blocks = _rpi_blocks(AK, Pm, W, Em)
+    return _rpi_value(M, blocks, float(delta))
+
+
+def _rpi_blocks(
+    A_K: FloatArray, P: FloatArray, W: Any, E: FloatArray
+) -> tuple[FloatArray, list[FloatArray]]:
+    """``M = P^{1/2} A_K P^{-1/2}`` and the blocks ``P^{1/2} E w_i`` (one per ``+-`` pair).
+
+    The test of a vertex ``b`` and of ``-b`` is the same (``u -> -u``), so symmetric
+    polytopes need half the vertices.
+    """
+    kind, D = disturbance_generators(W, E)
+    Ph, Pih = _sym_sqrt(P), _sym_sqrt(P, inverse=True)
+    M = Ph @ A_K @ Pih
     if kind == "ellipsoid":
-        return _sprocedure_value(M, Ph @ D / float(delta))
-    return min(_sprocedure_value(M, (Ph @ w / float(delta))[:, None]) for w in D)
+        return M, [Ph @ D]
+    blocks: list[FloatArray] = []
+    scale = max(1.0, float(np.max(np.abs(D)))) if D.size else 1.0
+    for w in D:
+        b = Ph @ w
+        if not any(np.max(np.abs(b + c[:, 0])) <= 1e-12 * scale for c in blocks):
+            blocks.append(b[:, None])
+    return M, blocks
+
+
+def _rpi_value(
+    M: FloatArray, blocks: list[FloatArray], delta: float, stop_below: float | None = None
+) -> float:
+    """``min_i`` of :func:`_sprocedure_value` over the blocks ``/ delta`` (early exit below
+    ``stop_below``)."""
+    worst = float("inf")
+    for Nb in blocks:
+        worst = min(worst, _sprocedure_value(M, Nb / delta))
+        if stop_below is not None and worst < stop_below:
+            break
+    return worst
 
 
 @dataclass(frozen=True, eq=False)
@@ -487,11 +518,15 @@ def _finish(
     delta = 1.0 / wbar  # Z = {e' Q^{-1} e <= 1} = {e' P e <= delta^2}
     A_K = A - B @ K
     delta_lmi = delta
-    margin = ellipsoid_rpi_margin(A_K, P, delta, W, E)
+    M, blocks = _rpi_blocks(A_K, P, W, E)
+    # worst vertex first, so that a failing test stops at once
+    order = np.argsort([_sprocedure_value(M, Nb / delta) for Nb in blocks])
+    blocks = [blocks[int(i)] for i in order]
+    margin = _rpi_value(M, blocks, delta)
     step = 1e-9
     while margin < 0.0 and step < 1e-2:  # the SDP's rounding: raise delta until it passes
         delta *= 1.0 + step
-        margin = ellipsoid_rpi_margin(A_K, P, delta, W, E)
+        margin = _rpi_value(M, blocks, delta)
         step *= 4.0
     if margin < 0.0:
         raise TighteningError(
@@ -503,10 +538,10 @@ def _finish(
     # {0} and the larger one), and delta >= max ||E w||_P = 1: bisect for the smallest
     lo, hi = 1.0, delta
     for _ in range(40):
-        if hi - lo <= 1e-9 * hi:
+        if hi - lo <= 1e-7 * hi:
             break
         mid = 0.5 * (lo + hi)
-        m_mid = ellipsoid_rpi_margin(A_K, P, mid, W, E)
+        m_mid = _rpi_value(M, blocks, mid, stop_below=0.0)
         if m_mid >= 0.0:
             hi, margin = mid, m_mid
         else:
