@@ -300,3 +300,28 @@ def test_given_terminal_set_is_checked(ctrl):
     assert ok.terminal_excess <= 1e-9
     with pytest.raises(TighteningError, match="terminal set"):
         EllipsoidalTubeMPC(_ocp().replace(terminal_set=X), W, design=ctrl.design)
+
+
+def test_ellipsoidal_disturbance_closed_loop():
+    """W a disk, w sampled on its boundary; TubeMPC's own S-procedure check accepts Z."""
+    Wd = Ellipsoid.ball([0.0, 0.0], 0.1)
+    c = EllipsoidalTubeMPC(_ocp(), Wd, rate=0.8)
+    rng = np.random.default_rng(11)
+    for _run in range(6):
+        x = np.array([-4.0, 1.5]) + rng.uniform(-0.2, 0.2, 2)
+        c.reset()
+        for _ in range(15):
+            st = c.step(x)
+            assert st.status is Status.OPTIMAL
+            assert U.contains(st.u, tol=1e-7)
+            ph = rng.uniform(0, 2 * np.pi)
+            x = A @ x + B @ st.u + 0.1 * np.array([np.cos(ph), np.sin(ph)])
+            assert X.contains(x, tol=1e-7)
+
+
+def test_hrep_initial_constraint_refused_for_an_ellipsoid(ctrl):
+    from robmpc.exceptions import OptionError
+
+    d = ctrl.design
+    with pytest.raises(OptionError, match="initial_constraint"):
+        TubeMPC(_ocp(), W, K=d.K, Z=d.Z, initial_constraint="hrep")

@@ -599,6 +599,11 @@ class TubeMPC(LinearMPCBase):
             raise OptionError("initial_constraint='lifted' needs the default Z (mrpi_outer)")
         hrep = None
         if isinstance(Z, Ellipsoid):  # x - z0 in Z is a second-order cone (an SOCP)
+            if initial_constraint == "hrep":
+                raise OptionError(
+                    "initial_constraint='hrep' needs a polytopic Z; an ellipsoidal Z enters as "
+                    "a second-order cone: leave initial_constraint='auto'"
+                )
             _check_ellipsoid_rpi(Z, A_K, E, W)
         elif initial_constraint == "hrep" or not lifted_ok:
             hrep = _z_hrep(self.Z, ocp.nx, None)
