@@ -38,6 +38,11 @@ Tubes
 :class:`LipschitzTube`, :class:`PrestabilizedLipschitzTube`
     Limón Marruedo, Álamo, Camacho (CDC 2002): norm-ball tubes of radius
     :math:`r_k = \mu (L^k - 1)/(L - 1)`.
+:class:`ProbabilisticTube`
+    Hewing & Zeilinger (CDC 2018): chance-constraint margins
+    :math:`\gamma \sqrt{F_j \Sigma_k F_j^T}` from the error covariance (Gaussian or
+    Chebyshev); :func:`chance_multiplier`, :func:`error_covariances`,
+    :func:`stationary_covariance`, :func:`prs_margins`, :func:`probabilistic_reachable_set`.
 :class:`ContractionTube`
     Köhler, Soloperto, Müller, Allgöwer (IEEE TAC 2021); Bayer, Bürger, Allgöwer (ECC 2013):
     scalar tube :math:`s_{k+1} = \rho s_k + \bar w` in a contraction metric :math:`\|\cdot\|_P`.
@@ -98,6 +103,14 @@ from robmpc.tubes.lipschitz import (
     terminal_norm_lipschitz,
 )
 from robmpc.tubes.norms import dual_norm
+from robmpc.tubes.probabilistic import (
+    ProbabilisticTube,
+    chance_multiplier,
+    error_covariances,
+    probabilistic_reachable_set,
+    prs_margins,
+    stationary_covariance,
+)
 from robmpc.tubes.terminal import (
     TerminalCertificate,
     certify_terminal,
@@ -112,12 +125,14 @@ __all__ = [
     "LipschitzEstimate",
     "LipschitzTube",
     "PrestabilizedLipschitzTube",
+    "ProbabilisticTube",
     "ReachableSetTube",
     "RigidTube",
     "SupportSet",
     "TerminalCertificate",
     "Tube",
     "certify_terminal",
+    "chance_multiplier",
     "check_nonempty",
     "contraction_metric",
     "design_ellipsoidal_tube",
@@ -125,12 +140,16 @@ __all__ = [
     "disturbance_bound_P",
     "dual_norm",
     "ellipsoid_rpi_margin",
+    "error_covariances",
     "jacobian_polytope",
     "linearization_error_bound",
     "lipschitz_constant",
     "lipschitz_horizon_bounds",
     "lipschitz_max_horizon",
     "lipschitz_terminal_condition",
+    "probabilistic_reachable_set",
+    "prs_margins",
+    "stationary_covariance",
     "terminal_level",
     "terminal_norm_lipschitz",
 ]
