@@ -3,7 +3,8 @@
 Public names
 ------------
 Linear family: :class:`MPC` (nominal), :class:`ConstraintTighteningMPC` (Chisci, Rossiter,
-Zappa 2001), :class:`TubeMPC` (Mayne, Seron, Raković 2005), their base :class:`LinearMPCBase`.
+Zappa 2001), :class:`TubeMPC` (Mayne, Seron, Raković 2005), their base :class:`LinearMPCBase`;
+:class:`EllipsoidalTubeMPC` (an LMI-designed ellipsoidal tube, Kothare et al. 1996; an SOCP).
 
 Nonlinear family: :class:`SuccessiveLinearizationMPC` (SQP / real-time iteration) with
 :class:`SQPSettings` and the per-step :class:`SQPReport`; the robust controllers
@@ -30,6 +31,7 @@ from robmpc.controllers.adaptive import (
     TubeDesign,
 )
 from robmpc.controllers.base import Controller, ControllerOptions, ControlStep, Plan
+from robmpc.controllers.ellipsoidal import EllipsoidalTubeMPC
 from robmpc.controllers.linear import MPC, ConstraintTighteningMPC, LinearMPCBase, TubeMPC
 from robmpc.controllers.robust import (
     ContractionTubeMPC,
@@ -52,6 +54,7 @@ __all__ = [
     "ControlStep",
     "Controller",
     "ControllerOptions",
+    "EllipsoidalTubeMPC",
     "LinearMPCBase",
     "LipschitzTubeMPC",
     "Plan",

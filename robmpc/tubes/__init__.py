@@ -46,6 +46,9 @@ Tubes
 :class:`ContractionTube`
     Köhler, Soloperto, Müller, Allgöwer (IEEE TAC 2021); Bayer, Bürger, Allgöwer (ECC 2013):
     scalar tube :math:`s_{k+1} = \rho s_k + \bar w` in a contraction metric :math:`\|\cdot\|_P`.
+:func:`design_ellipsoidal_tube` (:class:`EllipsoidalTubeDesign`)
+    Kothare, Balakrishnan, Morari (1996): an LMI-designed RPI ellipsoid and gain, checked by
+    :func:`ellipsoid_rpi_margin` (docs/theory.md §10).
 
 Offline design (estimates, not certificates, wherever sampling is involved):
 :func:`contraction_metric`, :func:`jacobian_polytope`, :func:`disturbance_bound_P`,
@@ -70,6 +73,11 @@ from robmpc.tubes.contraction import (
     ContractionMetric,
     ContractionTube,
     contraction_metric,
+)
+from robmpc.tubes.ellipsoidal import (
+    EllipsoidalTubeDesign,
+    design_ellipsoidal_tube,
+    ellipsoid_rpi_margin,
 )
 from robmpc.tubes.estimates import (
     JacobianPolytope,
@@ -111,6 +119,7 @@ from robmpc.tubes.terminal import (
 __all__ = [
     "ContractionMetric",
     "ContractionTube",
+    "EllipsoidalTubeDesign",
     "JacobianPolytope",
     "LinearizationErrorEstimate",
     "LipschitzEstimate",
@@ -126,9 +135,11 @@ __all__ = [
     "chance_multiplier",
     "check_nonempty",
     "contraction_metric",
+    "design_ellipsoidal_tube",
     "disturbance_bound",
     "disturbance_bound_P",
     "dual_norm",
+    "ellipsoid_rpi_margin",
     "error_covariances",
     "jacobian_polytope",
     "linearization_error_bound",
