@@ -325,3 +325,21 @@ def test_hrep_initial_constraint_refused_for_an_ellipsoid(ctrl):
     d = ctrl.design
     with pytest.raises(OptionError, match="initial_constraint"):
         TubeMPC(_ocp(), W, K=d.K, Z=d.Z, initial_constraint="hrep")
+
+
+def test_feasible_region_sees_the_initial_cone(ctrl):
+    """The region of an ellipsoidal-tube controller goes through its SOCP (the cone is not a
+    linear row): its area is below that of X, and points found feasible are feasible for the
+    controller's own step."""
+    from robmpc.studies import feasible_region
+
+    from robmpc.exceptions import RobMPCError
+
+    with pytest.raises(RobMPCError):  # no polyhedral projection of an SOCP's feasible set
+        feasible_region(ctrl, method="projection")
+    reg = feasible_region(ctrl, method="rays", rays=24, bounds=X, center=np.zeros(2))
+    assert reg.area < 0.99 * 40.0  # X = [-5, 5] x [-2, 2]; the tube's tightening cuts into it
+    verts = np.asarray(reg.vertices)
+    inner = 0.95 * verts  # the region contains the origin and is star-shaped about it
+    for v in inner[::4]:
+        assert ctrl.step(v).status is Status.OPTIMAL

@@ -212,10 +212,15 @@ def feasibility_set(obj: Any) -> FeasibilitySet:
 
 
 def _has_qp(obj: Any) -> bool:
-    """Does ``obj`` carry a QP transcription (a Transcription, an OCP, or a controller with one)?"""
-    return isinstance(obj, (Transcription, OCP)) or isinstance(
-        getattr(obj, "transcription", None), Transcription
-    )
+    """Does ``obj`` carry a QP transcription (a Transcription, an OCP, or a controller with one)?
+
+    An ellipsoidal initial set makes the program an SOCP (the cone is not among the linear
+    rows), so such problems go to the step-based ray path.
+    """
+    if isinstance(obj, OCP):
+        return getattr(obj, "initial_ellipsoid", None) is None
+    tr = obj if isinstance(obj, Transcription) else getattr(obj, "transcription", None)
+    return isinstance(tr, Transcription) and getattr(tr, "initial_cone", None) is None
 
 
 def _new_highs(highspy: Any) -> Any:
