@@ -26,6 +26,7 @@ from robmpc.controllers.adaptive import (
 )
 from robmpc.controllers.base import Controller, ControllerOptions, ControlStep, Plan
 from robmpc.controllers.linear import MPC, ConstraintTighteningMPC, LinearMPCBase, TubeMPC
+from robmpc.controllers.multistage import MultiStageMPC
 from robmpc.controllers.robust import (
     ContractionTubeMPC,
     LipschitzTubeMPC,
@@ -47,6 +48,7 @@ __all__ = [
     "ControllerOptions",
     "LinearMPCBase",
     "LipschitzTubeMPC",
+    "MultiStageMPC",
     "Plan",
     "RobustSLMPC",
     "RobustSLSettings",
