@@ -137,3 +137,163 @@ def test_user_weights_match_cvxpy():
     J_ref, u_ref = cvxpy_tree(x0, N, Rh, THETAS, WS, weights=wts)
     assert abs(step.info["cost"] - J_ref) <= 1e-6 * max(1.0, abs(J_ref))
     assert np.allclose(step.u, u_ref, atol=1e-6)
+
+
+W_BIG = np.array([0.05, 0.05])
+X0_EDGE = np.array([-4.5, 1.15])  # near the velocity bound 1.2
+
+
+def closed_loop(ctrl, theta, x0, steps, rng):
+    """Plant with a constant parameter vertex and disturbances at random box vertices."""
+    x = x0.copy()
+    violations = fallbacks = 0
+    for _ in range(steps):
+        st = ctrl.step(x)
+        fallbacks += st.fallback
+        assert np.all(np.abs(st.u) <= U_MAX + 1e-9)
+        w = rng.choice([-1.0, 1.0], size=2) * W_BIG
+        x = (A0 + theta * A1) @ x + (B0 + theta * B1) @ st.u + w
+        violations += int(np.any(x > X_BOX[1] + 1e-9) or np.any(x < X_BOX[0] - 1e-9))
+    return violations, fallbacks
+
+
+@pytest.mark.parametrize("Rh", [1, 2])
+def test_closed_loop_vertex_disturbances_no_violation(Rh):
+    ctrl = MultiStageMPC(
+        make_ocp(5),
+        parameter_set=robmpc.Polytope.box([TH_LO], [TH_HI]),
+        disturbance_set=robmpc.Polytope.box(-W_BIG, W_BIG),
+        robust_horizon=Rh,
+    )
+    total = 0
+    for theta in (TH_LO, TH_HI):
+        for seed in range(3):
+            ctrl.reset()
+            v, fb = closed_loop(ctrl, theta, X0_EDGE, 25, np.random.default_rng(seed))
+            assert fb == 0
+            total += v
+    assert total == 0
+
+
+def test_nominal_mpc_violates_in_the_same_loop():
+    """The closed loop above is a real test: nominal MPC leaves the state set there."""
+    ocp = robmpc.OCP(
+        robmpc.LinearModel(A0, B0),
+        5,
+        robmpc.QuadraticCost(Q, R, terminal_weight()),
+        state_set=robmpc.Polytope.box(*X_BOX),
+        input_set=robmpc.Polytope.box([-U_MAX], [U_MAX]),
+    )
+    ctrl = robmpc.MPC(ocp)
+    with pytest.warns(Warning):
+        v, _ = closed_loop(ctrl, TH_HI, X0_EDGE, 25, np.random.default_rng(0))
+    assert v > 0
+
+
+def test_every_qp_backend_gives_the_same_first_input():
+    ocp = make_ocp(4)
+    kw = dict(
+        parameter_set=robmpc.Polytope.box([TH_LO], [TH_HI]),
+        disturbance_set=robmpc.Polytope.box(-W_HI, W_HI),
+        robust_horizon=2,
+    )
+    x0 = np.array([2.0, 0.4])
+    J_ref, u_ref = cvxpy_tree(x0, 4, 2, THETAS, WS)
+    names = robmpc.available_solvers(qpsolvers=False, cvxpy=False)
+    assert "clarabel" in names
+    for name in names:
+        ctrl = MultiStageMPC(ocp, solver=name, **kw)
+        st = ctrl.step(x0)
+        assert st.success, name
+        assert np.allclose(st.u, u_ref, atol=2e-3), (name, st.u, u_ref)
+        # a second step with another x0 changes only the bounds (warm solver)
+        st2 = ctrl.step(np.array([1.0, -0.2]))
+        assert st2.success, name
+
+
+def test_linear_model_with_disturbance_tree_matches_cvxpy():
+    """A LinearModel (no parameters): the tree over the disturbance vertices only."""
+    N, Rh = 3, 2
+    ocp = robmpc.OCP(
+        robmpc.LinearModel(A0, B0),
+        N,
+        robmpc.QuadraticCost(Q, R, terminal_weight()),
+        state_set=robmpc.Polytope.box(*X_BOX),
+        input_set=robmpc.Polytope.box([-U_MAX], [U_MAX]),
+    )
+    ctrl = MultiStageMPC(ocp, disturbance_set=np.array(WS), robust_horizon=Rh, preset="high")
+    x0 = np.array([2.0, 0.4])
+    st = ctrl.step(x0)
+    J_ref, u_ref = cvxpy_tree(x0, N, Rh, [0.0], WS)
+    assert abs(st.info["cost"] - J_ref) <= 1e-6 * max(1.0, abs(J_ref))
+    assert np.allclose(st.u, u_ref, atol=1e-6)
+
+
+def test_qp_size_is_linear_in_the_nodes():
+    """Variables = nodes * nx + inner nodes * nu; A nonzeros per node bounded."""
+    for Rh in (1, 2, 3):
+        ctrl = MultiStageMPC(
+            make_ocp(4),
+            parameter_set=robmpc.Polytope.box([TH_LO], [TH_HI]),
+            disturbance_set=robmpc.Polytope.box(-W_HI, W_HI),
+            robust_horizon=Rh,
+        )
+        t = ctrl.tree
+        assert t.n_nodes == sum(8 ** min(k, Rh) for k in range(5))
+        sz = ctrl.qp_size
+        assert sz["variables"] == t.n_nodes * 2 + t.n_inner * 1
+        assert sz["variables"] <= t.n_scenarios * (4 + 1) * 3
+        # per node: dynamics 2 x (1 + 2 + 1), state rows 4 x 1, terminal 0, input 2, P 9
+        assert sz["nonzeros"] <= t.n_nodes * (8 + 4 + 2 + 9) + 4
+
+
+# -- bad input --------------------------------------------------------------------------------
+def _kw():
+    return dict(
+        parameter_set=robmpc.Polytope.box([TH_LO], [TH_HI]),
+        disturbance_set=robmpc.Polytope.box(-W_HI, W_HI),
+    )
+
+
+def test_robust_horizon_larger_than_N_names_it():
+    with pytest.raises(ValidationError, match="robust_horizon"):
+        MultiStageMPC(make_ocp(3), robust_horizon=4, **_kw())
+    with pytest.raises(ValidationError, match="robust_horizon"):
+        MultiStageMPC(make_ocp(3), robust_horizon=0, **_kw())
+    with pytest.raises(ValidationError, match="robust_horizon"):
+        MultiStageMPC(make_ocp(3), robust_horizon=1.5, **_kw())
+
+
+def test_empty_tree_names_the_sets():
+    with pytest.raises(ValidationError, match="parameter_set and/or a disturbance_set"):
+        MultiStageMPC(make_ocp(3))
+    with pytest.raises(DimensionError, match="disturbance_set"):
+        MultiStageMPC(make_ocp(3), disturbance_set=np.zeros((0, 2)))
+    with pytest.raises(DimensionError, match="parameter_set"):
+        MultiStageMPC(make_ocp(3), parameter_set=np.zeros((0, 1)))
+
+
+def test_wrong_shapes_name_the_argument():
+    with pytest.raises(DimensionError, match="disturbance_set"):
+        MultiStageMPC(make_ocp(3), disturbance_set=robmpc.Polytope.box([-1], [1]))
+    with pytest.raises(DimensionError, match="parameter_set"):
+        MultiStageMPC(make_ocp(3), parameter_set=[[0.0, 1.0]])
+    with pytest.raises(DimensionError, match="weights"):
+        MultiStageMPC(make_ocp(3), weights=[1.0, 2.0], **_kw())
+    with pytest.raises(ValidationError, match="weights"):
+        MultiStageMPC(make_ocp(3), weights=-np.ones(8), **_kw())
+    with pytest.raises(SetError, match="disturbance_set"):
+        MultiStageMPC(make_ocp(3), disturbance_set=robmpc.Ellipsoid.ball(np.zeros(2), 0.1))
+    ctrl = MultiStageMPC(make_ocp(3), **_kw())
+    with pytest.raises(DimensionError):
+        ctrl.step(np.zeros(3))
+
+
+def test_parameter_set_needs_a_parameter_model_and_options_are_checked():
+    ocp = robmpc.OCP(robmpc.LinearModel(A0, B0), 3, robmpc.QuadraticCost(Q, R))
+    with pytest.raises(ValidationError, match="parameter_set"):
+        MultiStageMPC(ocp, parameter_set=[[0.0]])
+    with pytest.raises(OptionError):
+        MultiStageMPC(ocp, disturbance_set=np.array(WS), settings="fast")
+    with pytest.raises(ValidationError, match="ocp"):
+        MultiStageMPC("not an ocp", disturbance_set=np.array(WS))

@@ -187,13 +187,14 @@ class TreeQP:
         col0: NDArray[np.intp],
         count: int,
     ) -> int:
-        """Append ``count`` copies of the dense block ``M`` at columns ``col0[i] + 0..``."""
-        m, d = M.shape
-        rr = r0 + np.arange(count)[:, None, None] * m + np.arange(m)[None, :, None]
-        cc = col0[:, None, None] + np.arange(d)[None, None, :]
-        rows_i.append(np.broadcast_to(rr, (count, m, d)).reshape(-1))
-        cols_i.append(np.broadcast_to(cc, (count, m, d)).reshape(-1))
-        vals.append(np.broadcast_to(M, (count, m, d)).reshape(-1).astype(float))
+        """Append ``count`` copies of the nonzeros of ``M`` at columns ``col0[i] + 0..``."""
+        m = M.shape[0]
+        i, j = np.nonzero(M)
+        rr = r0 + np.arange(count)[:, None] * m + i[None, :]
+        cc = col0[:, None] + j[None, :]
+        rows_i.append(rr.reshape(-1))
+        cols_i.append(cc.reshape(-1))
+        vals.append(np.tile(M[i, j].astype(float), count))
         return r0 + count * m
 
     def _build_hessian(self) -> None:
