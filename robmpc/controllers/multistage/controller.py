@@ -265,13 +265,20 @@ class MultiStageMPC(Controller):
         return np.asarray(v, dtype=float), self.dynamics.nominal_step(z, v)
 
     def _initial_guess(self, x: FloatArray, ur: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Tree rollout of per-depth inputs: the shifted scenario-0 plan, or the references."""
+        """SQP starting point: the shifted scenario-0 plan at every node of each depth, or
+        (first step) the tree rolled out with the input references.
+
+        The shifted plan is not rolled out: an open-loop rollout of an unstable plant (the
+        CSTR) under another parameter runs away, and the SQP starts from infeasible points.
+        """
         tree, tq = self.tree, self.qp
+        d_in, d_all = tree.depth[: tq.n_inner], tree.depth
         if self._last_plan is not None and self._last_plan.shifted == 0:
-            v_depth = self.shift_plan(self._last_plan).inputs
-        else:
-            v_depth = ur
-        U = np.asarray(v_depth[tree.depth[: tq.n_inner]], dtype=float)
+            shifted = self.shift_plan(self._last_plan)
+            X = np.asarray(shifted.states[d_all], dtype=float)
+            X[0] = x
+            return X, np.asarray(shifted.inputs[d_in], dtype=float)
+        U = np.asarray(ur[d_in], dtype=float)
         X = np.tile(x, (tq.n_nodes, 1))
         par = tree.parent[1:]
         try:
