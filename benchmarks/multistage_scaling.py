@@ -140,7 +140,7 @@ def cstr_tree_nlp(
     opti = ca.Opti()
     X = [opti.variable(2, N + 1) for _ in range(S)]
     U = [opti.variable(1, N) for _ in range(S)]
-    J = 0
+    J: Any = 0
     for s, seq in enumerate(seqs):
         opti.subject_to(X[s][:, 0] == x0)
         for k in range(N):
@@ -160,9 +160,7 @@ def cstr_tree_nlp(
             if t != s:
                 opti.subject_to(U[s][0, k] == U[t][0, k])
     opti.minimize(J)
-    opti.solver(
-        "ipopt", {"print_time": False}, {"print_level": 0, "tol": 1e-12, "sb": "yes"}
-    )
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "tol": 1e-12, "sb": "yes"})
     t0 = time.perf_counter()
     sol = opti.solve()
     return float(sol.value(J)), np.atleast_1d(sol.value(U[0][0, 0])), time.perf_counter() - t0

@@ -13,7 +13,7 @@ from robmpc.controllers import MultiStageMPC
 
 pytest.importorskip("casadi")
 
-from benchmarks.multistage_scaling import cstr_problem, cstr_tree_nlp  # noqa: E402
+from benchmarks.multistage_scaling import cstr_problem, cstr_tree_nlp
 
 THETAS = [np.array(v) for v in itertools.product((0.9, 1.1), repeat=2)]
 
@@ -21,8 +21,9 @@ THETAS = [np.array(v) for v in itertools.product((0.9, 1.1), repeat=2)]
 @pytest.mark.parametrize(("N", "Rh"), [(8, 1), (6, 2)])
 def test_converged_sqp_matches_ipopt(N, Rh):
     sys_, ocp = cstr_problem(N)
-    ctrl = MultiStageMPC(ocp, parameter_set=robmpc.Polytope.box([0.9, 0.9], [1.1, 1.1]),
-                         robust_horizon=Rh)
+    ctrl = MultiStageMPC(
+        ocp, parameter_set=robmpc.Polytope.box([0.9, 0.9], [1.1, 1.1]), robust_horizon=Rh
+    )
     # the box's vertices are the four corners (in some order): the same tree up to ordering
     assert ctrl.tree.n_scenarios == 4**Rh
     for x0 in (sys_.x0, sys_.initial_states["near"]):
@@ -51,8 +52,9 @@ def test_closed_loop_at_parameter_vertices_keeps_the_temperature_bound():
 
 def test_rti_mode_runs_one_qp_per_step():
     sys_, ocp = cstr_problem(8)
-    ctrl = MultiStageMPC(ocp, parameter_set=np.array(THETAS),
-                         settings=robmpc.controllers.SQPSettings(mode="rti"))
+    ctrl = MultiStageMPC(
+        ocp, parameter_set=np.array(THETAS), settings=robmpc.controllers.SQPSettings(mode="rti")
+    )
     x = sys_.x0.copy()
     its = []
     for _ in range(5):

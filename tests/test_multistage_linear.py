@@ -77,10 +77,14 @@ def cvxpy_tree(x0, N, Rh, thetas, ws, weights=None, terminal_box=None):
                 continue
             A = A0 + th * A1
             B = B0 + th * B1
-            cons.append(X[k + 1][idx] == X[k][idx] @ A.T + U[k][idx] @ B.T + np.tile(w, (idx.size, 1)))
+            cons.append(
+                X[k + 1][idx] == X[k][idx] @ A.T + U[k][idx] @ B.T + np.tile(w, (idx.size, 1))
+            )
         cons += [X[k + 1] <= np.tile(X_BOX[1], (S, 1)), X[k + 1] >= np.tile(X_BOX[0], (S, 1))]
         cons += [cp.abs(U[k]) <= U_MAX]
-        obj += cp.sum_squares(cp.multiply(sq, X[k] @ Lq)) + cp.sum_squares(cp.multiply(sq, U[k] @ Lr))
+        obj += cp.sum_squares(cp.multiply(sq, X[k] @ Lq)) + cp.sum_squares(
+            cp.multiply(sq, U[k] @ Lr)
+        )
         # non-anticipativity: scenarios with the same realizations before stage k share u_k
         first: dict[tuple[int, ...], int] = {}
         lead = np.array([first.setdefault(tuple(sq_[:k]), s) for s, sq_ in enumerate(seqs)])
@@ -198,7 +202,7 @@ def test_every_qp_backend_gives_the_same_first_input():
         robust_horizon=2,
     )
     x0 = np.array([2.0, 0.4])
-    J_ref, u_ref = cvxpy_tree(x0, 4, 2, THETAS, WS)
+    _, u_ref = cvxpy_tree(x0, 4, 2, THETAS, WS)
     names = robmpc.available_solvers(qpsolvers=False, cvxpy=False)
     assert "clarabel" in names
     for name in names:

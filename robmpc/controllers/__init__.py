@@ -10,6 +10,8 @@ Nonlinear family: :class:`SuccessiveLinearizationMPC` (SQP / real-time iteration
 :class:`RobustSLMPC` (:class:`RobustSLSettings`), :class:`LipschitzTubeMPC`,
 :class:`ContractionTubeMPC` and their :class:`TerminalDesign`.
 
+Multi-stage (scenario-tree) MPC: :class:`MultiStageMPC` (:mod:`robmpc.controllers.multistage`).
+
 Robust adaptive family: :class:`AdaptiveTubeMPC`, :class:`AdaptiveSLMPC`,
 :class:`AdaptiveSettings`, :class:`TubeDesign`, :class:`StageModel`.
 

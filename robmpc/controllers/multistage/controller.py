@@ -182,10 +182,10 @@ class MultiStageMPC(Controller):
             if parameter_set is None
             else set_points("parameter_set", parameter_set, int(model.ntheta))
         )
-        w_pts = None if disturbance_set is None else set_points("disturbance_set", disturbance_set, nw)
-        th_nom = (
-            np.asarray(model.theta_nominal, dtype=float) if has_theta else np.zeros(0)
+        w_pts = (
+            None if disturbance_set is None else set_points("disturbance_set", disturbance_set, nw)
         )
+        th_nom = np.asarray(model.theta_nominal, dtype=float) if has_theta else np.zeros(0)
         T, W = realizations(
             th_pts, w_pts, theta_nominal=th_nom, nw=nw, include_nominal=bool(include_nominal)
         )
@@ -199,9 +199,9 @@ class MultiStageMPC(Controller):
             self.nx,
             self.nu,
             self.cost,
-            None if F is None else (F, fk),
-            None if G is None else (G, gk),
-            None if ocp.Hf is None else (ocp.Hf, ocp.hf),
+            None if F is None or fk is None else (F, fk),
+            None if G is None or gk is None else (G, gk),
+            None if ocp.Hf is None or ocp.hf is None else (ocp.Hf, ocp.hf),
         )
         xr, ur = ocp.references()
         if self.dynamics.linear:
@@ -248,7 +248,7 @@ class MultiStageMPC(Controller):
     # -- sizes --------------------------------------------------------------------------------
     @property
     def qp_size(self) -> dict[str, int]:
-        """``variables``, ``rows``, ``nonzeros`` (of ``A`` and of ``P``), ``scenarios``, ``nodes``."""
+        """Sizes: ``variables``, ``rows``, ``nonzeros`` (A and P), ``scenarios``, ``nodes``."""
         p = self.program
         return {
             "variables": int(p.n),

@@ -67,7 +67,11 @@ class EdgeDynamics:
         self.theta_e = np.asarray(tree.theta[real])  # (E, ntheta)
         E = getattr(self.model, "E", None)
         nw = tree.w.shape[1]
-        self.Ew = np.zeros((real.size, self.nx)) if nw == 0 else np.asarray(tree.w[real]) @ E.T
+        self.Ew = (
+            np.zeros((real.size, self.nx))
+            if nw == 0 or E is None
+            else np.asarray(tree.w[real]) @ np.asarray(E, dtype=float).T
+        )
         self.linear = self.kind in ("linear", "linear_parameter")
         self._complex_ok = True
         if self.kind == "linear":
@@ -182,7 +186,7 @@ class EdgeDynamics:
         X, U = np.asarray(x, float)[None], np.asarray(u, float)[None]
         try:
             _, A, B = self._jacobians(X, U, th)
-        except Exception:  # noqa: BLE001 - any failure of complex arithmetic in user code
+        except Exception:  # any failure of complex arithmetic in user code
             return False
         self._complex_ok = False
         _, Af, Bf = self._jacobians(X, U, th)

@@ -6,7 +6,8 @@ All edges of the tree are linearized in one batch at the iterate
 :math:`y_{QP}` gives the step :math:`d = y_{QP} - \bar y`. The globalization is that of
 :func:`robmpc.controllers.sqp.iteration.sqp_iterate` (docs/theory.md §6.4): backtracking on the
 l1 merit :math:`\phi_\nu(y) = J(y) + \sum_i \nu_i v_i(y)` with one penalty per row,
-:math:`\nu_i \ge \kappa |\lambda_i|` (:func:`robmpc.controllers.sqp.globalization.update_penalties`),
+:math:`\nu_i \ge \kappa |\lambda_i|`
+(:func:`robmpc.controllers.sqp.globalization.update_penalties`),
 and the Armijo test :math:`\phi(\bar y + t d) \le \phi(\bar y) + \eta t D` with
 :math:`D = \nabla J^\top d - \sum_i \nu_i v_i(\bar y)`. The iteration stops when
 :math:`\|d\|_\infty \le` ``step_tol`` with violation below ``feasibility_tol``.
@@ -216,6 +217,7 @@ def tree_sqp(
             status = Status.NUMERICAL_ERROR
             message = f"line search failed at iteration {it + 1} (step {dn:.3g}, D {D:.3g})"
             break
+        assert vt is not None
         y, lin = yt, lin_t
         h = float(vt.sum())
     Xf, Uf = tq.unpack(y)

@@ -218,7 +218,10 @@ class TreeQP:
         self.P = sp.csc_matrix(
             (
                 np.concatenate([a.reshape(-1) for a in v]),
-                (np.concatenate([a.reshape(-1) for a in r]), np.concatenate([a.reshape(-1) for a in cc])),
+                (
+                    np.concatenate([a.reshape(-1) for a in r]),
+                    np.concatenate([a.reshape(-1) for a in cc]),
+                ),
             ),
             shape=(self.n, self.n),
         )
@@ -246,7 +249,10 @@ class TreeQP:
         return self.tree.n_scenarios
 
     def matrix_values(self, A: FloatArray, B: FloatArray) -> FloatArray:
-        """CSC data of the constraint matrix with edge Jacobians ``A (E, nx, nx)``, ``B (E, nx, nu)``."""
+        """CSC data of the constraint matrix with edge Jacobians ``A (E,nx,nx)``, ``B (E,nx,nu)``.
+
+        Only the dynamics entries change; the other rows keep their values.
+        """
         data = self._data0.copy()
         data[self._pos[self._dynA]] = -np.asarray(A, dtype=float).reshape(-1)
         data[self._pos[self._dynB]] = -np.asarray(B, dtype=float).reshape(-1)
@@ -271,7 +277,9 @@ class TreeQP:
             self.n_inner, self.nu
         )
 
-    def objective(self, y: FloatArray, q: FloatArray, const: float = 0.0) -> tuple[float, FloatArray]:
+    def objective(
+        self, y: FloatArray, q: FloatArray, const: float = 0.0
+    ) -> tuple[float, FloatArray]:
         """``(J(y), grad J(y))`` of the QP objective."""
         Py = self.P @ y
         return float(0.5 * y @ Py + q @ y + const), np.asarray(Py + q)
