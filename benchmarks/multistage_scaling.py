@@ -62,12 +62,13 @@ def linear_table(cases: list[tuple[int, int]], repeats: int) -> list[dict[str, A
     for N, Rh in cases:
         ctrl = linear_controller(N, Rh)
         sz = ctrl.qp_size
-        times = []
+        times, walls = [], []
         for _ in range(repeats):
             x0 = rng.uniform([-2.0, -0.5], [2.0, 0.5])
             st = ctrl.step(x0)
             assert st.success
             times.append(st.solve_time)
+            walls.append(st.wall_time)
         SN = sz["scenarios"] * N
         rows.append(
             {
@@ -78,12 +79,22 @@ def linear_table(cases: list[tuple[int, int]], repeats: int) -> list[dict[str, A
                 "variables": sz["variables"],
                 "nonzeros": sz["nonzeros"],
                 "solve_ms": 1e3 * float(np.median(times)),
+                "step_ms": 1e3 * float(np.median(walls)),
                 "var/SN": sz["variables"] / SN,
                 "nnz/SN": sz["nonzeros"] / SN,
                 "us/SN": 1e6 * float(np.median(times)) / SN,
             }
         )
     return rows
+
+
+def loglog_slopes(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """Least-squares exponents ``p`` of ``value ~ (S N)^p`` (1: linear growth)."""
+    sn = np.log([r["SxN"] for r in rows])
+    out = {}
+    for key in ("variables", "nonzeros", "solve_ms", "step_ms"):
+        out[key] = float(np.polyfit(sn, np.log([r[key] for r in rows]), 1)[0])
+    return out
 
 
 def cstr_problem(N: int, T_max: float = 351.0) -> tuple[Any, robmpc.OCP]:
@@ -109,12 +120,18 @@ def cstr_tree_nlp(
     *,
     T_max: float = 351.0,
     dt: float = 0.1,
+    disturbances: list[np.ndarray] | None = None,
+    integrator: str = "euler",
 ) -> tuple[float, np.ndarray, float]:
     """CasADi + IPOPT NLP of the CSTR scenario tree, written from the physical equations.
 
-    Per-scenario variables with explicit non-anticipativity equalities; forward-Euler
-    dynamics of the scaled states ``((C_A - 0.5)/0.1, (T - 350)/10)`` with the normalized
-    kinetic parameters ``theta`` multiplying ``k_0`` and ``(-dH) k_0 / (rho c_p)``; cost
+    Per-scenario variables with explicit non-anticipativity equalities; the scaled states
+    ``((C_A - 0.5)/0.1, (T - 350)/10)``, the normalized kinetic parameters ``theta``
+    multiplying ``k_0`` and ``(-dH) k_0 / (rho c_p)``, one forward-Euler step per sample
+    (``integrator="euler"``, the parameter-affine model) or one RK4 step (``"rk4"``, the
+    scaled :class:`robmpc.NonlinearModel`), plus the additive scaled disturbance. The
+    realizations are the pairs ``(thetas[i], disturbances[j])`` (theta slowest; no
+    disturbance when None). Cost
     ``sum_s (1/S) [sum_k |x - x_ref|^2 + 0.1 |u - u_ref|^2 + 5 |x_N - x_ref|^2]``.
     Returns ``(cost, u_0, seconds)``.
     """
@@ -127,14 +144,31 @@ def cstr_tree_nlp(
     b = p.UA / (p.rho * p.cp * p.V)
     k2 = -p.dH * p.k0 / (p.rho * p.cp)
 
-    def F(x: Any, u: Any, th: np.ndarray) -> Any:
+    def field(x: Any, u: Any, th: np.ndarray) -> Any:
         C, T, Tc = 0.5 + 0.1 * x[0], 350.0 + 10.0 * x[1], 300.0 + 10.0 * u[0]
         r = ca.exp(-p.E_R / T) * C
         dC = a * (p.CAf - C) - th[0] * p.k0 * r
         dT = a * (p.Tf - T) + b * (Tc - T) + th[1] * k2 * r
-        return ca.vertcat(x[0] + dt * dC / 0.1, x[1] + dt * dT / 10.0)
+        return ca.vertcat(dC / 0.1, dT / 10.0)
 
-    M = len(thetas)
+    def F_pair(x: Any, u: Any, th: np.ndarray, w: np.ndarray) -> Any:
+        if integrator == "euler":
+            nxt = x + dt * field(x, u, th)
+        else:
+            k1 = field(x, u, th)
+            k2_ = field(x + 0.5 * dt * k1, u, th)
+            k3 = field(x + 0.5 * dt * k2_, u, th)
+            k4 = field(x + dt * k3, u, th)
+            nxt = x + dt / 6.0 * (k1 + 2 * k2_ + 2 * k3 + k4)
+        return nxt + w
+
+    ws = [np.zeros(2)] if disturbances is None else disturbances
+    pairs = list(itertools.product(thetas, ws))
+
+    def F(x: Any, u: Any, r: int) -> Any:
+        return F_pair(x, u, *pairs[r])
+
+    M = len(pairs)
     seqs = [tuple(s) + (s[-1],) * (N - Rh) for s in itertools.product(range(M), repeat=Rh)]
     S = len(seqs)
     opti = ca.Opti()
@@ -144,7 +178,7 @@ def cstr_tree_nlp(
     for s, seq in enumerate(seqs):
         opti.subject_to(X[s][:, 0] == x0)
         for k in range(N):
-            opti.subject_to(X[s][:, k + 1] == F(X[s][:, k], U[s][:, k], thetas[seq[k]]))
+            opti.subject_to(X[s][:, k + 1] == F(X[s][:, k], U[s][:, k], seq[k]))
             opti.subject_to(opti.bounded(sys_.x_lb, X[s][:, k + 1], sys_.x_ub))
             opti.subject_to(opti.bounded(sys_.u_lb[0], U[s][0, k], sys_.u_ub[0]))
             dx = X[s][:, k] - xr
@@ -218,7 +252,10 @@ def main(argv: list[str] | None = None) -> None:
         lin = [(5, 1), (10, 1), (20, 1), (40, 1), (5, 2), (10, 2), (20, 2), (5, 3), (10, 3)]
         nl = [(10, 1), (10, 2), (20, 1)]
     print("linear plant, M = 8 realizations (2 parameter x 4 disturbance vertices)")
-    print_table(linear_table(lin, args.repeats))
+    rows = linear_table(lin, args.repeats)
+    print_table(rows)
+    slopes = loglog_slopes(rows)
+    print("exponent p of value ~ (S N)^p: " + ", ".join(f"{k} {v:.2f}" for k, v in slopes.items()))
     try:
         import casadi  # noqa: F401  optional dependency
     except ImportError:

@@ -62,3 +62,27 @@ def test_rti_mode_runs_one_qp_per_step():
         its.append(st.info["iterations"])
         x = sys_.parameter_model.step(x, st.u, theta=THETAS[3])
     assert its[0] > 1 and all(i == 1 for i in its[1:])
+
+
+def test_nonlinear_model_with_disturbance_tree_matches_ipopt():
+    """The scaled RK4 NonlinearModel with a tree over the disturbance box's vertices."""
+    N, Rh = 6, 2
+    sys_ = robmpc.systems.cstr(T_bounds=(300.0, 351.0))
+    ocp = robmpc.OCP(
+        sys_.model,
+        N,
+        robmpc.QuadraticCost(sys_.Q, sys_.R, 5.0 * np.eye(2)),
+        state_set=robmpc.Polytope.box(sys_.x_lb, sys_.x_ub),
+        input_set=robmpc.Polytope.box(sys_.u_lb, sys_.u_ub),
+        state_reference=sys_.x_ref,
+        input_reference=sys_.u_ref,
+    )
+    wb = 0.05
+    W = [np.array(v) for v in itertools.product((-wb, wb), repeat=2)]
+    ctrl = MultiStageMPC(ocp, disturbance_set=np.array(W), robust_horizon=Rh)
+    x0 = sys_.x0
+    st = ctrl.step(x0)
+    assert st.success, st.info.get("message")
+    J_ref, u_ref, _ = cstr_tree_nlp(x0, N, Rh, [np.ones(2)], disturbances=W, integrator="rk4")
+    assert abs(st.info["cost"] - J_ref) <= 1e-6 * abs(J_ref)
+    assert np.allclose(st.u, u_ref, atol=1e-5)

@@ -301,3 +301,49 @@ def test_parameter_set_needs_a_parameter_model_and_options_are_checked():
         MultiStageMPC(ocp, disturbance_set=np.array(WS), settings="fast")
     with pytest.raises(ValidationError, match="ocp"):
         MultiStageMPC("not an ocp", disturbance_set=np.array(WS))
+
+
+def test_include_nominal_makes_the_plan_the_nominal_prediction():
+    ctrl = MultiStageMPC(make_ocp(4), robust_horizon=2, include_nominal=True, **_kw())
+    assert ctrl.tree.n_realizations == 9  # nominal (theta = 0, w = 0) plus the 8 vertex pairs
+    st = ctrl.step(np.array([1.0, 0.3]))
+    z, v = st.plan.states, st.plan.inputs
+    for k in range(4):  # theta_nominal = 0, w = 0
+        assert np.allclose(z[k + 1], A0 @ z[k] + B0 @ v[k], atol=1e-7)
+    assert np.allclose(st.info["tree_states"][0], z)
+
+
+def test_fallback_and_raise_on_an_infeasible_state():
+    x_bad = np.array([0.0, 3.0])  # far above the velocity bound: no input brings it back
+    ctrl = MultiStageMPC(make_ocp(3), **_kw())
+    st = ctrl.step(x_bad)
+    assert st.fallback and st.status.is_infeasible
+    assert st.info["fallback"] == "terminal_law"
+    assert np.all(np.abs(st.u) <= U_MAX + 1e-12)
+    # after a solved step the fallback is the shifted scenario-0 plan
+    ok = ctrl.step(np.array([1.0, 0.3]))
+    assert ok.success
+    st = ctrl.step(x_bad)
+    assert st.info["fallback"] == "shifted_plan"
+    assert np.allclose(st.plan.states[0], ok.plan.states[1])
+    strict = MultiStageMPC(make_ocp(3), on_failure="raise", **_kw())
+    with pytest.raises(robmpc.InfeasibleError):
+        strict.step(x_bad)
+
+
+def test_with_options_switches_the_backend():
+    ctrl = MultiStageMPC(make_ocp(3), robust_horizon=2, **_kw())
+    other = ctrl.with_options(solver="osqp", preset="high")
+    x0 = np.array([1.0, 0.3])
+    a, b = ctrl.step(x0), other.step(x0)
+    assert other.solver.name == "osqp" and ctrl.solver.name == "clarabel"
+    assert np.allclose(a.u, b.u, atol=1e-5)
+
+
+def test_benchmark_quick_runs(capsys):
+    from benchmarks import multistage_scaling
+
+    rows = multistage_scaling.linear_table([(3, 1), (6, 1)], repeats=2)
+    # sizes linear in S x N: variables per S*N within a small band
+    ratios = [r["variables"] / r["SxN"] for r in rows]
+    assert max(ratios) / min(ratios) < 1.2
