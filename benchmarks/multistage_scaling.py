@@ -2,9 +2,11 @@
 
 Part 1 (linear): a 2-state plant with a parameter box (2 vertices) and a disturbance box
 (4 vertices), ``M = 8`` realizations, for horizons ``N`` and robust horizons ``R``
-(``S = 8^R`` scenarios). Prints variables, rows, nonzeros and the median solve time of
-:class:`robmpc.controllers.MultiStageMPC` per step, each divided by ``S x N``: constant
-ratios mean linear growth.
+(``S = 8^R`` scenarios). Prints variables, nonzeros, the median solver time and step
+(wall) time of :class:`robmpc.controllers.MultiStageMPC`, the interior-point iterations,
+and the sizes and the step time divided by ``S x N`` (also per iteration): constant ratios
+mean linear growth; the least-squares exponent ``p`` of ``value ~ (S N)^p`` is printed
+under the table.
 
 Part 2 (nonlinear): the CSTR with a box of its two kinetic parameters
 (``robmpc.systems.cstr().parameter_model``, 4 vertices); the converged multi-stage SQP
@@ -62,13 +64,14 @@ def linear_table(cases: list[tuple[int, int]], repeats: int) -> list[dict[str, A
     for N, Rh in cases:
         ctrl = linear_controller(N, Rh)
         sz = ctrl.qp_size
-        times, walls = [], []
+        times, walls, iters = [], [], []
         for _ in range(repeats):
             x0 = rng.uniform([-2.0, -0.5], [2.0, 0.5])
             st = ctrl.step(x0)
             assert st.success
             times.append(st.solve_time)
             walls.append(st.wall_time)
+            iters.append(st.info["iterations"])
         SN = sz["scenarios"] * N
         rows.append(
             {
@@ -82,7 +85,9 @@ def linear_table(cases: list[tuple[int, int]], repeats: int) -> list[dict[str, A
                 "step_ms": 1e3 * float(np.median(walls)),
                 "var/SN": sz["variables"] / SN,
                 "nnz/SN": sz["nonzeros"] / SN,
-                "us/SN": 1e6 * float(np.median(times)) / SN,
+                "iters": float(np.median(iters)),
+                "step_us/SN": 1e6 * float(np.median(walls)) / SN,
+                "us/it/SN": 1e6 * float(np.median(walls)) / float(np.median(iters)) / SN,
             }
         )
     return rows

@@ -205,6 +205,8 @@ def test_every_qp_backend_gives_the_same_first_input():
     _, u_ref = cvxpy_tree(x0, 4, 2, THETAS, WS)
     names = robmpc.available_solvers(qpsolvers=False, cvxpy=False)
     assert "clarabel" in names
+    # one route through each wrapper, when installed
+    names += [n for n in ("qpsolvers:highs", "cvxpy:CLARABEL") if n in robmpc.available_solvers()]
     for name in names:
         ctrl = MultiStageMPC(ocp, solver=name, **kw)
         st = ctrl.step(x0)

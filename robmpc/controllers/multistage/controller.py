@@ -316,6 +316,7 @@ class MultiStageMPC(Controller):
                 U0,
                 penalty=self._penalty,
                 max_iterations=1 if rti else None,
+                warm_start=self.options.warm_start,
             )
             sol, status, X, U = res.solution, res.status, res.X, res.U
             if rti and status == Status.MAX_ITER:

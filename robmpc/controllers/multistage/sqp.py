@@ -109,6 +109,7 @@ def tree_sqp(
     *,
     penalty: FloatArray | float = 0.0,
     max_iterations: int | None = None,
+    warm_start: bool = True,
 ) -> TreeSQPResult:
     """SQP on the tree from the guess ``(X, U)`` (module docstring).
 
@@ -128,6 +129,8 @@ def tree_sqp(
         Starting merit penalties.
     max_iterations : int, optional
         Override of ``settings.max_iterations`` (1 for a real-time iteration).
+    warm_start : bool
+        Warm-start each QP from the previous solution.
 
     Returns
     -------
@@ -149,6 +152,7 @@ def tree_sqp(
     h = math.nan
     lin: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
     it = 0
+    stalled = 0  # consecutive tiny steps that leave the violation above feasibility_tol
     for it in range(limit):
         if it == st.max_iterations // 2:
             monotone = True
@@ -161,7 +165,7 @@ def tree_sqp(
             break
         A, B, c, Fv = lin
         lo, up = tq.bounds(x0, c)
-        sol = solver.solve(q=q, l=lo, u=up, Ax=tq.matrix_values(A, B), warm_start=True)
+        sol = solver.solve(q=q, l=lo, u=up, Ax=tq.matrix_values(A, B), warm_start=warm_start)
         qp_its += int(sol.iterations or 0)
         st_ = sol.solve_time
         t_solve += float(st_) if st_ is not None and math.isfinite(st_) else 0.0
@@ -180,7 +184,17 @@ def tree_sqp(
             if h <= st.feasibility_tol:
                 status, message = Status.OPTIMAL, "converged"
                 break
+            stalled += 1
+            if stalled >= 3:
+                status = Status.MAX_ITER
+                message = (
+                    f"stalled: steps below step_tol, violation {h:.3g} above feasibility_tol "
+                    f"{st.feasibility_tol:g}; the QP solver's accuracy is too low for it "
+                    "(pass preset='high' or a larger SQPSettings.feasibility_tol)"
+                )
+                break
             continue
+        stalled = 0
         if st.globalization == "none":
             y = y + d
             lin = None
