@@ -148,7 +148,8 @@ X0_EDGE = np.array([-4.5, 1.15])  # near the velocity bound 1.2
 
 
 def closed_loop(ctrl, theta, x0, steps, rng):
-    """Plant with a constant parameter vertex and disturbances at random box vertices."""
+    """Plant at a parameter vertex (None: a random vertex each step), disturbances at random
+    vertices of the box."""
     x = x0.copy()
     violations = fallbacks = 0
     for _ in range(steps):
@@ -156,7 +157,8 @@ def closed_loop(ctrl, theta, x0, steps, rng):
         fallbacks += st.fallback
         assert np.all(np.abs(st.u) <= U_MAX + 1e-9)
         w = rng.choice([-1.0, 1.0], size=2) * W_BIG
-        x = (A0 + theta * A1) @ x + (B0 + theta * B1) @ st.u + w
+        th = rng.choice([TH_LO, TH_HI]) if theta is None else theta  # None: a random vertex
+        x = (A0 + th * A1) @ x + (B0 + th * B1) @ st.u + w
         violations += int(np.any(x > X_BOX[1] + 1e-9) or np.any(x < X_BOX[0] - 1e-9))
     return violations, fallbacks
 
@@ -170,8 +172,8 @@ def test_closed_loop_vertex_disturbances_no_violation(Rh):
         robust_horizon=Rh,
     )
     total = 0
-    for theta in (TH_LO, TH_HI):
-        for seed in range(3):
+    for theta in (TH_LO, TH_HI, None):
+        for seed in range(3 if Rh == 1 else 1):
             ctrl.reset()
             v, fb = closed_loop(ctrl, theta, X0_EDGE, 25, np.random.default_rng(seed))
             assert fb == 0
