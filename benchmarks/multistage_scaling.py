@@ -2,11 +2,11 @@
 
 Part 1 (linear): a 2-state plant with a parameter box (2 vertices) and a disturbance box
 (4 vertices), ``M = 8`` realizations, for horizons ``N`` and robust horizons ``R``
-(``S = 8^R`` scenarios). Prints variables, nonzeros, the median solver time and step
-(wall) time of :class:`robmpc.controllers.MultiStageMPC`, the interior-point iterations,
-and the sizes and the step time divided by ``S x N`` (also per iteration): constant ratios
-mean linear growth; the least-squares exponent ``p`` of ``value ~ (S N)^p`` is printed
-under the table.
+(``S = 8^R`` scenarios). Prints variables, nonzeros, the interior-point iterations, the
+median solver time, the median and smallest step (wall) time of
+:class:`robmpc.controllers.MultiStageMPC` over the repeats, and the sizes and the step time
+per iteration divided by ``S x N``: constant ratios mean linear growth. The least-squares
+exponent ``p`` of ``value ~ (S N)^p`` is printed under the table.
 
 Part 2 (nonlinear): the CSTR with a box of its two kinetic parameters
 (``robmpc.systems.cstr().parameter_model``, 4 vertices); the converged multi-stage SQP
@@ -73,6 +73,7 @@ def linear_table(cases: list[tuple[int, int]], repeats: int) -> list[dict[str, A
             walls.append(st.wall_time)
             iters.append(st.info["iterations"])
         SN = sz["scenarios"] * N
+        it = float(np.median(iters))
         rows.append(
             {
                 "N": N,
@@ -81,13 +82,14 @@ def linear_table(cases: list[tuple[int, int]], repeats: int) -> list[dict[str, A
                 "SxN": SN,
                 "variables": sz["variables"],
                 "nonzeros": sz["nonzeros"],
+                "iters": it,
                 "solve_ms": 1e3 * float(np.median(times)),
                 "step_ms": 1e3 * float(np.median(walls)),
+                "min_step_ms": 1e3 * float(np.min(walls)),
                 "var/SN": sz["variables"] / SN,
                 "nnz/SN": sz["nonzeros"] / SN,
-                "iters": float(np.median(iters)),
-                "step_us/SN": 1e6 * float(np.median(walls)) / SN,
-                "us/it/SN": 1e6 * float(np.median(walls)) / float(np.median(iters)) / SN,
+                "us/it/SN": 1e6 * float(np.median(walls)) / it / SN,
+                "min_us/it/SN": 1e6 * float(np.min(walls)) / it / SN,
             }
         )
     return rows
@@ -97,7 +99,7 @@ def loglog_slopes(rows: list[dict[str, Any]]) -> dict[str, float]:
     """Least-squares exponents ``p`` of ``value ~ (S N)^p`` (1: linear growth)."""
     sn = np.log([r["SxN"] for r in rows])
     out = {}
-    for key in ("variables", "nonzeros", "solve_ms", "step_ms"):
+    for key in ("variables", "nonzeros", "iters", "step_ms", "min_step_ms"):
         out[key] = float(np.polyfit(sn, np.log([r[key] for r in rows]), 1)[0])
     return out
 
@@ -254,7 +256,7 @@ def main(argv: list[str] | None = None) -> None:
         lin = [(5, 1), (10, 1), (5, 2)]
         nl = [(5, 1)]
     else:
-        lin = [(5, 1), (10, 1), (20, 1), (40, 1), (5, 2), (10, 2), (20, 2), (5, 3), (10, 3)]
+        lin = [(10, 1), (40, 1), (160, 1), (10, 2), (40, 2), (5, 3), (10, 3), (20, 3)]
         nl = [(10, 1), (10, 2), (20, 1)]
     print("linear plant, M = 8 realizations (2 parameter x 4 disturbance vertices)")
     rows = linear_table(lin, args.repeats)
