@@ -94,7 +94,11 @@ class MultiStageMPC(Controller):
         SQP settings for nonlinear models (``mode="rti"``: one QP per step after a converged
         first step).
     options, solver, preset, on_failure
-        As every controller (:class:`ControllerOptions`); every QP backend works.
+        As every controller (:class:`ControllerOptions`); every QP backend works. The SQP of
+        a nonlinear model needs QP answers more accurate than ``settings.feasibility_tol``
+        (1e-8): ``solver="auto"`` selects clarabel with the ``"high"`` preset; with another
+        backend pass ``preset="high"`` (proxqp's default accuracy stalls the iteration, which
+        then ends with status MAX_ITER and a message saying so).
 
     Attributes
     ----------
