@@ -351,3 +351,25 @@ def test_benchmark_quick_runs(capsys):
     # sizes linear in S x N: variables per S*N within a small band
     ratios = [r["variables"] / r["SxN"] for r in rows]
     assert max(ratios) / min(ratios) < 1.2
+
+
+def test_first_stage_holds_for_interior_uncertainty():
+    """docs/theory.md §8.4: x_1 is a convex combination of the root's children, so the state
+    set holds after every solved step for any theta in [-1, 1] and w in the box (R = 1)."""
+    ctrl = MultiStageMPC(
+        make_ocp(5),
+        parameter_set=robmpc.Polytope.box([TH_LO], [TH_HI]),
+        disturbance_set=robmpc.Polytope.box(-W_BIG, W_BIG),
+        robust_horizon=1,
+    )
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        ctrl.reset()
+        x = X0_EDGE.copy()
+        for _ in range(20):
+            st = ctrl.step(x)
+            assert st.success
+            th = rng.uniform(TH_LO, TH_HI)
+            w = rng.uniform(-W_BIG, W_BIG)
+            x = (A0 + th * A1) @ x + (B0 + th * B1) @ st.u + w
+            assert np.all(x <= X_BOX[1] + 1e-7) and np.all(x >= X_BOX[0] - 1e-7)
