@@ -373,3 +373,23 @@ def test_first_stage_holds_for_interior_uncertainty():
             w = rng.uniform(-W_BIG, W_BIG)
             x = (A0 + th * A1) @ x + (B0 + th * B1) @ st.u + w
             assert np.all(x <= X_BOX[1] + 1e-7) and np.all(x >= X_BOX[0] - 1e-7)
+
+
+def test_simulate_with_vertex_disturbances_counts_no_violation():
+    """robmpc.simulate on the LinearModel at the parameter vertex theta = 1, VertexDisturbance."""
+    W = robmpc.Polytope.box(-W_BIG, W_BIG)
+    ctrl = MultiStageMPC(
+        make_ocp(5), parameter_set=[[TH_LO], [TH_HI]], disturbance_set=W, robust_horizon=1
+    )
+    plant = robmpc.LinearModel(A0 + A1, B0 + B1)
+    traj = robmpc.simulate(
+        plant,
+        ctrl,
+        X0_EDGE,
+        25,
+        disturbance=robmpc.disturbances.VertexDisturbance(W),
+        rng=np.random.default_rng(3),
+    )
+    v = traj.violations(robmpc.Polytope.box(*X_BOX), robmpc.Polytope.box([-U_MAX], [U_MAX]))
+    assert v.n_state == 0 and v.n_input == 0
+    assert traj.states.shape == (26, 2)
