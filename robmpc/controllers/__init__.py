@@ -11,6 +11,8 @@ Nonlinear family: :class:`SuccessiveLinearizationMPC` (SQP / real-time iteration
 :class:`RobustSLMPC` (:class:`RobustSLSettings`), :class:`LipschitzTubeMPC`,
 :class:`ContractionTubeMPC` and their :class:`TerminalDesign`.
 
+Multi-stage (scenario-tree) MPC: :class:`MultiStageMPC` (:mod:`robmpc.controllers.multistage`).
+
 Robust adaptive family: :class:`AdaptiveTubeMPC`, :class:`AdaptiveSLMPC`,
 :class:`AdaptiveSettings`, :class:`TubeDesign`, :class:`StageModel`.
 
@@ -33,6 +35,7 @@ from robmpc.controllers.adaptive import (
 from robmpc.controllers.base import Controller, ControllerOptions, ControlStep, Plan
 from robmpc.controllers.ellipsoidal import EllipsoidalTubeMPC
 from robmpc.controllers.linear import MPC, ConstraintTighteningMPC, LinearMPCBase, TubeMPC
+from robmpc.controllers.multistage import MultiStageMPC
 from robmpc.controllers.robust import (
     ContractionTubeMPC,
     LipschitzTubeMPC,
@@ -57,6 +60,7 @@ __all__ = [
     "EllipsoidalTubeMPC",
     "LinearMPCBase",
     "LipschitzTubeMPC",
+    "MultiStageMPC",
     "Plan",
     "RobustSLMPC",
     "RobustSLSettings",
