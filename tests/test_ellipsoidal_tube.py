@@ -331,9 +331,8 @@ def test_feasible_region_sees_the_initial_cone(ctrl):
     """The region of an ellipsoidal-tube controller goes through its SOCP (the cone is not a
     linear row): its area is below that of X, and points found feasible are feasible for the
     controller's own step."""
-    from robmpc.studies import feasible_region
-
     from robmpc.exceptions import RobMPCError
+    from robmpc.studies import feasible_region
 
     with pytest.raises(RobMPCError):  # no polyhedral projection of an SOCP's feasible set
         feasible_region(ctrl, method="projection")
