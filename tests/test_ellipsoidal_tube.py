@@ -14,9 +14,10 @@ cp = pytest.importorskip("cvxpy")
 
 from robmpc import OCP, LinearModel, QuadraticCost  # noqa: E402
 from robmpc.controllers import EllipsoidalTubeMPC, TubeMPC  # noqa: E402
-from robmpc.exceptions import SetError, TighteningError, ValidationError  # noqa: E402
+from robmpc.exceptions import RobMPCError, SetError, TighteningError, ValidationError  # noqa: E402
 from robmpc.sets import Ellipsoid, Polytope  # noqa: E402
 from robmpc.status import Status  # noqa: E402
+from robmpc.studies import feasible_region  # noqa: E402
 from robmpc.tubes import design_ellipsoidal_tube, ellipsoid_rpi_margin  # noqa: E402
 
 A = np.array([[1.0, 1.0], [0.0, 1.0]])
@@ -331,9 +332,6 @@ def test_feasible_region_sees_the_initial_cone(ctrl):
     """The region of an ellipsoidal-tube controller goes through its SOCP (the cone is not a
     linear row): its area is below that of X, and points found feasible are feasible for the
     controller's own step."""
-    from robmpc.exceptions import RobMPCError
-    from robmpc.studies import feasible_region
-
     with pytest.raises(RobMPCError):  # no polyhedral projection of an SOCP's feasible set
         feasible_region(ctrl, method="projection")
     reg = feasible_region(ctrl, method="rays", rays=24, bounds=X, center=np.zeros(2))
