@@ -8,7 +8,9 @@ The top level holds what a user builds and calls, in the order data flows throug
 * the problem: :class:`OCP`, :class:`QuadraticCost`, :func:`lqr_terminal_ingredients`;
 * controllers: :class:`MPC`, :class:`ConstraintTighteningMPC`, :class:`TubeMPC`,
   :class:`SuccessiveLinearizationMPC`, :class:`RobustSLMPC`, :class:`LipschitzTubeMPC`,
-  :class:`ContractionTubeMPC`, :class:`AdaptiveTubeMPC`, :class:`AdaptiveSLMPC`, configured by
+  :class:`ContractionTubeMPC`, :class:`AdaptiveTubeMPC`, :class:`AdaptiveSLMPC`, the other
+  paradigms :class:`MultiStageMPC`, :class:`StochasticMPC`, :class:`EllipsoidalTubeMPC` and the
+  predictive :class:`SafetyFilter`, configured by
   :class:`ControllerOptions`, :class:`SQPSettings`, :class:`RobustSLSettings`,
   :class:`AdaptiveSettings`; a step returns a :class:`ControlStep` with its :class:`Plan`;
 * programs and solvers: :class:`QP`, :func:`transcribe`, :func:`solve`, :class:`Solver`,
@@ -80,11 +82,15 @@ from robmpc.controllers import (
     ContractionTubeMPC,
     ControllerOptions,
     ControlStep,
+    EllipsoidalTubeMPC,
     LipschitzTubeMPC,
+    MultiStageMPC,
     Plan,
     RobustSLMPC,
     RobustSLSettings,
+    SafetyFilter,
     SQPSettings,
+    StochasticMPC,
     SuccessiveLinearizationMPC,
     TubeMPC,
 )
@@ -115,11 +121,13 @@ __all__ = [
     "ControlStep",
     "ControllerOptions",
     "Ellipsoid",
+    "EllipsoidalTubeMPC",
     "InfeasibleError",
     "LinearModel",
     "LinearParameterAffineModel",
     "LipschitzTubeMPC",
     "MonteCarloResult",
+    "MultiStageMPC",
     "NonlinearModel",
     "ParameterAffineModel",
     "Plan",
@@ -131,12 +139,14 @@ __all__ = [
     "RobustSLMPC",
     "RobustSLSettings",
     "SQPSettings",
+    "SafetyFilter",
     "SetMembershipEstimator",
     "Solution",
     "SolveError",
     "Solver",
     "SolverFailureWarning",
     "Status",
+    "StochasticMPC",
     "SuccessiveLinearizationMPC",
     "TighteningError",
     "Trajectory",

@@ -46,6 +46,10 @@ CURATED = {
     "MPC",
     "ConstraintTighteningMPC",
     "TubeMPC",
+    "MultiStageMPC",
+    "StochasticMPC",
+    "EllipsoidalTubeMPC",
+    "SafetyFilter",
     "SuccessiveLinearizationMPC",
     "RobustSLMPC",
     "LipschitzTubeMPC",
@@ -137,7 +141,7 @@ def _module(name: str):  # type: ignore[no-untyped-def]
 def test_curated_names_are_all() -> None:
     assert set(robmpc.__all__) == CURATED
     assert len(robmpc.__all__) == len(CURATED), "duplicates in robmpc.__all__"
-    assert len(CURATED) <= 60
+    assert len(CURATED) <= 64
 
 
 @pytest.mark.parametrize("name", sorted(CURATED))
