@@ -598,8 +598,6 @@ class OCP:
     def to_cvxpy(self) -> CvxpyOCP:
         """Export to a parametrized cvxpy Problem; see :func:`robmpc.transcription.to_cvxpy`."""
         self._require_linear("OCP.to_cvxpy")
-        if self.initial_ellipsoid is not None:
-            raise SetError("OCP.to_cvxpy does not export an ellipsoidal initial_set yet")
         return to_cvxpy(self)
 
     def transcribe(self, form: str = "sparse") -> Any:

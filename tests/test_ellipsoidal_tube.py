@@ -340,3 +340,16 @@ def test_feasible_region_sees_the_initial_cone(ctrl):
     inner = 0.95 * verts  # the region contains the origin and is star-shaped about it
     for v in inner[::4]:
         assert ctrl.step(v).status is Status.OPTIMAL
+
+
+def test_cvxpy_export_of_the_ellipsoidal_tube(ctrl):
+    """``to_cvxpy`` writes the initial cone; solved by ECOS it gives robmpc's first input."""
+    cv = ctrl.to_cvxpy()
+    x = np.array([-3.0, -1.0])
+    cv.x0.value = x
+    cv.problem.solve(solver="ECOS", abstol=1e-10, reltol=1e-10, feastol=1e-10)
+    assert cv.problem.status == "optimal"
+    st = ctrl.step(x)
+    z0, v0 = cv.states.value[0], cv.inputs.value[0]
+    u_cvx = v0 - ctrl.K @ (x - z0)
+    np.testing.assert_allclose(st.u, u_cvx, atol=1e-5)
