@@ -8,6 +8,7 @@ The region is computed in a plane ``x = c + S y`` (``S`` (nx, 2); the whole stat
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -21,6 +22,7 @@ from robmpc.exceptions import DimensionError, OptionError, SetError, ValidationE
 from robmpc.sets import Polytope
 from robmpc.studies.regions.feasibility import FeasibilitySet, _has_qp, feasibility_set
 from robmpc.studies.regions.projection import _project, _SupportOracle
+from robmpc.studies.regions.refine import refine_rays, uniform_rays
 from robmpc.studies.regions.rays import (
     _CallableFeasibility,
     _center_message,
@@ -33,6 +35,7 @@ __all__ = ["FeasibleRegion", "feasible_region"]
 
 FloatArray = NDArray[np.float64]
 Method = Literal["projection", "rays"]
+Refine = Literal["adaptive", "uniform"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,9 +53,11 @@ class FeasibleRegion:
         ``"projection"`` or ``"rays"``.
     area_bounds : (float, float)
         Proven ``(lower, upper)`` bounds on the true area (projection: inner and outer
-        polygon; rays: polygon area and polygon plus the sectors between rays).
+        polygon; rays: polygon area and polygon plus the sectors between rays; with
+        ``area_tol``: the inner and outer polygons of docs/theory.md §12, which also count the
+        radial brackets, proven when the region is convex).
     error_bound : float
-        ``area_bounds[1] - area_bounds[0]``.
+        ``area_bounds[1] - area_bounds[0]`` (see :attr:`relative_error`).
     n_problems : int
         LPs (projection) or feasibility problems (rays) solved.
     origin : (nx,) ndarray
@@ -61,7 +66,10 @@ class FeasibleRegion:
         Method details: ``"rays"``, ``"center"``, ``"uncertain"`` (tests that gave no
         answer: a status that was neither success nor infeasibility, or a solve or controller
         step that raised; each counts as infeasible), ``"failures"`` (the first few of those
-        that raised, as ``(x, message)``), ``"solver"``.
+        that raised, as ``(x, message)``), ``"solver"``; with ``area_tol`` also
+        ``"area_tol"``, ``"refine"``, ``"converged"`` (the tolerance was met within the
+        budget), ``"assumption"`` (``"convex"``: what the bounds rest on) and ``"brackets"``
+        (``(k, 3)``: angle, proven inside radius, proven outside radius of each ray).
     """
 
     vertices: FloatArray
@@ -78,6 +86,15 @@ class FeasibleRegion:
     def is_empty(self) -> bool:
         """True when no initial state in the plane is feasible."""
         return self.vertices.shape[0] == 0
+
+    @property
+    def relative_error(self) -> float:
+        """``error_bound / area_bounds[0]`` (0 for an empty region, inf for a zero lower bound
+        with a positive error)."""
+        lo = self.area_bounds[0]
+        if self.error_bound <= 0.0:
+            return 0.0
+        return self.error_bound / lo if lo > 0 else math.inf
 
     @property
     def states(self) -> FloatArray:
@@ -167,9 +184,50 @@ def _ray_region(
     origin: FloatArray,
     basis: FloatArray,
     solver: str,
+    area_tol: float | None = None,
+    max_checks: int = 4000,
+    refine: str = "adaptive",
 ) -> FeasibleRegion:
     """The ray-method :class:`FeasibleRegion` around ``c`` (the rays of
-    :mod:`robmpc.studies.regions.rays`)."""
+    :mod:`robmpc.studies.regions.rays`; with ``area_tol``, the refinement of
+    :mod:`robmpc.studies.regions.refine`)."""
+    if area_tol is not None:
+        run = refine_rays if refine == "adaptive" else uniform_rays
+        start = feas.count
+        res = run(
+            lambda y: feas(to_x(y)),
+            c,
+            extra,
+            area_tol=area_tol,
+            rays=int(rays),
+            max_rays=int(max_rays),
+            max_checks=int(max_checks),
+            scale=scale,
+            min_width=ray_tol * scale,
+        )
+        return FeasibleRegion(
+            vertices=res.vertices,
+            area=res.inner,
+            method="rays",
+            area_bounds=(res.inner, res.outer),
+            error_bound=res.outer - res.inner,
+            n_problems=feas.count,
+            origin=origin,
+            basis=basis,
+            info={
+                "rays": res.rays,
+                "center": c,
+                "uncertain": feas.uncertain,
+                "failures": feas.failures,
+                "solver": solver,
+                "area_tol": area_tol,
+                "refine": refine,
+                "converged": res.converged,
+                "assumption": "convex",
+                "checks": feas.count - start,
+                "brackets": res.brackets,
+            },
+        )
     V, (lo, hi), info = _rays(feas, c, to_x, extra, int(rays), int(max_rays), rtol, scale, ray_tol)
     info.update(
         {"center": c, "uncertain": feas.uncertain, "failures": feas.failures, "solver": solver}
@@ -202,6 +260,9 @@ def feasible_region(
     rtol: float = 1e-4,
     center: ArrayLike | None = None,
     ray_tol: float = 1e-7,
+    area_tol: float | None = None,
+    max_checks: int = 4000,
+    refine: Refine = "adaptive",
 ) -> FeasibleRegion:
     """Feasible region of a controller in 2-D (see the module docstring for the methods).
 
@@ -239,7 +300,21 @@ def feasible_region(
         Rays: start point in plane coordinates (default: the mean of the support points in
         ``±e1, ±e2``, inside the region by convexity).
     ray_tol : float
-        Rays: bisection tolerance along a ray, relative to the region's size.
+        Rays: bisection tolerance along a ray, relative to the region's size (with
+        ``area_tol``: the width below which a bracket is not narrowed).
+    area_tol : float, optional
+        Rays: refine until the proven area error ``error_bound`` is at most ``area_tol``
+        times the lower area bound (docs/theory.md §12; e.g. ``0.01`` for 1 %). The bounds
+        count the radial brackets as well as the gaps between rays and rest on the region
+        being convex (``info["assumption"]``). ``None`` (the default): the fixed rule of
+        ``rtol`` above, as before.
+    max_checks : int
+        Rays with ``area_tol``: budget of feasibility checks (``info["converged"]`` is False
+        when it ran out before the tolerance was met; ``max_rays`` caps the rays).
+    refine : {"adaptive", "uniform"}
+        Rays with ``area_tol``: the greedy refinement of §12, or the baseline of uniform rays
+        (each bisected from scratch, doubled in number until the tolerance is met), for
+        comparisons.
 
     Returns
     -------
@@ -247,9 +322,10 @@ def feasible_region(
     """
     if method not in ("projection", "rays"):
         raise OptionError(f"method must be 'projection' or 'rays', got {method!r}")
+    refined = _refinement(area_tol, max_checks, refine, rays)
     if not isinstance(controller, FeasibilitySet) and not _has_qp(controller):
         return _region_by_steps(
-            controller, method, plane, bounds, rays, max_rays, rtol, center, ray_tol
+            controller, method, plane, bounds, rays, max_rays, rtol, center, ray_tol, refined
         )
     fs = controller if isinstance(controller, FeasibilitySet) else feasibility_set(controller)
     origin, basis = _plane(fs.nx, plane)
@@ -297,8 +373,31 @@ def feasible_region(
     if not feas(to_x(c)):
         raise SetError(_center_message(c, feas))
     return _ray_region(
-        feas, c, to_x, extra, rays, max_rays, rtol, scale, ray_tol, origin, basis, solver
+        feas, c, to_x, extra, rays, max_rays, rtol, scale, ray_tol, origin, basis, solver, *refined
     )
+
+
+def _refinement(
+    area_tol: float | None, max_checks: int, refine: str, rays: int
+) -> tuple[float | None, int, str]:
+    """Checked ``(area_tol, max_checks, refine)`` for :func:`_ray_region`."""
+    if refine not in ("adaptive", "uniform"):
+        raise OptionError(f"refine must be 'adaptive' or 'uniform', got {refine!r}")
+    if area_tol is None:
+        return None, int(max_checks), refine
+    tol = float(area_tol)
+    if not (math.isfinite(tol) and tol > 0.0):
+        raise ValidationError(
+            f"area_tol must be a positive relative tolerance (e.g. 0.01 for 1 %), got {area_tol!r}"
+        )
+    if int(max_checks) < 1:
+        raise ValidationError(f"max_checks must be a positive integer, got {max_checks!r}")
+    if int(rays) < 8:
+        raise ValidationError(
+            f"rays must be at least 8 with area_tol= (neighbouring rays less than π apart), "
+            f"got {rays}"
+        )
+    return tol, int(max_checks), refine
 
 
 def _region_by_steps(
@@ -311,6 +410,7 @@ def _region_by_steps(
     rtol: float,
     center: Any,
     ray_tol: float,
+    refined: tuple[float | None, int, str] = (None, 4000, "adaptive"),
 ) -> FeasibleRegion:
     if method != "rays":
         raise OptionError(
@@ -361,4 +461,5 @@ def _region_by_steps(
         origin,
         basis,
         "controller.step",
+        *refined,
     )
