@@ -22,7 +22,6 @@ from robmpc.exceptions import DimensionError, OptionError, SetError, ValidationE
 from robmpc.sets import Polytope
 from robmpc.studies.regions.feasibility import FeasibilitySet, _has_qp, feasibility_set
 from robmpc.studies.regions.projection import _project, _SupportOracle
-from robmpc.studies.regions.refine import refine_rays, uniform_rays
 from robmpc.studies.regions.rays import (
     _CallableFeasibility,
     _center_message,
@@ -30,6 +29,7 @@ from robmpc.studies.regions.rays import (
     _rays,
     controller_feasibility,
 )
+from robmpc.studies.regions.refine import refine_rays, uniform_rays
 
 __all__ = ["FeasibleRegion", "feasible_region"]
 
