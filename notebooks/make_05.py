@@ -75,15 +75,15 @@ df[cols].round(5)""",
     ),
     (
         "md",
-        r"""Every ray region in the table carries its proven error; the tolerance was 1 % of the area
-(`area_relative_error`, and `area_converged` says whether the budget of checks sufficed).""",
+        r"""Every ray region in the table carries its proven error; the tolerance was 1 % of the
+area (`area_relative_error`, and `area_converged` says whether the budget of checks sufficed).""",
     ),
     (
         "code",
         r"""rays = df[df.area_method == "rays"]
 print(rays[["system", "paradigm", "horizon", "area_lower", "area_upper", "area_relative_error",
             "area_checks", "area_converged"]].round(5).to_string())
-assert (rays.area_relative_error <= 0.01 + 1e-12).all() or not rays.area_converged.all()""",
+assert ((rays.area_relative_error <= 0.01 + 1e-12) | ~rays.area_converged).all()""",
     ),
     (
         "code",

@@ -21,6 +21,10 @@ Public names
   :func:`example_system`; :func:`build_cstr_controller` from :data:`NONLINEAR_CONTROLLERS` on
   :func:`cstr_system`, tubes estimated over :data:`CSTR_REGION`) and one grid point per call
   (:func:`horizon_point`, :func:`cstr_horizon_point`).
+* :mod:`robmpc.studies.paradigms`: the conservatism study over the robust paradigms,
+  :func:`paradigm_study` (one row per horizon and paradigm: area with its proven error, cost,
+  violation rate, solve time) over the registry :data:`PARADIGMS` of :class:`Paradigm`
+  builders (:func:`register_paradigm`).
 """
 
 from robmpc.studies.conservatism import (
@@ -43,6 +47,7 @@ from robmpc.studies.metrics import (
     solve_time_stats,
     tightening_margins,
 )
+from robmpc.studies.paradigms import PARADIGMS, Paradigm, paradigm_study, register_paradigm
 from robmpc.studies.regions import (
     FeasibilitySet,
     FeasibleRegion,
@@ -61,9 +66,11 @@ __all__ = [
     "CSTR_REGION",
     "LINEAR_SYSTEMS",
     "NONLINEAR_CONTROLLERS",
+    "PARADIGMS",
     "ClosedLoopCost",
     "FeasibilitySet",
     "FeasibleRegion",
+    "Paradigm",
     "VolumeEstimate",
     "build_controller",
     "build_cstr_controller",
@@ -80,8 +87,10 @@ __all__ = [
     "is_feasible",
     "load_results",
     "margin_table",
+    "paradigm_study",
     "point_key",
     "polygon_area",
+    "register_paradigm",
     "shifted_geometric_mean",
     "solve_time_stats",
     "sweep",

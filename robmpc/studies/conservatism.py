@@ -382,6 +382,8 @@ def cstr_horizon_point(
     max_rays: int = 32,
     ray_tol: float = 1e-3,
     keep_vertices: bool = True,
+    area_tol: float | None = None,
+    max_checks: int = 4000,
 ) -> dict[str, Any]:
     """One point of the nonlinear conservatism study on the CSTR (for :func:`robmpc.sweep`).
 
@@ -393,6 +395,12 @@ def cstr_horizon_point(
     ``(C_A, T) = (0.47 mol/L, 347 K)`` with vertex disturbances drawn from
     ``numpy.random.default_rng(seed)``; the cost is
     ``sum (x - x_ref)' Q (x - x_ref) + (u - u_ref)' R (u - u_ref)``.
+
+    With ``area_tol`` (e.g. ``0.01``) the rays are refined until the proven area error is at
+    most that fraction of the area (docs/theory.md §12; budget ``max_checks`` feasibility
+    checks, ``rays`` initial rays, at least 8); the result then also has ``area_upper``,
+    ``area_relative_error`` and ``area_converged``. Without it the fixed rule of
+    ``rays``/``max_rays`` is used, as before.
 
     Returns
     -------
@@ -448,8 +456,14 @@ def cstr_horizon_point(
         max_rays=max_rays,
         rtol=1e-3,
         ray_tol=ray_tol,
+        area_tol=area_tol,
+        max_checks=max_checks,
     )
     out["region_time"] = time.perf_counter() - t1
+    if area_tol is not None:
+        out["area_upper"] = reg.area_bounds[1]
+        out["area_relative_error"] = reg.relative_error
+        out["area_converged"] = bool(reg.info["converged"])
     out["area"] = reg.area
     out["area_error"] = reg.error_bound
     out["n_vertices"] = int(reg.vertices.shape[0])
