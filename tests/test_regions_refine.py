@@ -132,3 +132,38 @@ def test_bad_arguments(tube_controller):
         feasible_region(tube_controller, method="rays", area_tol=0.01, rays=4)
     with pytest.raises(OptionError, match="refine"):
         feasible_region(tube_controller, method="rays", area_tol=0.01, refine="random")
+
+
+def test_tests_without_answer_are_flagged():
+    # a unit disk whose test gives no answer on a thin wedge (reported through the
+    # callable's ``uncertain`` count, as controller_feasibility does): those states count as
+    # infeasible, and the result says that its bounds are not proven
+    class Inside:
+        uncertain = 0
+
+        def __call__(self, x):
+            x = np.asarray(x)
+            if abs(math.atan2(x[1], x[0]) - 1.0) < 0.05 and x @ x > 0.25:
+                self.uncertain += 1
+                return False
+            return float(x @ x) <= 1.0
+
+    reg = feasible_region(
+        Inside(),
+        method="rays",
+        plane=_plane(),
+        bounds=([-2.0, -2.0], [2.0, 2.0]),
+        center=np.zeros(2),
+        area_tol=0.01,
+    )
+    assert reg.info["uncertain"] > 0 and not reg.info["proven"]
+    clean = feasible_region(
+        lambda x: float(np.asarray(x) @ np.asarray(x)) <= 1.0,
+        method="rays",
+        plane=_plane(),
+        bounds=([-2.0, -2.0], [2.0, 2.0]),
+        center=np.zeros(2),
+        area_tol=0.01,
+    )
+    assert clean.info["proven"]
+    assert clean.area_bounds[0] <= math.pi <= clean.area_bounds[1]

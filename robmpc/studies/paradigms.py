@@ -305,6 +305,7 @@ def paradigm_point(
         "area_method": "",
         "area_checks": 0,
         "area_converged": True,
+        "area_uncertain": 0,
         "x0_feasible": False,
         "cost_mean": math.nan,
         "cost_std": math.nan,
@@ -337,6 +338,7 @@ def paradigm_point(
         area_method=reg.method,
         area_checks=reg.n_problems,
         area_converged=bool(reg.info.get("converged", True)),
+        area_uncertain=int(reg.info.get("uncertain", 0)),
     )
     x0 = _x0(sysm, x0)
     if x0.size != int(sysm.nx):
@@ -431,9 +433,11 @@ def paradigm_study(
     pandas.DataFrame
         One row per (w_scale, horizon, paradigm): ``system, paradigm, horizon, w_scale,
         robust, exists, area, area_lower, area_upper, area_error, area_relative_error,
-        area_method, area_checks, area_converged, x0_feasible, cost_mean, cost_std,
-        violations, steps_run, violation_rate, violation_rate_upper, fallbacks,
-        solve_time_median`` (s), ``build_time, region_time`` (s).
+        area_method, area_checks, area_converged, area_uncertain`` (ray tests without an
+        answer, counted infeasible: the ray bounds are proven only when it is 0),
+        ``x0_feasible, cost_mean, cost_std, violations, steps_run, violation_rate,
+        violation_rate_upper, fallbacks, solve_time_median`` (s), ``build_time,
+        region_time`` (s).
     """
     import pandas as pd
 

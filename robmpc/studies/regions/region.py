@@ -68,7 +68,9 @@ class FeasibleRegion:
         step that raised; each counts as infeasible), ``"failures"`` (the first few of those
         that raised, as ``(x, message)``), ``"solver"``; with ``area_tol`` also
         ``"area_tol"``, ``"refine"``, ``"converged"`` (the tolerance was met within the
-        budget), ``"assumption"`` (``"convex"``: what the bounds rest on) and ``"brackets"``
+        budget), ``"assumption"`` (``"convex"``: what the bounds rest on), ``"proven"``
+        (every test gave an answer: an uncertain test counts as infeasible and can make the
+        outer bound too small) and ``"brackets"``
         (``(k, 3)``: angle, proven inside radius, proven outside radius of each ray).
     """
 
@@ -224,6 +226,7 @@ def _ray_region(
                 "refine": refine,
                 "converged": res.converged,
                 "assumption": "convex",
+                "proven": feas.uncertain == 0,
                 "checks": feas.count - start,
                 "brackets": res.brackets,
             },
