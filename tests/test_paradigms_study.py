@@ -93,6 +93,7 @@ def test_cstr_ray_area_has_proven_error():
     assert row["area_lower"] <= row["area"] <= row["area_upper"]
     # the region lies in the CSTR study box of area 1.0 x 0.6
     assert row["area_upper"] <= 0.6 + 1e-9
+    assert row["area_uncertain"] == 0
     assert row["violations"] == 0
 
 

@@ -146,7 +146,10 @@ def _linear(name: str) -> Builder:
 
 def _cstr(name: str) -> Builder:
     def build(system: Any, horizon: int, solver: str) -> Any:
-        return build_cstr_controller(name, system, horizon)
+        # the study's QP backend, not OSQP: near the region's boundary OSQP ends linearized QPs
+        # at its iteration limit instead of certifying infeasibility, and a ray test without
+        # an answer counts as infeasible (docs/theory.md §12.4)
+        return build_cstr_controller(name, system, horizon, solver=solver, preset=None)
 
     build.__name__ = f"build_{name}_sl"
     return build
@@ -422,7 +425,8 @@ def paradigm_study(
     max_checks : int
         Feasibility checks budget of one ray region.
     solver : str
-        Backend of the linear controllers.
+        QP backend of every controller (and so of the ray tests of the nonlinear ones): one
+        that certifies infeasibility (clarabel, daqp), not a first-order method.
     x0 : array_like, optional
         Initial state of the closed loops (default: the plant's ``x0``; on the CSTR
         ``(C_A, T) = (0.47 mol/L, 347 K)``). Where it is outside a controller's region the
