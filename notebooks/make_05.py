@@ -99,10 +99,10 @@ assert ((rays.area_relative_error <= 0.01 + 1e-12) | ~rays.area_converged).all()
                 ax.plot(g.horizon, g[quantity], marker="o", label=name)
         ax.set_title(plant)
         ax.set_xlabel("horizon N")
+        ax.legend(fontsize=7)
         if logy:
             ax.set_yscale("log")
     np.atleast_1d(axes)[0].set_ylabel(ylabel)
-    np.atleast_1d(axes)[-1].legend(fontsize=7)
     fig.tight_layout()
     return fig
 
@@ -115,7 +115,12 @@ figure("area", "feasible-region area");""",
     (
         "md",
         r"""The robust paradigms (`robust=True`: constraint tightening, the rigid tube and the
-nonlinear tubes) must show no violation under vertex disturbances; the nominal ones may.""",
+nonlinear tubes) must show no violation under vertex disturbances; the nominal ones may.
+
+On the CSTR the ray tests are the controllers' own converged SQP steps with the study's QP
+backend (clarabel). With OSQP, linearized QPs near the boundary end at the iteration limit
+instead of a certificate; such tests count as infeasible (`area_uncertain`), and in our runs
+they made the regions look smaller than they are.""",
     ),
     (
         "code",
