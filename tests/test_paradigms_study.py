@@ -114,3 +114,12 @@ def test_registry_one_builder_adds_a_paradigm():
         paradigm_point("double_integrator", "contraction_sl", 3, runs=0)
     with pytest.raises(OptionError, match="unknown paradigm"):
         paradigm_point("double_integrator", "nope", 3)
+
+
+def test_adaptive_paradigm_applies_to_parameter_affine_plants_only():
+    adaptive = PARADIGMS["adaptive_tube"]
+    assert adaptive.applies(study_system("quadruple_tank"))
+    assert not adaptive.applies(study_system("double_integrator"))
+    assert not adaptive.applies(study_system("cstr"))
+    with pytest.raises(OptionError, match="requires"):
+        paradigm_point("double_integrator", "adaptive_tube", 3, runs=0)

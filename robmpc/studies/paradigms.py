@@ -15,8 +15,10 @@ facts the study needs (is it robust? does it apply to this plant?), kept in the 
 The registered paradigms today: the linear family of
 :mod:`robmpc.studies.conservatism` (``mpc``, ``tightening``, ``tube``, ``lipschitz``,
 ``lipschitz_prestab``, ``contraction``: :func:`~robmpc.studies.conservatism.build_controller`)
-and the successive-linearization family on the CSTR (``sl_mpc``, ``lipschitz_sl``,
-``lipschitz_prestab_sl``, ``contraction_sl``:
+, ``adaptive_tube`` (:class:`~robmpc.controllers.AdaptiveTubeMPC` on plants with a
+``parameter_model``, prior ball :data:`ADAPTIVE_PRIOR`; its SOCP has no QP transcription, so its
+region is by rays) and the successive-linearization family on the CSTR (``sl_mpc``,
+``lipschitz_sl``, ``lipschitz_prestab_sl``, ``contraction_sl``:
 :func:`~robmpc.studies.conservatism.build_cstr_controller`, tubes estimated over
 :data:`~robmpc.studies.conservatism.CSTR_REGION`).
 
@@ -43,8 +45,13 @@ import numpy as np
 from scipy.stats import beta
 
 from robmpc import systems
+from robmpc.controllers import AdaptiveTubeMPC
+from robmpc.cost import QuadraticCost
 from robmpc.disturbances import UniformDisturbance, VertexDisturbance
 from robmpc.exceptions import OptionError, SetError, TighteningError, ValidationError
+from robmpc.models import LinearParameterAffineModel
+from robmpc.ocp import OCP
+from robmpc.sets import Ellipsoid
 from robmpc.studies.conservatism import (
     CSTR_REGION,
     build_controller,
@@ -56,6 +63,7 @@ from robmpc.studies.regions import feasibility_set, feasible_region
 from robmpc.studies.regions.feasibility import _has_qp
 
 __all__ = [
+    "ADAPTIVE_PRIOR",
     "PARADIGMS",
     "Paradigm",
     "ScaledSystem",
@@ -85,6 +93,9 @@ class Paradigm:
     kind : {"linear", "nonlinear"}
         The plants it applies to (``system.model`` linear, or nonlinear).
     description : str
+    requires : callable, optional
+        ``requires(system) -> bool``: a further condition on the plant (e.g. a
+        parameter-affine model).
     """
 
     name: str
@@ -92,10 +103,13 @@ class Paradigm:
     robust: bool
     kind: str
     description: str = ""
+    requires: Callable[[Any], bool] | None = None
 
     def applies(self, system: Any) -> bool:
-        """Does this paradigm apply to ``system`` (by its model kind)?"""
-        return _kind(system) == self.kind
+        """Does this paradigm apply to ``system`` (its model kind and ``requires``)?"""
+        if _kind(system) != self.kind:
+            return False
+        return True if self.requires is None else bool(self.requires(system))
 
 
 #: The registry: paradigm name -> :class:`Paradigm` (see :func:`register_paradigm`).
@@ -109,6 +123,7 @@ def register_paradigm(
     robust: bool,
     kind: str,
     description: str = "",
+    requires: Callable[[Any], bool] | None = None,
     replace: bool = False,
 ) -> Paradigm:
     """Add a paradigm to :data:`PARADIGMS` (one builder function per controller).
@@ -126,7 +141,7 @@ def register_paradigm(
         raise ValidationError(
             f"build must be a callable build(system, horizon, solver), got {build!r}"
         )
-    p = Paradigm(name, build, bool(robust), kind, description)
+    p = Paradigm(name, build, bool(robust), kind, description, requires)
     PARADIGMS[name] = p
     return p
 
@@ -177,6 +192,39 @@ for _name, _robust, _desc in (
         kind="nonlinear",
         description=_desc,
     )
+
+
+def _has_parameter_model(system: Any) -> bool:
+    return isinstance(getattr(system, "parameter_model", None), LinearParameterAffineModel)
+
+
+#: Radius of the prior parameter ball of ``adaptive_tube``, relative to the nominal parameter.
+ADAPTIVE_PRIOR = 0.05
+
+
+def _build_adaptive(system: Any, horizon: int, solver: str) -> Any:
+    pm = system.parameter_model
+    ocp = OCP(
+        pm,
+        int(horizon),
+        QuadraticCost(system.Q, system.R),
+        state_set=system.state_set(),
+        input_set=system.input_set(),
+    )
+    theta = np.asarray(pm.theta_nominal, dtype=float)
+    radius = ADAPTIVE_PRIOR * max(float(np.max(np.abs(theta))), 1.0)
+    prior = Ellipsoid(theta, radius**2 * np.eye(theta.size))
+    return AdaptiveTubeMPC(ocp, prior, np.asarray(system.w_bound, dtype=float), solver=solver)
+
+
+register_paradigm(
+    "adaptive_tube",
+    _build_adaptive,
+    robust=True,
+    kind="linear",
+    description="AdaptiveTubeMPC (prior: a 5 % ball about the nominal parameter)",
+    requires=_has_parameter_model,
+)
 
 
 class ScaledSystem:
@@ -291,7 +339,9 @@ def paradigm_point(
     par = PARADIGMS[paradigm]
     if not par.applies(sysm):
         raise OptionError(
-            f"paradigm {paradigm!r} is for {par.kind} plants; {sysm.study_name!r} is {_kind(sysm)}"
+            f"paradigm {paradigm!r} is for {par.kind} plants"
+            + ("" if par.requires is None else " that meet its requires()")
+            + f"; {sysm.study_name!r} is {_kind(sysm)}"
         )
     row: dict[str, Any] = {
         "system": str(sysm.study_name),

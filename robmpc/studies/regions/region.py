@@ -448,9 +448,10 @@ def _region_by_steps(
     assert extra is not None
     Hy, hy = extra
     # size scale: distance from the center to the bounds along the axes
-    scale = 0.25 * float(
-        np.min([v for v in np.abs((hy - Hy @ c) / np.linalg.norm(Hy, axis=1)) if v > 0])
-    )
+    # (rows of a slice that do not involve the plane, Hy = 0, do not bound it)
+    norms = np.linalg.norm(Hy, axis=1)
+    live = norms > 0
+    scale = 0.25 * float(np.min([v for v in np.abs((hy - Hy @ c)[live] / norms[live]) if v > 0]))
     return _ray_region(
         feas,
         c,
