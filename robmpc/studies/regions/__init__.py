@@ -21,7 +21,10 @@ It is convex. Two independent ways to compute it in a 2-D plane ``x = c + S y``
     Bisection along rays from an interior point, each test a feasibility problem solved by a
     backend of :mod:`robmpc.backends` (or the controller's own ``step``). The polygon through
     the boundary points is inside the region, so its area is a lower bound; the remaining
-    error is reported as ``error_bound``.
+    error is reported as ``error_bound``. With ``area_tol=`` the rays are refined adaptively
+    until the proven error (inner and outer polygons that also count the radial brackets, for
+    a convex region: docs/theory.md §12) is at most that fraction of the area
+    (:mod:`~robmpc.studies.regions.refine`).
 
 Higher dimensions: :func:`feasible_region` on a 2-D slice (``plane=``), or
 :func:`feasible_volume`, a Monte Carlo estimate of the volume fraction of a box (with its
@@ -29,7 +32,8 @@ standard error) (:mod:`~robmpc.studies.regions.feasibility`).
 
 Modules: :mod:`~robmpc.studies.regions.feasibility` (the ``(x, z)`` constraint set, exact
 tests, sampled volume), :mod:`~robmpc.studies.regions.projection`,
-:mod:`~robmpc.studies.regions.rays`, :mod:`~robmpc.studies.regions.region` (the result and
+:mod:`~robmpc.studies.regions.rays`, :mod:`~robmpc.studies.regions.refine`,
+:mod:`~robmpc.studies.regions.region` (the result and
 :func:`feasible_region`).
 """
 
