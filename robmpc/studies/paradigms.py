@@ -45,10 +45,17 @@ import numpy as np
 from scipy.stats import beta
 
 from robmpc import systems
-from robmpc.controllers import AdaptiveTubeMPC
+from robmpc.controllers import (
+    AdaptiveTubeMPC,
+    EllipsoidalTubeMPC,
+    MultiStageMPC,
+    SafetyFilter,
+    StochasticMPC,
+)
 from robmpc.cost import QuadraticCost
 from robmpc.disturbances import UniformDisturbance, VertexDisturbance
 from robmpc.exceptions import OptionError, SetError, TighteningError, ValidationError
+from robmpc.lqr import dlqr
 from robmpc.models import LinearParameterAffineModel
 from robmpc.ocp import OCP
 from robmpc.sets import Ellipsoid
@@ -225,6 +232,86 @@ register_paradigm(
     description="AdaptiveTubeMPC (prior: a 5 % ball about the nominal parameter)",
     requires=_has_parameter_model,
 )
+
+
+def _linear_ocp(system: Any, horizon: int) -> OCP:
+    return OCP(
+        system.model,
+        int(horizon),
+        QuadraticCost(system.Q, system.R),
+        state_set=system.state_set(),
+        input_set=system.input_set(),
+    )
+
+
+def _build_multistage(system: Any, horizon: int, solver: str) -> Any:
+    return MultiStageMPC(
+        _linear_ocp(system, horizon), disturbance_set=system.disturbance_set(), solver=solver
+    )
+
+
+def _uniform_covariance(system: Any) -> np.ndarray:
+    """Covariance of ``w`` uniform on the plant's disturbance box: ``diag(b^2 / 3)``."""
+    b = np.broadcast_to(np.asarray(system.w_bound, dtype=float), (system.nw,))
+    return np.diag(b**2 / 3.0)
+
+
+def _build_stochastic(system: Any, horizon: int, solver: str) -> Any:
+    return StochasticMPC(
+        _linear_ocp(system, horizon),
+        _uniform_covariance(system),
+        solver=solver,
+        distribution="chebyshev",
+        saturate=True,
+    )
+
+
+def _build_ellipsoidal(system: Any, horizon: int, solver: str) -> Any:
+    return EllipsoidalTubeMPC(_linear_ocp(system, horizon), system.disturbance_set(), solver=solver)
+
+
+def _build_safety_filter(system: Any, horizon: int, solver: str) -> Any:
+    model = system.model
+    K, _, _ = dlqr(model.A, model.B, system.Q, system.R)
+
+    def lqr_proposal(x: np.ndarray) -> np.ndarray:
+        return -K @ np.asarray(x, dtype=float)
+
+    return SafetyFilter(
+        _linear_ocp(system, horizon),
+        system.disturbance_set(),
+        proposal=lqr_proposal,
+        solver=solver,
+    )
+
+
+for _name, _build, _robust, _desc in (
+    (
+        "multistage",
+        _build_multistage,
+        True,
+        "MultiStageMPC over the disturbance vertices, robust horizon 1 (Lucia et al. 2013)",
+    ),
+    (
+        "stochastic",
+        _build_stochastic,
+        False,
+        "StochasticMPC, Chebyshev PRS of the uniform noise, 5 % risk (Hewing et al. 2020)",
+    ),
+    (
+        "ellipsoidal_tube",
+        _build_ellipsoidal,
+        True,
+        "EllipsoidalTubeMPC, LMI-designed tube (Kothare et al. 1996; Mayne et al. 2005)",
+    ),
+    (
+        "safety_filter",
+        _build_safety_filter,
+        True,
+        "SafetyFilter of the LQR law on the rigid tube (Wabersich & Zeilinger 2018)",
+    ),
+):
+    register_paradigm(_name, _build, robust=_robust, kind="linear", description=_desc)
 
 
 class ScaledSystem:
