@@ -357,3 +357,56 @@ def test_pickle_round_trip(tmp_path) -> None:
     X = np.array([[0.1, 0.2], [0.3, -0.4]])
     U = np.array([[0.5], [-0.5]])
     np.testing.assert_array_equal(m2.step(X, U), m.step(X, U))
+
+
+def test_adaptive_sl_linearizes_with_the_models_augmented_map() -> None:
+    # AdaptiveSLMPC takes the CasADi model's augmented map (AD, one compiled call) for its
+    # per-step linearization; the complex-step map of the same f0, G (the numpy path, an
+    # independent derivative) gives the same stage model to 1e-10
+    from robmpc.controllers.adaptive.socp import StageModel
+
+    s = cstr_casadi(dt=0.1, Tc_bounds=(250.0, 350.0))
+    ocp = robmpc.OCP(
+        s.parameter_model,
+        15,
+        robmpc.QuadraticCost(s.Q, s.R),
+        state_set=robmpc.Polytope.box(s.x_lb, s.x_ub),
+        input_set=robmpc.Polytope.box(s.u_lb, s.u_ub),
+    )
+    ctrl = robmpc.AdaptiveSLMPC(
+        ocp,
+        robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
+        0.005,
+        x_ref=s.x_ref,
+        u_ref=s.u_ref,
+        region=([-0.6, -0.6], [0.6, 0.6]),
+        settings=robmpc.AdaptiveSettings(rho=0.95, terminal="none"),
+    )
+    assert isinstance(ctrl._linearization_model, CasadiModel)
+    rng = np.random.default_rng(7)
+    Z = rng.uniform(-0.5, 0.5, (15, 2))
+    V = rng.uniform(-0.5, 0.5, (15, 1))
+    fast = ctrl.linearize(Z, V)
+    ctrl._linearization_model = ctrl.augmented  # the complex-step map
+    slow = ctrl.linearize(Z, V)
+    assert isinstance(fast, StageModel)
+    for name in ("A", "B", "a", "Ai", "Bi", "di"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(slow, name), rtol=0, atol=1e-10)
+    # and the closed loops agree: a few steps on either linearization
+    x0 = s.to_scaled_state((0.47, 347.0))
+    runs = []
+    for model in (ctrl.augmented, None):
+        ctrl.reset()
+        if model is None:
+            ctrl._linearization_model = s.parameter_model.augmented_model(
+                x_test=s.x_ref, u_test=np.concatenate([s.u_ref, ctrl.prior_center])
+            )
+        x, us = x0.copy(), []
+        for _ in range(3):
+            st = ctrl.step(x)
+            assert st.success
+            us.append(st.u)
+            x = s.model.step(x, st.u)
+        runs.append(np.array(us))
+    # (the SOCP solver's tolerance amplifies the 1e-15 differences of the two derivatives)
+    np.testing.assert_allclose(runs[1], runs[0], rtol=0, atol=1e-8)

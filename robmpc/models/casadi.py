@@ -494,6 +494,17 @@ class CasadiModel(NonlinearModel):
             return out
         return super().step(x, u, w)
 
+    def values_and_jacobians(
+        self, X: ArrayLike, U: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        r"""Values and AD Jacobians at the points ``(X[k], U[k])``, from one mapped call.
+
+        Returns ``(F (k, nx), A (k, nx, nx), B (k, nx, nu))`` with
+        :math:`F_k = F(x_k, u_k)`, :math:`A_k = \partial_x F`, :math:`B_k = \partial_u F`
+        (new arrays).
+        """
+        return self._values_and_jacobians(X, U)  # type: ignore[arg-type]
+
     def _values_and_jacobians(
         self, X: FloatArray, U: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -244,6 +244,14 @@ class AdaptiveSLMPC(_AdaptiveBase):
         self.augmented = NonlinearModel(
             f_aug, nx, nu + p, None, name=f"{model.name}_aug", x_test=xt, u_test=ut
         )
+        # the per-step linearization: the model's own augmented map when it offers one (a
+        # CasADi parameter-affine model: AD Jacobians and values from one compiled call),
+        # else the complex-step map above; the offline design (sampled or certified Jacobian
+        # box) keeps the map above
+        own = getattr(model, "augmented_model", None)
+        self._linearization_model: NonlinearModel = (
+            own(x_test=xt, u_test=ut) if callable(own) else self.augmented
+        )
         # offline metric over region x inputs x parameter box
         if region is None:
             region = _box_of(self.Fx, self.fx, nx, "state_set")
@@ -471,11 +479,18 @@ class AdaptiveSLMPC(_AdaptiveBase):
         thetas = np.vstack([np.zeros(p), np.eye(p)])  # (p+1, p)
         X = np.tile(Z, (p + 1, 1))
         Ua = np.hstack([np.tile(V, (p + 1, 1)), np.repeat(thetas, N, axis=0)])
-        A, Bfull, _ = self.augmented.linearize_stages(X, Ua)
+        lm = self._linearization_model
+        if lm is self.augmented:
+            A, Bfull, _ = lm.linearize_stages(X, Ua)
+            F0 = lm.discrete_map(Z, np.hstack([V, np.zeros((N, p))]))
+        else:
+            # the model's own map: values and Jacobians of all p + 1 copies in one call; the
+            # first N rows are at theta = 0
+            F, A, Bfull = lm.values_and_jacobians(X, Ua)
+            F0 = F[:N]
         A = A.reshape(p + 1, N, nx, nx)
         Bu = Bfull[:, :, :nu].reshape(p + 1, N, nx, nu)
         Gd = Bfull[:N, :, nu:]  # (N, nx, p): regressor at the plan
-        F0 = self.augmented.discrete_map(Z, np.hstack([V, np.zeros((N, p))]))
         A0, B0 = A[0], Bu[0]
         a0 = F0 - np.einsum("kij,kj->ki", A0, Z) - np.einsum("kij,kj->ki", B0, V)
         Ai = np.transpose(A[1:] - A0[None], (1, 0, 2, 3))  # (N, p, nx, nx)
