@@ -209,6 +209,7 @@ def run(
     plant = ctrl.model.model(np.array([0.5, -0.4]))
     x = np.array([1.0, 1.5])
     nat_w, nat_s, dpp_w, dpp_s, reb_w, reb_s, du, du_reb = [], [], [], [], [], [], [], []
+    step_w: list[float] = []
     nat_it, dpp_it, dobj = [], [], []
     backend = ctrl.solver._backend  # type: ignore[attr-defined]
     timed = _TimedClarabel(backend._solver)
@@ -241,12 +242,15 @@ def run(
     backend._solver = timed
     try:
         for t in range(steps):
+            ts = time.perf_counter()
             if ctrl._prev is not None:
                 ctrl.observe(ctrl._prev[0], ctrl._prev[1], x)
             tube = ctrl._stage_model(x)
             t0 = time.perf_counter()
             sol, parts = ctrl._solve_once(x, tube)
-            nat_w.append(time.perf_counter() - t0)
+            t1 = time.perf_counter()
+            nat_w.append(t1 - t0)
+            step_w.append(t1 - ts)
             nat_s.append(sol.solve_time)
             nat_it.append(sol.iterations)
             u = parts["v"][0] - K @ (x - parts["z"][0])
@@ -266,6 +270,8 @@ def run(
     finally:
         backend._solver = timed.raw
     raw_w = timed.walls
+    floor = np.asarray(nat_w) / np.asarray(raw_w)  # per step: robmpc's SOCP solve / clarabel
+    step_floor = np.asarray(step_w) / np.asarray(raw_w)
     ms = lambda a: 1e3 * float(np.nanmedian(a))  # noqa: E731
     p90 = lambda a: 1e3 * float(np.nanpercentile(a, 90))  # noqa: E731
     res: dict[str, Any] = {
@@ -275,6 +281,9 @@ def run(
         "native_iterations": float(np.median(nat_it)),
         "native_clarabel_wall_median_ms": ms(raw_w),
         "native_rest_median_ms": ms(np.asarray(nat_w) - np.asarray(raw_w)),
+        "native_step_median_ms": ms(step_w),
+        "floor_ratio_median": float(np.median(floor)),
+        "step_floor_ratio_median": float(np.median(step_floor)),
         "block": block,
         "cvxpy_median_ms": ms(dpp_w),
         "cvxpy_p90_ms": p90(dpp_w),
@@ -369,6 +378,16 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
         print(
             f"{N:>3} | {r['native_clarabel_wall_median_ms']:>8.3f} | "
             f"{r['native_rest_median_ms']:>8.3f}"
+        )
+    print(
+        "\nagainst the solver floor (target <= 1.3): per-step ratios, medians; 'SOCP' = data "
+        "assembly + Solver.solve, 'step' = also the estimator update and the stage model"
+    )
+    print(f"{'N':>3} | {'step ms':>8} {'step/clarabel':>13} | {'SOCP/clarabel':>13}")
+    for N, r in zip(args.horizon, results):
+        print(
+            f"{N:>3} | {r['native_step_median_ms']:>8.3f} {r['step_floor_ratio_median']:>13.2f}"
+            f" | {r['floor_ratio_median']:>13.2f}"
         )
     print(
         "\nbaseline = cvxpy with Parameters (DPP, compiled once) is the target; 'rebuilt' = "

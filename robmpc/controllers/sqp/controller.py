@@ -235,6 +235,7 @@ class SuccessiveLinearizationMPC(Controller):
         assert c.P is not None
         self.scaling: VariableScaling = variable_scaling(ocp, self.settings.scaling)
         self._elastic: tuple[LinearizedQP, Any] | None = None
+        self._sub: SQPSubproblem | None = None  # built on first use (_subproblem)
         self.lqp = self._linearized_qp(ocp.soft_state)
         self.cqp: CondensedLinearizedQP | None = None
         form = self.settings.form
@@ -489,8 +490,14 @@ class SuccessiveLinearizationMPC(Controller):
         )
 
     def _subproblem(self) -> SQPSubproblem:
-        """This controller's pieces of the SQP iteration (bound to this object)."""
-        return SQPSubproblem(
+        """This controller's pieces of the SQP iteration (bound to this object).
+
+        Built once per :meth:`_build` (the pattern and the bound methods do not change
+        between steps).
+        """
+        if self._sub is not None and self._sub.lqp is self.lqp:
+            return self._sub
+        self._sub = SQPSubproblem(
             lqp=self.lqp,
             solve_qp=self._qp,
             linearize=self._linearize_values,
@@ -499,6 +506,7 @@ class SuccessiveLinearizationMPC(Controller):
             terminal_law=self.terminal_law,
             elastic_qp=self._elastic_solver if self._elastic_possible() else None,
         )
+        return self._sub
 
     def _elastic_solver(self) -> tuple[LinearizedQP, Any]:
         """The l1-elastic QP of this OCP and its solver, built on first use."""

@@ -149,16 +149,18 @@ def merit(
     nu: FloatArray | float,
     Fv: FloatArray | None = None,
     want_objective: bool = True,
+    XU: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[float, float, FloatArray | None]:
     """``(phi_nu(y), h(y), v(y))``: merit, l1 violation and the violation per QP row.
 
     ``phi = J + sum_i nu_i v_i`` (:mod:`robmpc.controllers.sqp.globalization`), the rows
-    in the program's (scaled) units; ``Fv`` is ``F`` at the stages of ``y`` when known.
+    in the program's (scaled) units; ``Fv`` is ``F`` at the stages of ``y`` when known,
+    ``XU`` the states and inputs of ``y`` (``lqp.unpack(y)``) when known.
     ``(inf, inf, None)`` if ``F`` fails; with ``want_objective=False`` phi is nan.
     """
     lqp = sub.lqp
     if Fv is None:
-        X, U = lqp.unpack(y)
+        X, U = lqp.unpack(y) if XU is None else XU
         try:
             Fv = np.asarray(sub.step(X[:-1], U), dtype=float)
         except ModelError:
@@ -287,13 +289,18 @@ def sqp_iterate(
     shift_lin: tuple[FloatArray, Linearization] | None = None
     # the rate stop can hand the next step its first linearization (SQPOutcome)
     shift_ok = st.contraction_stop and shift_ok
+    # the states and inputs of the current y (lqp.unpack(y)), kept with it: one unpack per
+    # iterate (None when y changed and was not unpacked yet)
+    XU: tuple[FloatArray, FloatArray] | None = None
     for it in range(st.max_iterations):
         shift_lin = None
         if it == st.max_iterations // 2:
             # not converged in half the budget: Powell's decreasing penalties can make the
             # iteration cycle (Chamberlain et al. 1982); the monotone update cannot
             monotone = True
-        Xc, Uc = lqp.unpack(y)
+        if XU is None:
+            XU = lqp.unpack(y)
+        Xc, Uc = XU
         try:
             sol, ys, lam_qp, Fv = sub.solve_qp(Xc, Uc, x0, q, tm, cache, y)
         except ModelError as exc:
@@ -310,6 +317,7 @@ def sqp_iterate(
             X = X.copy()
             X[-1] = Fv[-1]
             y = lqp.pack(X, U)
+            XU = None
         stats.append(sol.status)
         its.append(int(sol.iterations))
         sigma: FloatArray | None = None  # linearized violation left by an elastic step
@@ -337,6 +345,7 @@ def sqp_iterate(
             else:
                 h = merit(sub, y, x0, q, 0.0, Fv, want_objective=False)[1]
             y = y + d
+            XU = lqp.unpack(y)
             at_y = None
             sizes.append(1.0)
             merits.append(math.nan)
@@ -346,7 +355,7 @@ def sqp_iterate(
                 break
             # not yet feasible at the linearization point (h is O(previous step^2)):
             # judge the new point with F only before paying for another QP
-            h = merit(sub, y, x0, q, 0.0, want_objective=False)[1]
+            h = merit(sub, y, x0, q, 0.0, want_objective=False, XU=XU)[1]
             if h <= st.feasibility_tol:
                 converged = True
                 status, message = Status.OPTIMAL, "converged (feasible after the step)"
@@ -381,7 +390,9 @@ def sqp_iterate(
             # merit values below this change are rounding noise: the QP tolerance, and
             # the rounding of the defects F(x_k, u_k) - x_{k+1} (relative to the size of
             # F in the model's units, so larger for 350 K than for a deviation of 0)
-            Xy = lqp.unpack(y)[0]
+            if XU is None:
+                XU = lqp.unpack(y)
+            Xy = XU[0]
             mag = (np.abs(Fv) + np.abs(Xy[1:])) / lqp.x_scale
             noise = 1e-10 * (1.0 + abs(phi0)) + 10.0 * _EPS * float(
                 nu[lqp.rows.dyn] @ mag.reshape(-1)
@@ -404,9 +415,10 @@ def sqp_iterate(
             v_t: FloatArray | None = None
             while t >= st.min_step:
                 yt = y + t * d
+                XUt = lqp.unpack(yt)
+                Xt, Ut = XUt
                 Ft = None
                 if t == 1.0 and expect_stop and shift_ok:
-                    Xt, Ut = lqp.unpack(yt)
                     ta = time.perf_counter()
                     try:
                         vN = sub.terminal_law(Xt[-1])
@@ -423,7 +435,6 @@ def sqp_iterate(
                 elif t == 1.0 and not expect_stop:
                     # full step: evaluate it with the Jacobians (one vectorized call),
                     # reused by the next QP when the step is accepted
-                    Xt, Ut = lqp.unpack(yt)
                     ta = time.perf_counter()
                     try:
                         cache = sub.linearize(Xt, Ut)
@@ -434,7 +445,7 @@ def sqp_iterate(
                     if cache is None:
                         t *= st.backtrack
                         continue
-                _, h_t, v_t = merit(sub, yt, x0, q, 0.0, Ft, want_objective=False)
+                _, h_t, v_t = merit(sub, yt, x0, q, 0.0, Ft, want_objective=False, XU=XUt)
                 J_t, g_t = lqp.objective(yt, q)
                 phi_t = J_t + float(nu @ v_t) if v_t is not None else math.inf
                 if phi_t <= phi0 + st.armijo * t * min(D, 0.0) + noise:
@@ -451,12 +462,13 @@ def sqp_iterate(
                 break
             merits.append(phi_t)
             h = h_t
-            y = yt
+            y, XU = yt, XUt
             at_y = (v_t, J_t, g_t) if v_t is not None else None
         else:
             merits.append(math.nan)
             cache = None
             y = y + t * d
+            XU = None
             at_y = None
         sizes.append(t)
         if (
@@ -475,11 +487,13 @@ def sqp_iterate(
                     message = f"converged (rate estimate {theta:.2g})"
                     break
     slacks = lqp.slacks(y)
+    if XU is None:
+        XU = lqp.unpack(y)
     if math.isnan(h):
-        h = merit(sub, y, x0, q, 0.0, want_objective=False)[1]
+        h = merit(sub, y, x0, q, 0.0, want_objective=False, XU=XU)[1]
     if n_elastic:
         message += f"; elastic mode (l1-relaxed state/terminal rows) in {n_elastic} QP(s)"
-    Xf, Uf = lqp.unpack(y)
+    Xf, Uf = XU
     total = tm.total()
     rep = SQPReport(
         mode=mode,
