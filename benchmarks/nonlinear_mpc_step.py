@@ -41,8 +41,14 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import time
 from typing import Any
+
+# one BLAS thread unless the caller chose: the dense products of these small QPs (the condensed
+# form's elimination) gain nothing from threads, and on a shared machine the threads of
+# OpenBLAS wait for each other; set OPENBLAS_NUM_THREADS to measure with threads
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
@@ -777,6 +783,7 @@ def main() -> None:
         f"robmpc model: the scaled CSTR, one RK4 step per sample (the same RK4 as the CasADi "
         f"model); Jacobians: {jac} of the RK4 map, one batched call per linearization"
     )
+    print(f"BLAS threads: OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")
     print(
         f"CSTR, RK4 dt = 0.1 min, N = {N}, {steps} steps from {len(starts)} starts, best of "
         f"{args.repeats} repeats per method (methods interleaved within each repeat)"
