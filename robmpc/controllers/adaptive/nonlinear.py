@@ -249,7 +249,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
         # else the complex-step map above; the offline design (sampled or certified Jacobian
         # box) keeps the map above
         own = getattr(model, "augmented_model", None)
-        self._linearization_model: NonlinearModel = (
+        self._linearization_model: Any = (
             own(x_test=xt, u_test=ut) if callable(own) else self.augmented
         )
         # offline metric over region x inputs x parameter box
