@@ -123,3 +123,23 @@ def test_adaptive_paradigm_applies_to_parameter_affine_plants_only():
     assert not adaptive.applies(study_system("cstr"))
     with pytest.raises(OptionError, match="requires"):
         paradigm_point("double_integrator", "adaptive_tube", 3, runs=0)
+
+
+@pytest.mark.parametrize("name", ["multistage", "ellipsoidal_tube", "safety_filter"])
+def test_new_robust_paradigms_in_the_study(name):
+    """The paradigms of issue 15 run in the same table: feasible from x0, no violation under
+    vertex disturbances, and a region whose proven error meets the 1 % tolerance."""
+    row = paradigm_point("double_integrator", name, 6, runs=2, steps=12, x0=X0_DI)
+    assert row["x0_feasible"]
+    assert row["violations"] == 0
+    assert row["area_lower"] <= row["area_upper"]
+    assert (row["area_upper"] - row["area_lower"]) <= 0.011 * row["area_upper"]
+
+
+def test_stochastic_paradigm_row_is_complete():
+    """StochasticMPC's row has a region, a cost and a violation rate (chance constraints:
+    the rate is measured, not required to be 0)."""
+    row = paradigm_point("double_integrator", "stochastic", 6, runs=2, steps=12, x0=X0_DI)
+    assert row["x0_feasible"]
+    assert np.isfinite(row["cost_mean"]) and 0.0 <= row["violation_rate"] <= 1.0
+    assert row["area_upper"] > 0
