@@ -564,3 +564,22 @@ def test_rti_lazy_shift_equals_eager_shift() -> None:
         counts.append(calls["n"])
     np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-12)
     assert counts[0] <= counts[1] - 19  # every preparation after the first saves one
+
+
+def test_sqp_stops_at_the_qp_solvers_noise_floor(soft_problem) -> None:
+    """Where an interior-point QP answer leaves steps of about 1e-7 that the line search
+    cannot use (soft CSTR, step 4 of the closed loop from (0.6, 335)), the SQP stops as
+    converged at the noise floor, with the input of an active-set solver's converged SQP."""
+    sysc, ocp = soft_problem
+    plant = _cstr_plant(sysc)
+    ipm = SuccessiveLinearizationMPC(ocp, "clarabel", preset="high")
+    exact = SuccessiveLinearizationMPC(ocp, "daqp")
+    x = sysc.to_scaled_state((0.6, 335.0))
+    messages = []
+    for _ in range(6):
+        st, ref = ipm.step(x), exact.step(x)
+        assert st.success and ref.success
+        assert np.max(np.abs(st.u - ref.u)) <= 1e-6
+        messages.append(st.info["sqp"].message)
+        x = plant(x, st.u)
+    assert any("solver's accuracy" in m for m in messages), messages

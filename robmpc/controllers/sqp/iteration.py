@@ -14,7 +14,13 @@ One iteration at the trajectory :math:`\bar y = (\bar x, \bar u)` (docs/theory.m
    :math:`D = \nabla J^\top d - \sum_i \nu_i v_i(\bar y)` (a bound of the directional
    derivative, docs/theory.md §6.4; :mod:`robmpc.controllers.sqp.globalization`);
 4. stop when :math:`\|d\|_\infty \le` ``step_tol`` and the violation is below
-   ``feasibility_tol`` (in the scaled variables), or on the contraction-rate estimate.
+   ``feasibility_tol`` (in the scaled variables), or on the contraction-rate estimate, or
+   when the iterate stops moving at the QP solver's noise floor: for
+   :data:`NOISE_STALL_ITERATIONS` iterations in a row the accepted move
+   :math:`t\|d\|_\infty` is below ``step_tol``, the QP step itself below
+   :data:`NOISE_STALL_STEP` ``step_tol``, the merit changes by less than its rounding noise
+   and the violation is below ``feasibility_tol`` (an interior-point QP answer at 1e-9 can
+   leave steps of 1e-7 that point nowhere, docs/theory.md §6.4).
 
 :func:`sqp_iterate` is that loop. It knows the problem only through an
 :class:`SQPSubproblem`: the linearized QP's pattern (:class:`robmpc.transcription.LinearizedQP`)
@@ -52,6 +58,14 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 _EPS = float(np.finfo(float).eps)
+
+#: Consecutive iterations at the QP solver's noise floor (see :func:`sqp_iterate`) after
+#: which the SQP stops as converged.
+NOISE_STALL_ITERATIONS = 3
+
+#: The QP step must be below this multiple of ``step_tol`` for the noise-floor stop: a
+#: larger step that the line search cannot take is a failure, not convergence.
+NOISE_STALL_STEP = 1e3
 Linearization = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
 """``(A, B, c, F)`` of a batch of stages: Jacobians, affine offsets, values of the map."""
 
@@ -281,6 +295,7 @@ def sqp_iterate(
     status = Status.MAX_ITER
     message = f"iteration limit {st.max_iterations} reached"
     converged = False
+    stalled = 0  # consecutive iterations at the QP solver's noise floor
     h = math.nan
     n_elastic = 0
     cache: Linearization | None = lin0
@@ -464,6 +479,25 @@ def sqp_iterate(
             h = h_t
             y, XU = yt, XUt
             at_y = (v_t, J_t, g_t) if v_t is not None else None
+            # an iterate that no longer moves (t ||d|| below the step tolerance) along a QP
+            # step at the solver's resolution, and whose merit changes within its noise, has
+            # converged as far as the QP answers allow: stop instead of spending the budget
+            at_noise_floor = (
+                t * dn <= st.step_tol
+                and dn <= NOISE_STALL_STEP * st.step_tol
+                and abs(phi_t - phi0) <= noise
+                and h <= st.feasibility_tol
+            )
+            stalled = stalled + 1 if at_noise_floor else 0
+            if stalled >= NOISE_STALL_ITERATIONS:
+                converged = True
+                status = Status.OPTIMAL
+                message = (
+                    f"converged to the QP solver's accuracy (steps of {dn:.2g}, below "
+                    f"{NOISE_STALL_STEP:g} step_tol, change the merit within its rounding noise)"
+                )
+                sizes.append(t)
+                break
         else:
             merits.append(math.nan)
             cache = None
