@@ -1,6 +1,7 @@
 """Helpers shared by the robust successive-linearization controllers.
 
-The disturbance in state coordinates, the region box and its constraint rows, the input box,
+The check that a problem is an :class:`~robmpc.ocp.OCP` of a nonlinear model, the
+disturbance in state coordinates, the region box and its constraint rows, the input box,
 and the tightened OCP a tube controller runs its nominal SL-MPC on.
 """
 
@@ -13,17 +14,18 @@ from numpy.typing import ArrayLike, NDArray
 
 from robmpc._validation import as_vector
 from robmpc.exceptions import DimensionError, ValidationError
+from robmpc.ocp import OCP
 from robmpc.sets import Polytope
 from robmpc.tubes.estimates import set_vertices
 
 if TYPE_CHECKING:
     from robmpc.controllers.robust.terminal import TerminalDesign
-    from robmpc.ocp import NonlinearOCP
 
 FloatArray = NDArray[np.float64]
 
 __all__ = [
     "check_no_design_keywords",
+    "check_nonlinear_ocp",
     "disturbance_vertices",
     "input_box",
     "parent_keywords",
@@ -32,6 +34,20 @@ __all__ = [
     "tightened_ocp",
     "with_region_rows",
 ]
+
+
+def check_nonlinear_ocp(ocp: Any) -> None:
+    """Raise unless ``ocp`` is a :class:`~robmpc.ocp.OCP` of a nonlinear model.
+
+    Raises
+    ------
+    ValidationError
+        ``ocp`` is not an OCP, or its model is not nonlinear (``ocp.kind != "nonlinear"``).
+    """
+    if isinstance(ocp, OCP) and ocp.kind == "nonlinear":
+        return
+    got = f"an OCP of a {ocp.kind} model" if isinstance(ocp, OCP) else type(ocp).__name__
+    raise ValidationError(f"ocp must be a robmpc.OCP of a nonlinear model, got {got}")
 
 
 def disturbance_vertices(model: Any, disturbance_set: Any) -> FloatArray:
@@ -83,7 +99,7 @@ def region_box(
 
 
 def with_region_rows(
-    ocp: NonlinearOCP, box: tuple[FloatArray, FloatArray] | None
+    ocp: OCP, box: tuple[FloatArray, FloatArray] | None
 ) -> tuple[FloatArray | None, FloatArray | None]:
     """State rows of the OCP plus the rows of the region box (the tube must stay inside)."""
     F, f = ocp.F, ocp.f
@@ -97,7 +113,7 @@ def with_region_rows(
     return np.vstack([F, Fr]), np.concatenate([f, fr])
 
 
-def input_box(ocp: NonlinearOCP) -> tuple[FloatArray, FloatArray]:
+def input_box(ocp: OCP) -> tuple[FloatArray, FloatArray]:
     """The bounding box ``(lb, ub)`` of the OCP's input set.
 
     Raises
@@ -113,13 +129,13 @@ def input_box(ocp: NonlinearOCP) -> tuple[FloatArray, FloatArray]:
 
 
 def tightened_ocp(
-    ocp: NonlinearOCP,
+    ocp: OCP,
     state_set: Any,
     state_margins: Any,
     input_margins: Any,
     terminal_set: Any,
     terminal: TerminalDesign | None = None,
-) -> NonlinearOCP:
+) -> OCP:
     """The OCP a tube controller solves: ``ocp`` with the tube margins and terminal set.
 
     ``state_set`` replaces the OCP's state set when given (the region box added to it). A

@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from robmpc.controllers.base import ControllerOptions
 from robmpc.controllers.robust.common import (
     check_no_design_keywords,
+    check_nonlinear_ocp,
     parent_keywords,
     region_box,
     region_state_set,
@@ -34,7 +35,7 @@ from robmpc.controllers.robust.terminal import (
 )
 from robmpc.controllers.sqp import SQPSettings, SuccessiveLinearizationMPC
 from robmpc.exceptions import TighteningError, ValidationError
-from robmpc.ocp import NonlinearOCP
+from robmpc.ocp import OCP
 from robmpc.tubes import ContractionTube, check_nonempty
 from robmpc.tubes.norms import inv_sqrt_apply
 
@@ -66,7 +67,7 @@ class ContractionTubeDesign:
         Margins of the state rows (stages ``0..N``) and input rows (``0..N-1``).
     terminal : TerminalDesign or None
         The designed terminal ingredients (None when the OCP has its own terminal set).
-    tightened_ocp : NonlinearOCP
+    tightened_ocp : OCP
         The OCP the controller solves.
     """
 
@@ -77,7 +78,7 @@ class ContractionTubeDesign:
     state_margins: FloatArray | None
     input_margins: FloatArray | None
     terminal: TerminalDesign | None
-    tightened_ocp: NonlinearOCP
+    tightened_ocp: OCP
 
 
 def contraction_nonempty(
@@ -135,7 +136,7 @@ def contraction_nonempty(
 
 
 def _tube_on(
-    ocp: NonlinearOCP,
+    ocp: OCP,
     md: MetricDesign,
     box: tuple[FloatArray, FloatArray] | None,
     tc_mode: str,
@@ -188,7 +189,7 @@ def _tube_on(
 
 
 def design_contraction_tube(
-    ocp: NonlinearOCP,
+    ocp: OCP,
     disturbance_set: Any,
     *,
     metric: Any = None,
@@ -223,7 +224,7 @@ def design_contraction_tube(
 
     Parameters
     ----------
-    ocp : NonlinearOCP
+    ocp : OCP
     disturbance_set : Polytope or vertices
     metric : ContractionMetric, optional
         From :func:`robmpc.tubes.contraction_metric`; default: designed over ``region``.
@@ -253,8 +254,7 @@ def design_contraction_tube(
     designed: list[MetricDesign] = []
 
     def attempt(rate: float | None) -> ContractionTubeDesign:
-        if not isinstance(ocp, NonlinearOCP):
-            raise ValidationError(f"ocp must be a robmpc.NonlinearOCP, got {type(ocp).__name__}")
+        check_nonlinear_ocp(ocp)
         tc_mode = terminal_cost_mode(terminal_cost, ocp)
         t_check = terminal_check_mode(terminal_check)
         gen = rng if rng is not None else np.random.default_rng(0)
@@ -324,7 +324,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
 
     Parameters
     ----------
-    ocp : NonlinearOCP
+    ocp : OCP
     disturbance_set : Polytope or vertices, optional
         ``W`` (needed unless ``design`` is given).
     metric : ContractionMetric, optional
@@ -417,13 +417,13 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
     tube : ContractionTube
     w_bar, rho : float
     terminal : TerminalDesign or None
-    nominal_ocp : NonlinearOCP
+    nominal_ocp : OCP
         The untightened OCP (``ocp`` is the tightened one).
     """
 
     def __init__(
         self,
-        ocp: NonlinearOCP,
+        ocp: OCP,
         disturbance_set: Any = None,
         solver: str | None = None,
         *,

@@ -19,6 +19,7 @@ from robmpc._validation import as_matrix
 from robmpc.controllers.base import ControllerOptions
 from robmpc.controllers.robust.common import (
     check_no_design_keywords,
+    check_nonlinear_ocp,
     disturbance_vertices,
     parent_keywords,
     region_box,
@@ -37,7 +38,7 @@ from robmpc.controllers.robust.terminal import (
 from robmpc.controllers.sqp import SQPSettings, SuccessiveLinearizationMPC
 from robmpc.cost import riccati_terminal_weight
 from robmpc.exceptions import OptionError, TighteningError, ValidationError
-from robmpc.ocp import NonlinearOCP
+from robmpc.ocp import OCP
 from robmpc.sets import Polytope
 from robmpc.tubes import (
     LipschitzTube,
@@ -80,7 +81,7 @@ class LipschitzTubeDesign:
         input rows (stages ``0..N-1``).
     terminal : TerminalDesign or None
         The designed terminal ingredients (None when the OCP has its own terminal set).
-    tightened_ocp : NonlinearOCP
+    tightened_ocp : OCP
         The OCP the controller solves: margins, region rows, terminal set and weight.
     """
 
@@ -95,7 +96,7 @@ class LipschitzTubeDesign:
     state_margins: FloatArray | None
     input_margins: FloatArray | None
     terminal: TerminalDesign | None
-    tightened_ocp: NonlinearOCP
+    tightened_ocp: OCP
 
 
 def _lipschitz_nonempty(
@@ -171,7 +172,7 @@ def _lipschitz_nonempty(
     )
 
 
-def _gain(K: Any, ocp: NonlinearOCP) -> FloatArray | None:
+def _gain(K: Any, ocp: OCP) -> FloatArray | None:
     if isinstance(K, str):
         if K != "lqr":
             raise OptionError(f"K must be 'lqr', an array (nu, nx) or None, got {K!r}")
@@ -197,7 +198,7 @@ def _lipschitz_value(L: Any) -> tuple[float, Any, str]:
 
 
 def design_lipschitz_tube(
-    ocp: NonlinearOCP,
+    ocp: OCP,
     disturbance_set: Any,
     *,
     L: Any = None,
@@ -222,7 +223,7 @@ def design_lipschitz_tube(
 
     Parameters
     ----------
-    ocp : NonlinearOCP
+    ocp : OCP
         Nominal problem (untightened sets; its terminal set, if any, is used as given and
         the terminal conditions are then not checked).
     disturbance_set : Polytope or (k, nw) vertices
@@ -265,8 +266,7 @@ def design_lipschitz_tube(
         Empty tightened sets, or terminal conditions that cannot hold (the message gives the
         numbers).
     """
-    if not isinstance(ocp, NonlinearOCP):
-        raise ValidationError(f"ocp must be a robmpc.NonlinearOCP, got {type(ocp).__name__}")
+    check_nonlinear_ocp(ocp)
     nu, N = ocp.nu, ocp.horizon
     tc_mode = terminal_cost_mode(terminal_cost, ocp)
     t_check = terminal_check_mode(terminal_check)
@@ -368,7 +368,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
 
     Parameters
     ----------
-    ocp : NonlinearOCP
+    ocp : OCP
         Nominal problem (untightened sets).
     disturbance_set : Polytope or (k, nw) vertices, optional
         ``W`` (needed unless ``design`` is given).
@@ -390,7 +390,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
     design : LipschitzTubeDesign
     tube, L, mu, lipschitz, lipschitz_method, terminal, K :
         Those of :attr:`design`.
-    nominal_ocp : NonlinearOCP
+    nominal_ocp : OCP
         The untightened OCP (``ocp`` is the tightened one).
 
     Raises
@@ -405,7 +405,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
 
     def __init__(
         self,
-        ocp: NonlinearOCP,
+        ocp: OCP,
         disturbance_set: Any = None,
         solver: str | None = None,
         *,

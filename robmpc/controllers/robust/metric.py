@@ -22,7 +22,7 @@ from robmpc.tubes import JacobianPolytope, contraction_metric, disturbance_bound
 from robmpc.tubes.estimates import budget_points, region_jacobians
 
 if TYPE_CHECKING:
-    from robmpc.ocp import NonlinearOCP
+    from robmpc.ocp import OCP
 
 FloatArray = NDArray[np.float64]
 
@@ -114,7 +114,7 @@ def bounded_subdivisions(
 
 
 def _metric(
-    ocp: NonlinearOCP,
+    ocp: OCP,
     box: tuple[FloatArray, FloatArray] | None,
     metric: Any,
     jacobians: Any,
@@ -255,7 +255,7 @@ class MetricDesign:
 
 
 def design_metric(
-    ocp: NonlinearOCP,
+    ocp: OCP,
     disturbance_set: Any,
     box: tuple[FloatArray, FloatArray] | None,
     *,
@@ -272,7 +272,7 @@ def design_metric(
 
     Parameters
     ----------
-    ocp : NonlinearOCP
+    ocp : OCP
         Its model, and its input set (the input box of the design).
     disturbance_set : Polytope or (k, nw) vertices
         ``W``; :math:`\bar w` is the largest :math:`\|E w\|_P` over its vertices.

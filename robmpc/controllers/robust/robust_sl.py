@@ -22,6 +22,7 @@ from robmpc.backends import Solver, backend_capabilities
 from robmpc.controllers.base import ControllerOptions, Plan, _Outcome, resolve_solver
 from robmpc.controllers.robust.common import (
     check_no_design_keywords,
+    check_nonlinear_ocp,
     input_box,
     parent_keywords,
     region_box,
@@ -51,7 +52,7 @@ from robmpc.exceptions import (
     TighteningError,
     ValidationError,
 )
-from robmpc.ocp import NonlinearOCP, constraint_rows
+from robmpc.ocp import OCP, constraint_rows
 from robmpc.sets import Polytope
 from robmpc.status import Status
 from robmpc.tubes import (
@@ -114,7 +115,7 @@ class RobustSLSettings:
 
 
 def _linearization_constant(
-    ocp: NonlinearOCP,
+    ocp: OCP,
     box: tuple[FloatArray, FloatArray],
     ubox: tuple[FloatArray, FloatArray],
     P: FloatArray,
@@ -202,9 +203,9 @@ class RobustSLDesign:
         Bound of :math:`s_N`, ``(1 + terminal_slack)`` times the fixed point.
     terminal : TerminalDesign or None
     robust_settings : RobustSLSettings
-    nominal_ocp : NonlinearOCP
+    nominal_ocp : OCP
         The OCP with the terminal weight of the terminal design (the SOCP's cost).
-    initial_ocp : NonlinearOCP
+    initial_ocp : OCP
         The nominal OCP tightened with :math:`s^{(0)}`, solved by converged SQP at the first
         step.
     socp : RobustSOCP
@@ -222,8 +223,8 @@ class RobustSLDesign:
     s_bar: float
     terminal: TerminalDesign | None
     robust_settings: RobustSLSettings
-    nominal_ocp: NonlinearOCP
-    initial_ocp: NonlinearOCP
+    nominal_ocp: OCP
+    initial_ocp: OCP
     socp: RobustSOCP
 
 
@@ -252,7 +253,7 @@ def _nominal_tube(rho: float, w_bar: float, L: float, c_xi: float, N: int) -> tu
 
 
 def design_robust_sl(
-    ocp: NonlinearOCP,
+    ocp: OCP,
     disturbance_set: Any,
     *,
     region: tuple[ArrayLike, ArrayLike],
@@ -295,8 +296,7 @@ def design_robust_sl(
         The tube has no fixed point, the tightened sets are empty, or the terminal conditions
         cannot hold.
     """
-    if not isinstance(ocp, NonlinearOCP):
-        raise ValidationError(f"ocp must be a robmpc.NonlinearOCP, got {type(ocp).__name__}")
+    check_nonlinear_ocp(ocp)
     rs = robust_settings if robust_settings is not None else RobustSLSettings()
     if not isinstance(rs, RobustSLSettings):
         raise OptionError("robust_settings must be a RobustSLSettings")
@@ -416,7 +416,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
 
     Parameters
     ----------
-    ocp : NonlinearOCP
+    ocp : OCP
     disturbance_set : Polytope or vertices, optional
         ``W`` (needed unless ``design`` is given).
     region : (lb, ub), optional
@@ -484,14 +484,14 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
         Provenance of the metric and of ``L_tilde`` (``"estimate: ..."``/``"certified: ..."``).
     jacobians, metric_certified, linearization_error :
         The Jacobian polytope and the LinearizationErrorEstimate used (or None).
-    nominal_ocp : NonlinearOCP
+    nominal_ocp : OCP
         The OCP with the designed terminal weight (``ocp`` is the tightened one of the first
         step's SQP).
     """
 
     def __init__(
         self,
-        ocp: NonlinearOCP,
+        ocp: OCP,
         disturbance_set: Any = None,
         solver: str | None = None,
         *,

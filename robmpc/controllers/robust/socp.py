@@ -18,7 +18,7 @@ from robmpc.programs import SOCP, RotatedSecondOrderCone, SecondOrderCone
 from robmpc.transcription import PatternBuilder
 
 if TYPE_CHECKING:
-    from robmpc.ocp import NonlinearOCP
+    from robmpc.ocp import OCP
 
 FloatArray = NDArray[np.float64]
 
@@ -48,7 +48,7 @@ class RobustSOCP:
 
     def __init__(
         self,
-        ocp: NonlinearOCP,
+        ocp: OCP,
         F: FloatArray | None,
         f: FloatArray | None,
         cF: FloatArray | None,

@@ -25,7 +25,7 @@ from robmpc.sets import Polytope
 from robmpc.tubes.terminal import certify_terminal
 
 if TYPE_CHECKING:
-    from robmpc.ocp import NonlinearOCP
+    from robmpc.ocp import OCP
 
 FloatArray = NDArray[np.float64]
 
@@ -294,10 +294,10 @@ def _terminal_polytope(T: FloatArray, xr: FloatArray, level: float) -> Any:
     return Polytope(H, h)
 
 
-def terminal_cost_mode(mode: Any, ocp: NonlinearOCP) -> str:
+def terminal_cost_mode(mode: Any, ocp: OCP) -> str:
     """Resolve ``terminal_cost``: ``"auto"`` -> ``"scale"`` for the default weight, else check.
 
-    The default weight is the one :class:`NonlinearOCP` fills in for ``cost.P=None``: the DARE
+    The default weight is the one :class:`OCP` fills in for ``cost.P=None``: the DARE
     solution of the linearization at the terminal reference (recomputed and compared exactly;
     a user-given ``P`` equal to it bit for bit is treated as the default).
     """
@@ -328,7 +328,7 @@ def terminal_check_mode(mode: Any) -> str:
 
 
 def certify_terminal_design(
-    design: TerminalDesign, ocp: NonlinearOCP, interval_f: Any = None
+    design: TerminalDesign, ocp: OCP, interval_f: Any = None
 ) -> TerminalDesign:
     """``design`` with its invariance and cost decrease proved (``terminal_check="interval"``).
 
@@ -398,7 +398,7 @@ def certify_terminal_design(
 
 def design_terminal(
     kind: str,
-    ocp: NonlinearOCP,
+    ocp: OCP,
     F: FloatArray | None,
     fb: FloatArray | None,
     G: FloatArray | None,
