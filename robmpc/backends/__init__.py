@@ -370,7 +370,7 @@ class Solver:
     ) -> None:
         if not isinstance(program, QP):
             raise ValidationError(
-                f"program must be a robmpc.QP or robmpc.SOCP, got {type(program).__name__}"
+                f"program must be a robmpc.QP or robmpc.programs.SOCP, got {type(program).__name__}"
             )
         factory = _lookup(solver)
         settings = make_settings(
@@ -655,7 +655,7 @@ class Solver:
         Gx : array_like, optional
             New values of the cone matrices, ``(solver.program.cone_nnz,)``: the concatenated
             CSC data ``cones[i].G.data`` (sorted indices, explicit zeros kept) in cone order,
-            the order of :meth:`robmpc.SOCP.cone_values`. The patterns stay fixed.
+            the order of :meth:`robmpc.programs.SOCP.cone_values`. The patterns stay fixed.
         g : array_like, optional
             New cone offsets, ``(solver.program.cone_rows,)``: the concatenated ``cones[i].g``.
             Cone values are updated in place where ``capabilities.cone_update`` (clarabel);

@@ -8,7 +8,7 @@ A backend wraps one solver behind three calls:
     change vectors and matrix *values* (CSC data in the order of ``program.P.data`` /
     ``program.A.data``; P full symmetric) inside the fixed sparsity pattern — natively where the
     solver can, otherwise by re-setup. ``Gx`` / ``g`` (cone values in the order of
-    :meth:`robmpc.SOCP.cone_values`) are passed only to SOC-capable backends, and only when
+    :meth:`robmpc.programs.SOCP.cone_values`) are passed only to SOC-capable backends, and only when
     given, so QP-only backends keep the five-argument form;
 ``solve(warm_start)``
     solve and return a :class:`robmpc.Solution` with robmpc's dual sign convention.
@@ -295,9 +295,10 @@ class Backend(ABC):
         """Update vectors and matrix values (CSC data of the setup pattern).
 
         SOC-capable backends also take the keywords ``Gx`` (concatenated ``G_i.data``) and
-        ``g`` (concatenated offsets ``g_i``), in the order of :meth:`robmpc.SOCP.cone_values`;
-        :class:`robmpc.Solver` passes them only when the caller gives them, so QP-only
-        backends may implement the five positional arguments alone.
+        ``g`` (concatenated offsets ``g_i``), in the order of
+        :meth:`robmpc.programs.SOCP.cone_values`; :class:`robmpc.Solver` passes them only when
+        the caller gives them, so QP-only backends may implement the five positional arguments
+        alone.
         """
 
     @abstractmethod

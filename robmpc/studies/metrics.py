@@ -68,7 +68,7 @@ def margin_table(
     state_set: Any = None,
     input_set: Any = None,
 ) -> Any:
-    """Per-stage margins of a tube (:mod:`robmpc.tightening`) for the rows of the given sets.
+    """Per-stage margins of a tube (:mod:`robmpc.tubes`) for the rows of the given sets.
 
     Parameters
     ----------
@@ -208,7 +208,7 @@ def closed_loop_cost(
     ----------
     plant, controller, x0, steps, runs, disturbance, rng :
         As for :func:`robmpc.monte_carlo` (``disturbance`` a sampler such as
-        :class:`robmpc.UniformDisturbance`, drawn with ``rng``).
+        :class:`robmpc.disturbances.UniformDisturbance`, drawn with ``rng``).
     Q, R : array_like, optional
         Weights of the cost (default: ``controller.ocp.cost``).
     state_set, input_set : Polytope, optional

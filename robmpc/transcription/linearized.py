@@ -188,7 +188,7 @@ class LinearizedQP:
         :math:`\rho_1 \mathbf 1^\top\sigma + \rho_2\|\sigma\|^2` (exact l1 penalty,
         Kerrigan & Maciejowski 2000). The slacks are the last block of the decision vector.
     x_scale, u_scale, x_offset, u_offset : (nx,), (nu,) ndarray, optional
-        Variable scaling (:mod:`robmpc.scaling`): the program's variables are
+        Variable scaling (:mod:`robmpc.controllers.sqp.scaling`): the program's variables are
         :math:`\tilde x_k = (x_k - o_x) / s_x`, :math:`\tilde u_k = (u_k - o_u) / s_u`
         (slacks unchanged, :math:`y = D\tilde y + o`) and the dynamics rows are divided by
         :math:`s_x`, so the program data are :math:`\tilde H = D H D`,

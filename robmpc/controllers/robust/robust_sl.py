@@ -406,7 +406,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
     s_k \le g_j`), :math:`s_0 = 0`, :math:`z_0 = x`, :math:`s_N \le \bar s`,
     :math:`z_N \in X_f`. The subproblem is an SOCP with one fixed pattern (the Jacobian values
     and the vectors are updated per step, the cone matrices are constant), solved by Clarabel
-    through :class:`robmpc.SOCP` and :class:`robmpc.Solver`. Applied input
+    through :class:`robmpc.programs.SOCP` and :class:`robmpc.Solver`. Applied input
     :math:`u = v_0` (:math:`z_0 = x`); the fallback shifts the plan with
     :math:`u = v - K (x - z)`.
 
@@ -475,7 +475,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
     Attributes
     ----------
     design : RobustSLDesign
-    socp : robmpc.SOCP
+    socp : robmpc.programs.SOCP
     metric, rho, w_bar, L_tilde, c_xi, s_bar, s_nominal, terminal :
         Those of :attr:`design`.
     last_tube : dict or None
