@@ -263,6 +263,17 @@ def nonlinear_ocp(system: ExampleSystem) -> OCP:
     )
 
 
+def adaptive_ocp(system: ExampleSystem, pm: Any) -> OCP:
+    """The OCP of the adaptive families: the parameter model, identity weights (their default)."""
+    return OCP(
+        pm,
+        system.horizon,
+        QuadraticCost(np.eye(pm.nx), np.eye(pm.nu)),
+        state_set=system.state_set(),
+        input_set=system.input_set(),
+    )
+
+
 @dataclass(frozen=True)
 class Family:
     """One controller family on one plant.
@@ -341,12 +352,9 @@ def controllers_for(system: ExampleSystem) -> list[Family]:
 
             def adaptive_tube() -> Any:
                 return AdaptiveTubeMPC(
-                    pm,
+                    adaptive_ocp(system, pm),
                     robmpc.Ellipsoid.ball(center, radius),
                     float(np.max(system.w_bound)),
-                    state_set=system.state_set(),
-                    input_set=system.input_set(),
-                    horizon=system.horizon,
                 )
 
             fams.append(
@@ -404,14 +412,11 @@ def controllers_for(system: ExampleSystem) -> list[Family]:
             if box is not None:
                 kw["region"] = box
             return AdaptiveSLMPC(
-                pm,
+                adaptive_ocp(system, pm),
                 robmpc.Ellipsoid.ball(center, radius),
                 float(np.max(system.w_bound)),
                 x_ref=system.x_ref,
                 u_ref=system.u_ref,
-                state_set=system.state_set(),
-                input_set=system.input_set(),
-                horizon=system.horizon,
                 **kw,
             )
 

@@ -330,15 +330,19 @@ def test_casadi_parameter_affine_model_agrees_and_drives_adaptive_sl() -> None:
         cstr(dt=0.1, Tc_bounds=(250.0, 350.0)),
         cstr_casadi(dt=0.1, Tc_bounds=(250.0, 350.0)),
     ):
-        ctrl = robmpc.AdaptiveSLMPC(
+        ocp = robmpc.OCP(
             s.parameter_model,
+            15,
+            robmpc.QuadraticCost(np.eye(2), np.eye(1)),
+            state_set=robmpc.Polytope.box(s.x_lb, s.x_ub),
+            input_set=robmpc.Polytope.box(s.u_lb, s.u_ub),
+        )
+        ctrl = robmpc.AdaptiveSLMPC(
+            ocp,
             robmpc.Ellipsoid.ball([1.0, 1.0], 0.05),
             0.005,
             x_ref=s.x_ref,
             u_ref=s.u_ref,
-            state_set=robmpc.Polytope.box(s.x_lb, s.x_ub),
-            input_set=robmpc.Polytope.box(s.u_lb, s.u_ub),
-            horizon=15,
             region=([-0.6, -0.6], [0.6, 0.6]),
             settings=robmpc.AdaptiveSettings(rho=0.95, terminal="none"),
         )
