@@ -92,7 +92,9 @@ for form in ("sparse", "condensed"):
 `robmpc.MPC` solves the same QP; per step only `q, l, u` change."""
     ),
     code(
-        """mpc = robmpc.MPC(ocp, solver="osqp", eps_abs=1e-8, eps_rel=1e-8)
+        """mpc = robmpc.MPC(
+    ocp, options=robmpc.ControllerOptions(solver="osqp", eps_abs=1e-8, eps_rel=1e-8)
+)
 step = mpc.step(x0)
 fast_states, fast_inputs = step.plan.states, step.plan.inputs
 print(step.status, "u =", step.u, f"solver time {1e3 * step.solve_time:.3f} ms, "
