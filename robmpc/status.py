@@ -3,13 +3,18 @@
 Each backend maps its solver's own statuses onto :class:`Status`; the groups
 (:attr:`Status.is_success`, :attr:`Status.is_infeasible`) are what controllers and studies
 look at.
+
+Public names: :class:`Status` and its named groups, frozensets of members that the hot paths
+of the backends test membership against directly: ``SUCCESS`` (optimal, possibly inaccurate),
+``INFEASIBLE``, ``UNBOUNDED`` (each possibly inaccurate), ``LIMIT`` (iteration or time limit)
+and ``USABLE`` (``SUCCESS | LIMIT``: the statuses whose ``x`` and duals a backend returns).
 """
 
 from __future__ import annotations
 
 from enum import Enum
 
-__all__ = ["Status"]
+__all__ = ["INFEASIBLE", "LIMIT", "SUCCESS", "UNBOUNDED", "USABLE", "Status"]
 
 
 class Status(str, Enum):
@@ -49,29 +54,33 @@ class Status(str, Enum):
     @property
     def is_success(self) -> bool:
         """True for OPTIMAL and OPTIMAL_INACCURATE: ``x`` is a usable solution."""
-        return self in _SUCCESS
+        return self in SUCCESS
 
     @property
     def is_infeasible(self) -> bool:
         """True when the solver reported (possibly inaccurate) primal infeasibility."""
-        return self in _INFEASIBLE
+        return self in INFEASIBLE
 
     @property
     def is_unbounded(self) -> bool:
         """True when the solver reported (possibly inaccurate) dual infeasibility."""
-        return self in _UNBOUNDED
+        return self in UNBOUNDED
 
     @property
     def is_limit(self) -> bool:
         """True when an iteration or time limit stopped the solver."""
-        return self in _LIMIT
+        return self in LIMIT
 
 
 # The groups as module-level sets: a frozenset lookup is what the properties do, and the hot
 # paths of the backends test membership directly (no property call on every solve).
-_SUCCESS = frozenset({Status.OPTIMAL, Status.OPTIMAL_INACCURATE})
-_INFEASIBLE = frozenset({Status.INFEASIBLE, Status.INFEASIBLE_INACCURATE})
-_UNBOUNDED = frozenset({Status.UNBOUNDED, Status.UNBOUNDED_INACCURATE})
-_LIMIT = frozenset({Status.MAX_ITER, Status.TIME_LIMIT})
+#: OPTIMAL and OPTIMAL_INACCURATE: ``x`` is a usable solution
+SUCCESS: frozenset[Status] = frozenset({Status.OPTIMAL, Status.OPTIMAL_INACCURATE})
+#: primal infeasibility, possibly inaccurate
+INFEASIBLE: frozenset[Status] = frozenset({Status.INFEASIBLE, Status.INFEASIBLE_INACCURATE})
+#: dual infeasibility, possibly inaccurate
+UNBOUNDED: frozenset[Status] = frozenset({Status.UNBOUNDED, Status.UNBOUNDED_INACCURATE})
+#: an iteration or time limit stopped the solver
+LIMIT: frozenset[Status] = frozenset({Status.MAX_ITER, Status.TIME_LIMIT})
 #: statuses whose ``x`` (and duals) a backend returns: success or a limit
-_USABLE = _SUCCESS | _LIMIT
+USABLE: frozenset[Status] = SUCCESS | LIMIT

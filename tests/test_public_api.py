@@ -115,14 +115,17 @@ PACKAGES = [
 
 #: Packages whose module docstring already names every public name (the others are pending).
 DOCUMENTED = {
+    "robmpc.backends",
     "robmpc.controllers",
     "robmpc.controllers.sqp",
     "robmpc.cost",
     "robmpc.ocp",
     "robmpc.programs",
+    "robmpc.sets",
     "robmpc.status",
     "robmpc.studies",
     "robmpc.transcription",
+    "robmpc.tubes",
 }
 
 MOVED = sorted(robmpc._MOVED)

@@ -14,6 +14,18 @@ Tolerances use one vocabulary (``eps_abs``, ``eps_rel``, ``max_iter``, ``time_li
 ``preset``) mapped to each solver's options; solver-native options go unchanged in
 ``options={...}``. The default preset (``preset=None`` == ``"default"``) sets
 ``eps_abs = eps_rel = 1e-6`` for every solver; ``preset="native"`` keeps solver defaults.
+
+Public names
+------------
+:func:`solve`, :class:`Solver`, :func:`available_solvers`
+    Solve a program once, keep a solver alive for re-solves, list the installed backends.
+:class:`Settings`, ``PRESETS``
+    The solver-independent settings and the tolerance presets (``preset -> (eps_abs,
+    eps_rel)``: ``"default"``, ``"high"``, ``"low"``, ``"native"``).
+:func:`backend_capabilities`, :class:`BackendCapabilities`
+    What a backend supports (program classes, in-place updates, warm start).
+:class:`Backend`
+    The interface a backend implements (:mod:`robmpc.backends.base`).
 """
 
 from __future__ import annotations

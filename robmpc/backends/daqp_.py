@@ -64,7 +64,7 @@ from robmpc.backends.base import Backend, BackendCapabilities, Settings
 from robmpc.exceptions import OptionError
 from robmpc.programs import QP
 from robmpc.solution import Solution
-from robmpc.status import _SUCCESS, _USABLE, Status
+from robmpc.status import SUCCESS, USABLE, Status
 
 __all__ = ["STATUS_MAP", "DAQPBackend"]
 
@@ -586,9 +586,9 @@ class DAQPBackend(Backend):
         if self._Ri is not None and x is not None:
             x = self._Ri @ x
         status = STATUS_MAP.get(int(flag), Status.NUMERICAL_ERROR)
-        if status in _SUCCESS and not math.isfinite(fval):
+        if status in SUCCESS and not math.isfinite(fval):
             status = Status.NUMERICAL_ERROR
-        ok = status in _USABLE
+        ok = status in USABLE
         y = self._last_y = self._duals(info["lam"]) if ok else None
         return Solution(
             status,

@@ -28,7 +28,7 @@ from robmpc.backends.base import (
 )
 from robmpc.programs import QP
 from robmpc.solution import Solution
-from robmpc.status import _USABLE, Status
+from robmpc.status import USABLE, Status
 
 __all__ = ["STATUS_MAP", "PIQPBackend"]
 
@@ -148,7 +148,7 @@ class PIQPBackend(Backend):
         status = STATUS_MAP.get(st, Status.NOT_SOLVED)
         x: np.ndarray | None = None
         duals = None
-        if status in _USABLE:
+        if status in USABLE:
             # piqp's result vectors are views of the solver's workspace (overwritten by the next
             # solve): copy them now, reorder the duals only when y is first read
             x = np.array(r.x)

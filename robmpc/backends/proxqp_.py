@@ -34,7 +34,7 @@ from robmpc.backends.base import (
 )
 from robmpc.programs import QP
 from robmpc.solution import Solution
-from robmpc.status import _USABLE, Status
+from robmpc.status import USABLE, Status
 
 __all__ = ["STATUS_MAP", "ProxQPBackend"]
 
@@ -163,7 +163,7 @@ class ProxQPBackend(Backend):
         status = STATUS_MAP.get(info.status, Status.NOT_SOLVED)
         x: np.ndarray | None = None
         duals = None
-        if status in _USABLE:
+        if status in USABLE:
             # r.x, r.y, r.z refer to the solver's results (overwritten by the next solve): copy
             # them now; the eq / ineq reordering of the duals waits until y is first read
             x = np.array(r.x)

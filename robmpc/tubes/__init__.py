@@ -42,12 +42,29 @@ Tubes
     Köhler, Soloperto, Müller, Allgöwer (IEEE TAC 2021); Bayer, Bürger, Allgöwer (ECC 2013):
     scalar tube :math:`s_{k+1} = \rho s_k + \bar w` in a contraction metric :math:`\|\cdot\|_P`.
 
-Offline design (estimates, not certificates, wherever sampling is involved):
-:func:`contraction_metric`, :func:`jacobian_polytope`, :func:`disturbance_bound_P`,
-:func:`lipschitz_constant`, :func:`linearization_error_bound`; emptiness checks
-:func:`check_nonempty`; terminal conditions :func:`lipschitz_terminal_condition`,
-:func:`lipschitz_max_horizon`, and the interval-arithmetic proof of terminal invariance and
-cost decrease :func:`certify_terminal`.
+Every tube implements the :class:`Tube` contract; the sets it bounds need only a support
+function (:class:`SupportSet`).
+
+Offline design (estimates, not certificates, wherever sampling is involved), each returning a
+frozen result object:
+
+* :func:`contraction_metric` -> :class:`ContractionMetric` (metric :math:`P`, gain :math:`K`,
+  rate :math:`\rho`);
+* :func:`jacobian_polytope` -> :class:`JacobianPolytope` (the Jacobians over a region);
+* :func:`lipschitz_constant` -> :class:`LipschitzEstimate`;
+* :func:`linearization_error_bound` -> :class:`LinearizationErrorEstimate` (second-derivative
+  bounds);
+* :func:`disturbance_bound` (smallest :math:`\mu` with :math:`W \subseteq \{\|w\| \le \mu\}`)
+  and :func:`disturbance_bound_P` (:math:`\bar w = \max_{w \in W} \|w\|_P`);
+  :func:`dual_norm` (dual norms of constraint rows).
+
+Emptiness checks :func:`check_nonempty`. Terminal conditions of the Lipschitz tube:
+:func:`lipschitz_terminal_condition`, :func:`lipschitz_max_horizon`,
+:func:`lipschitz_horizon_bounds` (the horizons for which the terminal condition holds),
+:func:`terminal_level` (the level of an ellipsoidal terminal set) and
+:func:`terminal_norm_lipschitz` (the Lipschitz constant of the terminal cost in the tube norm).
+The interval-arithmetic proof of terminal invariance and cost decrease:
+:func:`certify_terminal` -> :class:`TerminalCertificate`.
 
 Modules
 -------
