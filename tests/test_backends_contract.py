@@ -429,12 +429,14 @@ def test_matrix_value_updates_equal_fresh_setup(name):
     # dense matrices are accepted too (values read on the pattern)
     sol_dense = solver.solve(P=P2.toarray(), A=A2.toarray())
     np.testing.assert_allclose(sol_dense.x, fresh.x, atol=tol)
+    assert solver.setups == 1  # value updates on the pattern: no new setup
     # a new nonzero outside the pattern triggers a new setup, still right
     A3 = A2.toarray()
     zero = np.argwhere(A3 == 0)[0]
     A3[tuple(zero)] = 0.7
     sol3 = solver.solve(A=sp.csc_matrix(A3))
     np.testing.assert_allclose(sol3.x, robmpc.solve(QP(P2, q, A3, l, u), name).x, atol=tol)
+    assert solver.setups == 2
 
 
 @pytest.mark.parametrize("name", BACKENDS)

@@ -107,8 +107,7 @@ def test_prepare_feedback_split_and_fixed_pattern(cstr_problem) -> None:
     ctrl = SuccessiveLinearizationMPC(ocp, "osqp", settings=SQPSettings(mode="rti"))
     program = ctrl.solver.program
     pattern = (program.A.indptr.copy(), program.A.indices.copy())
-    resetups = []
-    ctrl.solver._resetup_with = lambda *a: resetups.append(a)  # type: ignore[method-assign]
+    setups = ctrl.solver.setups
     x = sysc.to_scaled_state((0.3, 335.0))
     first = ctrl.step(x)  # converged SQP initialization + prepare()
     assert first.info["sqp"].mode == "rti-init" and first.info["sqp"].converged
@@ -133,7 +132,7 @@ def test_prepare_feedback_split_and_fixed_pattern(cstr_problem) -> None:
     assert ctrl.solver.program is program  # never rebuilt
     assert np.array_equal(program.A.indptr, pattern[0])
     assert np.array_equal(program.A.indices, pattern[1])
-    assert resetups == []
+    assert ctrl.solver.setups == setups  # never set up again
     assert ctrl.preparation_time > 0
 
 

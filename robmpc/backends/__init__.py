@@ -421,9 +421,11 @@ class Solver:
         self._g: FloatArray | None = None
         self._sol_program: QP = program
         self._last: Solution | None = None
+        self._setups = 0
         self._setup(program)
 
     def _setup(self, program: QP) -> None:
+        self._setups += 1
         t0 = time.perf_counter()
         try:
             self._backend.setup(program, self.settings)
@@ -437,6 +439,16 @@ class Solver:
     def capabilities(self) -> BackendCapabilities:
         """What the backend supports (see :class:`BackendCapabilities`)."""
         return self._backend.capabilities
+
+    @property
+    def setups(self) -> int:
+        """How often the program was set up: 1 after construction, +1 for each re-setup.
+
+        A re-setup happens when an update leaves the sparsity pattern of the program
+        (:meth:`solve` or :meth:`update` with a ``P`` or ``A`` that has a new nonzero); value
+        updates on the pattern never set up again.
+        """
+        return self._setups
 
     @property
     def last_solution(self) -> Solution | None:
