@@ -1,7 +1,8 @@
 """Replay of the QPs of the converged DAQP SQP: robmpc's per-QP overhead (update + solve).
 
 Records the ``(q, l, u, Ax, warm_start)`` calls that ``SuccessiveLinearizationMPC(ocp, "daqp",
-eps_abs=1e-9, SQPSettings(step_tol=1e-6, contraction_stop=True))`` makes to its
+options=ControllerOptions(eps_abs=1e-9), settings=SQPSettings(step_tol=1e-6,
+contraction_stop=True))`` makes to its
 :class:`robmpc.Solver` over the closed loops of ``benchmarks/nonlinear_mpc_step.py`` (CSTR,
 N = 20, both starts), then replays that sequence through fresh Solvers and reports the median
 wall time per ``Solver.solve`` call (update + solve + duals), next to DAQP's own solve time.
@@ -27,6 +28,7 @@ import numpy as np
 
 from benchmarks.nonlinear_mpc_step import disturbances, make_problem
 from robmpc import Solver
+from robmpc.controllers import ControllerOptions
 from robmpc.controllers.sqp import SQPSettings, SuccessiveLinearizationMPC
 
 
@@ -36,7 +38,7 @@ def record(steps: int, form: str = "sparse") -> tuple[Any, list[dict[str, Any]]]
     ctrl = SuccessiveLinearizationMPC(
         ocp,
         "daqp",
-        eps_abs=1e-9,
+        options=ControllerOptions(eps_abs=1e-9),
         settings=SQPSettings(step_tol=1e-6, contraction_stop=True, form=form),
     )
     calls: list[dict[str, Any]] = []
