@@ -225,6 +225,7 @@ def design_contraction_tube(
     Parameters
     ----------
     ocp : OCP
+        An OCP of a nonlinear model (``ocp.kind == "nonlinear"``).
     disturbance_set : Polytope or vertices
     metric : ContractionMetric, optional
         From :func:`robmpc.tubes.contraction_metric`; default: designed over ``region``.
@@ -325,6 +326,7 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
     Parameters
     ----------
     ocp : OCP
+        An OCP of a nonlinear model (``ocp.kind == "nonlinear"``).
     disturbance_set : Polytope or vertices, optional
         ``W`` (needed unless ``design`` is given).
     metric : ContractionMetric, optional

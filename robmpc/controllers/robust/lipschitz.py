@@ -224,7 +224,8 @@ def design_lipschitz_tube(
     Parameters
     ----------
     ocp : OCP
-        Nominal problem (untightened sets; its terminal set, if any, is used as given and
+        Nominal problem of a nonlinear model (``ocp.kind == "nonlinear"``; untightened sets;
+        its terminal set, if any, is used as given and
         the terminal conditions are then not checked).
     disturbance_set : Polytope or (k, nw) vertices
         ``W``; ``mu`` is its bound in the tube norm (:func:`robmpc.tubes.disturbance_bound`,
@@ -369,7 +370,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
     Parameters
     ----------
     ocp : OCP
-        Nominal problem (untightened sets).
+        Nominal problem of a nonlinear model (``ocp.kind == "nonlinear"``; untightened sets).
     disturbance_set : Polytope or (k, nw) vertices, optional
         ``W`` (needed unless ``design`` is given).
     solver : str, optional

@@ -417,6 +417,7 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
     Parameters
     ----------
     ocp : OCP
+        An OCP of a nonlinear model (``ocp.kind == "nonlinear"``).
     disturbance_set : Polytope or vertices, optional
         ``W`` (needed unless ``design`` is given).
     region : (lb, ub), optional
