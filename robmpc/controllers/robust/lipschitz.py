@@ -225,8 +225,8 @@ def design_lipschitz_tube(
     ----------
     ocp : OCP
         Nominal problem of a nonlinear model (``ocp.kind == "nonlinear"``; untightened sets;
-        its terminal set, if any, is used as given and
-        the terminal conditions are then not checked).
+        its terminal set, if any, is used as given and the terminal conditions are then not
+        checked).
     disturbance_set : Polytope or (k, nw) vertices
         ``W``; ``mu`` is its bound in the tube norm (:func:`robmpc.tubes.disturbance_bound`,
         of ``E W``).
