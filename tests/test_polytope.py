@@ -322,13 +322,14 @@ def test_support_of_badly_conditioned_box_image_matches_closed_form() -> None:
 
 
 def test_support_lp_of_a_tiny_polytope_in_tiny_directions() -> None:
-    """The LP route rescales rows, right-hand side and directions (HiGHS fails on 1e-8 data)."""
-    H = np.array([[1.0, 0.2], [-1.0, 0.1], [0.3, 1.0], [0.0, -1.0], [-0.5, -0.5]])
-    h = 1e-7 * np.array([1.0, 2.0, 1.5, 1.0, 3.0])
-    D = 1e-9 * np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]])
+    """The LP route (dimension > 3, no vertices) rescales rows, right-hand side and directions
+    (HiGHS fails on 1e-8 data): a polytope of size 1e-7 in directions of size 1e-9 gives
+    1e-16 times the support of the unit-sized polytope in unit directions (homogeneity)."""
+    H = np.vstack([np.eye(4), -np.eye(4), [[1.0, 0.2, 0.3, -0.1], [-0.5, -0.5, 0.2, 0.4]]])
+    h1 = np.array([1.0, 2.0, 1.5, 1.0, 3.0, 1.0, 2.0, 1.0, 1.2, 2.5])
+    D1 = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, -1.0, 0.5], [-1.0, -1.0, 0.3, 0.2]])
     ref = np.array(
-        [-linprog(-d, A_ub=H, b_ub=h, bounds=(None, None), method="highs").fun for d in D * 1e9]
+        [-linprog(-d, A_ub=H, b_ub=h1, bounds=(None, None), method="highs").fun for d in D1]
     )
-    from robmpc.sets.polytope import _support_lp
-
-    assert np.allclose(_support_lp(H, h, D), 1e-9 * ref, rtol=1e-7, atol=0.0)
+    tiny = Polytope(H, 1e-7 * h1)
+    assert np.allclose(tiny.support(1e-9 * D1), 1e-16 * ref, rtol=1e-7, atol=0.0)
