@@ -116,10 +116,13 @@ def _controller(plant: str, family: str) -> Any:
 
 
 def lp_support(H: np.ndarray, h: np.ndarray, d: np.ndarray) -> float:
-    """``max d'x s.t. H x <= h`` by scipy HiGHS."""
-    res = linprog(-d, A_ub=H, b_ub=h, bounds=[(None, None)] * H.shape[1], method="highs")
-    assert res.status == 0, res.message
-    return float(-res.fun)
+    """``max d'x s.t. H x <= h`` by scipy HiGHS: dual simplex, or its interior point where the
+    simplex stops on numerical trouble (nearly parallel rows of a tube polytope)."""
+    for method in ("highs-ds", "highs-ipm"):
+        res = linprog(-d, A_ub=H, b_ub=h, bounds=[(None, None)] * H.shape[1], method=method)
+        if res.status == 0:
+            return float(-res.fun)
+    raise AssertionError(f"HiGHS failed on the support LP: {res.message}")
 
 
 def box_support(w_bound: np.ndarray, E: np.ndarray, d: np.ndarray) -> np.ndarray:
