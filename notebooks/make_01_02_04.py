@@ -22,7 +22,11 @@ def write(name, cells):
     for i, cell in enumerate(cells):  # stable ids: regenerating gives identical files
         cell["id"] = f"{Path(name).stem[:2]}-{i:02d}"
     nb = new_notebook(cells=cells)
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nb.metadata["kernelspec"] = {
+        "name": "python3",
+        "display_name": "Python 3",
+        "language": "python",
+    }
     nb.metadata["language_info"] = {"name": "python"}
     nbformat.write(nb, ROOT / name)
 
