@@ -38,9 +38,17 @@ Tubes
 :class:`LipschitzTube`, :class:`PrestabilizedLipschitzTube`
     Limón Marruedo, Álamo, Camacho (CDC 2002): norm-ball tubes of radius
     :math:`r_k = \mu (L^k - 1)/(L - 1)`.
+:class:`ProbabilisticTube`
+    Hewing & Zeilinger (CDC 2018): chance-constraint margins
+    :math:`\gamma \sqrt{F_j \Sigma_k F_j^T}` from the error covariance (Gaussian or
+    Chebyshev); :func:`chance_multiplier`, :func:`error_covariances`,
+    :func:`stationary_covariance`, :func:`prs_margins`, :func:`probabilistic_reachable_set`.
 :class:`ContractionTube`
     Köhler, Soloperto, Müller, Allgöwer (IEEE TAC 2021); Bayer, Bürger, Allgöwer (ECC 2013):
     scalar tube :math:`s_{k+1} = \rho s_k + \bar w` in a contraction metric :math:`\|\cdot\|_P`.
+:func:`design_ellipsoidal_tube` (:class:`EllipsoidalTubeDesign`)
+    Kothare, Balakrishnan, Morari (1996): an LMI-designed RPI ellipsoid and gain, checked by
+    :func:`ellipsoid_rpi_margin` (docs/theory.md §10).
 
 Every tube implements the :class:`Tube` contract; the sets it bounds need only a support
 function (:class:`SupportSet`).
@@ -83,6 +91,11 @@ from robmpc.tubes.contraction import (
     ContractionTube,
     contraction_metric,
 )
+from robmpc.tubes.ellipsoidal import (
+    EllipsoidalTubeDesign,
+    design_ellipsoidal_tube,
+    ellipsoid_rpi_margin,
+)
 from robmpc.tubes.estimates import (
     JacobianPolytope,
     LinearizationErrorEstimate,
@@ -107,6 +120,14 @@ from robmpc.tubes.lipschitz import (
     terminal_norm_lipschitz,
 )
 from robmpc.tubes.norms import dual_norm
+from robmpc.tubes.probabilistic import (
+    ProbabilisticTube,
+    chance_multiplier,
+    error_covariances,
+    probabilistic_reachable_set,
+    prs_margins,
+    stationary_covariance,
+)
 from robmpc.tubes.terminal import (
     TerminalCertificate,
     certify_terminal,
@@ -115,28 +136,37 @@ from robmpc.tubes.terminal import (
 __all__ = [
     "ContractionMetric",
     "ContractionTube",
+    "EllipsoidalTubeDesign",
     "JacobianPolytope",
     "LinearizationErrorEstimate",
     "LipschitzEstimate",
     "LipschitzTube",
     "PrestabilizedLipschitzTube",
+    "ProbabilisticTube",
     "ReachableSetTube",
     "RigidTube",
     "SupportSet",
     "TerminalCertificate",
     "Tube",
     "certify_terminal",
+    "chance_multiplier",
     "check_nonempty",
     "contraction_metric",
+    "design_ellipsoidal_tube",
     "disturbance_bound",
     "disturbance_bound_P",
     "dual_norm",
+    "ellipsoid_rpi_margin",
+    "error_covariances",
     "jacobian_polytope",
     "linearization_error_bound",
     "lipschitz_constant",
     "lipschitz_horizon_bounds",
     "lipschitz_max_horizon",
     "lipschitz_terminal_condition",
+    "probabilistic_reachable_set",
+    "prs_margins",
+    "stationary_covariance",
     "terminal_level",
     "terminal_norm_lipschitz",
 ]
