@@ -296,7 +296,10 @@ class Transcription:
         state_reference: ArrayLike | None = None,
         input_reference: ArrayLike | None = None,
     ) -> Any:
-        """:meth:`qp`, or with an ellipsoidal initial set the :class:`robmpc.SOCP` with its cone."""
+        """:meth:`qp`, or with an ellipsoidal initial set the SOCP with its cone.
+
+        The SOCP is a :class:`~robmpc.programs.SOCP`.
+        """
         cone = self.initial_cone
         if cone is None:
             return self.qp(x0, state_reference, input_reference)
