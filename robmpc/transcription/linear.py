@@ -296,10 +296,7 @@ class Transcription:
         state_reference: ArrayLike | None = None,
         input_reference: ArrayLike | None = None,
     ) -> Any:
-        """:meth:`qp`, or with an ellipsoidal initial set the SOCP with its cone.
-
-        The SOCP is a :class:`~robmpc.programs.SOCP`.
-        """
+        """:meth:`qp`, or with an ellipsoidal initial set the :class:`~robmpc.programs.SOCP`."""
         cone = self.initial_cone
         if cone is None:
             return self.qp(x0, state_reference, input_reference)
