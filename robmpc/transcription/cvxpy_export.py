@@ -118,9 +118,8 @@ def to_cvxpy(ocp: OCP) -> CvxpyOCP:
         Om = cp.Variable((n_gen, nw), name="initial_set_generators")
         spread = sum(L.generators[i] @ Om[i] for i in range(n_gen))
         cons["initial_set"] = [x0 - X[0] == spread, Om @ L.H_W.T <= L.h_W[None, :]]
-    elif getattr(ocp, "initial_ellipsoid", None) is not None:
+    elif (Zc := getattr(ocp, "initial_ellipsoid", None)) is not None:
         # x0 - z_0 in {e : (e - c)^T shape^{-1} (e - c) <= 1}, as a second-order cone
-        Zc = ocp.initial_ellipsoid
         lam, V = np.linalg.eigh(Zc.shape)
         cons["initial_set"] = [cp.norm((V / np.sqrt(lam)).T @ (x0 - X[0] - Zc.center)) <= 1]
     elif free_x0:
