@@ -14,6 +14,18 @@ Tolerances use one vocabulary (``eps_abs``, ``eps_rel``, ``max_iter``, ``time_li
 ``preset``) mapped to each solver's options; solver-native options go unchanged in
 ``options={...}``. The default preset (``preset=None`` == ``"default"``) sets
 ``eps_abs = eps_rel = 1e-6`` for every solver; ``preset="native"`` keeps solver defaults.
+
+Public names
+------------
+:func:`solve`, :class:`Solver`, :func:`available_solvers`
+    Solve a program once, keep a solver alive for re-solves, list the installed backends.
+:class:`Settings`, ``PRESETS``
+    The solver-independent settings and the tolerance presets (``preset -> (eps_abs,
+    eps_rel)``: ``"default"``, ``"high"``, ``"low"``, ``"native"``).
+:func:`backend_capabilities`, :class:`BackendCapabilities`
+    What a backend supports (program classes, in-place updates, warm start).
+:class:`Backend`
+    The interface a backend implements (:mod:`robmpc.backends.base`).
 """
 
 from __future__ import annotations
@@ -370,7 +382,7 @@ class Solver:
     ) -> None:
         if not isinstance(program, QP):
             raise ValidationError(
-                f"program must be a robmpc.QP or robmpc.SOCP, got {type(program).__name__}"
+                f"program must be a robmpc.QP or robmpc.programs.SOCP, got {type(program).__name__}"
             )
         factory = _lookup(solver)
         settings = make_settings(
@@ -409,9 +421,11 @@ class Solver:
         self._g: FloatArray | None = None
         self._sol_program: QP = program
         self._last: Solution | None = None
+        self._setups = 0
         self._setup(program)
 
     def _setup(self, program: QP) -> None:
+        self._setups += 1
         t0 = time.perf_counter()
         try:
             self._backend.setup(program, self.settings)
@@ -425,6 +439,16 @@ class Solver:
     def capabilities(self) -> BackendCapabilities:
         """What the backend supports (see :class:`BackendCapabilities`)."""
         return self._backend.capabilities
+
+    @property
+    def setups(self) -> int:
+        """How often the program was set up: 1 after construction, +1 for each re-setup.
+
+        A re-setup happens when an update leaves the sparsity pattern of the program
+        (:meth:`solve` or :meth:`update` with a ``P`` or ``A`` that has a new nonzero); value
+        updates on the pattern never set up again.
+        """
+        return self._setups
 
     @property
     def last_solution(self) -> Solution | None:
@@ -655,7 +679,7 @@ class Solver:
         Gx : array_like, optional
             New values of the cone matrices, ``(solver.program.cone_nnz,)``: the concatenated
             CSC data ``cones[i].G.data`` (sorted indices, explicit zeros kept) in cone order,
-            the order of :meth:`robmpc.SOCP.cone_values`. The patterns stay fixed.
+            the order of :meth:`robmpc.programs.SOCP.cone_values`. The patterns stay fixed.
         g : array_like, optional
             New cone offsets, ``(solver.program.cone_rows,)``: the concatenated ``cones[i].g``.
             Cone values are updated in place where ``capabilities.cone_update`` (clarabel);
