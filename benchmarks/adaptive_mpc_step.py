@@ -58,14 +58,15 @@ def build(horizon: int) -> robmpc.AdaptiveTubeMPC:
     metric = robmpc.tubes.contraction_metric(
         np.stack([m.A_of(t) for t in th]), np.stack([m.B_of(t) for t in th]), rho=0.7
     )
-    return robmpc.AdaptiveTubeMPC(
+    ocp = robmpc.OCP(
         m,
-        robmpc.Ellipsoid(np.zeros(2), np.eye(2)),
-        W_BAR,
+        horizon,
+        robmpc.QuadraticCost(np.eye(2), np.eye(1)),
         state_set=robmpc.Polytope.box([-10.0, -10.0], [10.0, 10.0]),
         input_set=robmpc.Polytope.box([-2.0], [2.0]),
-        horizon=horizon,
-        metric=metric,
+    )
+    return robmpc.AdaptiveTubeMPC(
+        ocp, robmpc.Ellipsoid(np.zeros(2), np.eye(2)), W_BAR, metric=metric
     )
 
 

@@ -53,7 +53,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 
 import robmpc
-from robmpc import OCP, SQPSettings, SuccessiveLinearizationMPC
+from robmpc import OCP, ControllerOptions, SQPSettings, SuccessiveLinearizationMPC
 from robmpc.systems.cstr import cstr
 from robmpc.systems.zoo_nonlinear import planar_quadrotor
 
@@ -538,6 +538,12 @@ def larger_plant_table(steps: int, repeats: int, N_h: int = 50) -> None:
         )
 
 
+OSQP_POLISHED = ControllerOptions(
+    solver="osqp", eps_abs=1e-8, eps_rel=1e-8, solver_options={"polishing": True}
+)
+DAQP_1E9 = ControllerOptions(solver="daqp", eps_abs=1e-9)
+
+
 def build_controllers(ocp: OCP) -> dict[str, SuccessiveLinearizationMPC]:
     """The RTI and converged-SQP controllers of the table, on ``ocp``."""
     rti = SuccessiveLinearizationMPC(ocp, "osqp", settings=SQPSettings(mode="rti"))
@@ -546,41 +552,32 @@ def build_controllers(ocp: OCP) -> dict[str, SuccessiveLinearizationMPC]:
     # active-set refinement), so the QP noise stays below the step tolerance
     sqp = SuccessiveLinearizationMPC(
         ocp,
-        "osqp",
-        eps_abs=1e-8,
-        eps_rel=1e-8,
-        solver_options={"polishing": True},
+        options=OSQP_POLISHED,
         settings=SQPSettings(step_tol=1e-6, contraction_stop=False),
     )
     sqp_rate = SuccessiveLinearizationMPC(
         ocp,
-        "osqp",
-        eps_abs=1e-8,
-        eps_rel=1e-8,
-        solver_options={"polishing": True},
+        options=OSQP_POLISHED,
         settings=SQPSettings(step_tol=1e-6, contraction_stop=True),
     )
     # the same converged SQP with other QP solvers: DAQP (dense active set, exact up to its
     # primal tolerance 1e-9) and PIQP (interior point, 1e-9)
     extra_sqp = {
         "DAQP": SuccessiveLinearizationMPC(
-            ocp, "daqp", eps_abs=1e-9, settings=SQPSettings(step_tol=1e-6, contraction_stop=False)
+            ocp, options=DAQP_1E9, settings=SQPSettings(step_tol=1e-6, contraction_stop=False)
         ),
         "DAQP, rate stop": SuccessiveLinearizationMPC(
-            ocp, "daqp", eps_abs=1e-9, settings=SQPSettings(step_tol=1e-6, contraction_stop=True)
+            ocp, options=DAQP_1E9, settings=SQPSettings(step_tol=1e-6, contraction_stop=True)
         ),
         # the same SQP on the condensed QP (states eliminated, SQPSettings(form="condensed"))
         "DAQP, condensed": SuccessiveLinearizationMPC(
             ocp,
-            "daqp",
-            eps_abs=1e-9,
+            options=DAQP_1E9,
             settings=SQPSettings(step_tol=1e-6, contraction_stop=False, form="condensed"),
         ),
         "PIQP": SuccessiveLinearizationMPC(
             ocp,
-            "piqp",
-            eps_abs=1e-9,
-            eps_rel=1e-9,
+            options=ControllerOptions(solver="piqp", eps_abs=1e-9, eps_rel=1e-9),
             settings=SQPSettings(step_tol=1e-6, contraction_stop=False),
         ),
     }
