@@ -137,7 +137,7 @@ class ControllerOptions:
         per problem class by :func:`resolve_solver` (clarabel for sparse QPs and SOCPs, DAQP
         for small condensed QPs).
     form : {"sparse", "condensed"}
-        Transcription (see :mod:`robmpc.transcribe`).
+        Transcription (see :mod:`robmpc.transcription`).
     on_failure : {"fallback", "raise"}
         What to do when a solve fails (see the module docstring).
     warm_start : bool

@@ -1,7 +1,7 @@
 """Linear MPC controllers: nominal MPC, constraint-tightening MPC, rigid tube MPC.
 
 All three transcribe their (tightened) :class:`robmpc.OCP` once into a QP
-(:mod:`robmpc.transcribe`), keep one :class:`robmpc.Solver` alive and per step update only
+(:mod:`robmpc.transcription`), keep one :class:`robmpc.Solver` alive and per step update only
 ``q, l, u`` (affine in the measured state and the references), warm-started. The tightened
 OCP each controller actually solves is ``controller.ocp``; ``controller.to_cvxpy()`` exports
 exactly that problem.

@@ -4,8 +4,8 @@ Both controllers of :mod:`robmpc.controllers.adaptive` keep the parameter set
 :math:`E(c_t, \Sigma_t)` of a :class:`robmpc.SetMembershipEstimator` (optimal bounding
 ellipsoids with the nested acceptance rule, docs/theory.md §4.3), fed with
 :math:`y = x^+ - f_0(x, u) = D(x,u)\theta + E w` (box noise :math:`|(E w)_i| \le \sum_j
-|E_{ij}| \bar w_j`), and a point estimate for the cost: :class:`robmpc.ProjectedLMS`
-(normalized, projected onto the current set), :class:`robmpc.RLSPointEstimator` projected
+|E_{ij}| \bar w_j`), and a point estimate for the cost: :class:`robmpc.estimation.ProjectedLMS`
+(normalized, projected onto the current set), :class:`robmpc.estimation.RLSPointEstimator` projected
 onto the set, or the set centre. Both are updated inside :meth:`step` from the previous state
 and input, so the usual closed loop (:func:`robmpc.simulate`) runs an adaptive controller
 unchanged; :meth:`reset` restores the prior. With the nesting rule the shifted plan stays

@@ -225,7 +225,7 @@ def design_tube(
 
     Parameters
     ----------
-    metric : robmpc.ContractionMetric
+    metric : robmpc.tubes.ContractionMetric
         :math:`P, K` (and the rate the LMI imposed, ``metric.rho``).
     A_vertices, B_vertices : ndarray (nv, nx, nx), (nv, nx, nu)
         The vertices of the parameter (or Jacobian) box the metric must contract on; the

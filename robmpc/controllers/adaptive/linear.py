@@ -61,8 +61,8 @@ class AdaptiveTubeMPC(_AdaptiveBase):
     disturbance_set : float or array_like (nw,)
         Disturbance box :math:`|w_i| \le \bar w_i` (positive); the set estimator uses it as
         the noise bound.
-    metric : robmpc.ContractionMetric, optional
-        Offline :math:`P, K, \rho`. Default: :func:`robmpc.contraction_metric` at the vertices
+    metric : robmpc.tubes.ContractionMetric, optional
+        Offline :math:`P, K, \rho`. Default: :func:`robmpc.tubes.contraction_metric` at the vertices
         of the box :math:`c_0 \pm \sqrt{\mathrm{diag}\,\Sigma_0}`, which contains the prior.
         A given metric must be valid on that box (the certified rate is rechecked there).
     settings : AdaptiveSettings
@@ -84,7 +84,7 @@ class AdaptiveTubeMPC(_AdaptiveBase):
     ocp : OCP or None
         The problem given (None with the deprecated signature).
     design : TubeDesign
-    socp : the program builder (``socp.program`` is the :class:`robmpc.SOCP` set up once)
+    socp : the program builder (``socp.program`` is the :class:`robmpc.programs.SOCP` set up once)
     solver : robmpc.Solver
     estimator : robmpc.SetMembershipEstimator
     history : per-step point estimates, set centres and shapes, planned tubes

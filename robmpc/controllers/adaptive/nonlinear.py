@@ -62,7 +62,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
     (\bar z_k, \bar v_k))]_i` and the SOCP of :class:`AdaptiveTubeMPC` applies unchanged
     (stage-dependent values, same sparsity pattern). Offline, :math:`P, K, \rho` come from the
     LMI at the vertices of a box of Jacobians sampled over ``region`` x inputs x the parameter
-    box (:func:`robmpc.jacobian_polytope`: an *estimate*).
+    box (:func:`robmpc.tubes.jacobian_polytope`: an *estimate*).
 
     **What is not certified (default mode).** The linearization error is not bounded (only
     the optional ``settings.linearization_allowance`` is added to :math:`\bar w`), the

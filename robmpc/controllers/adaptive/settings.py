@@ -73,7 +73,7 @@ class AdaptiveSettings:
         Contraction rate of the offline LMI (None: the smallest feasible rate by bisection).
         A rate slightly above the smallest gives a better conditioned metric.
     lmi_objective : {"condition", "logdet", "trace"}
-        Shape objective of :func:`robmpc.contraction_metric`.
+        Shape objective of :func:`robmpc.tubes.contraction_metric`.
     lmi_solver : str
         cvxpy SDP solver of the LMI.
     iterations : int

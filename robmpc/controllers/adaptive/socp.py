@@ -111,7 +111,7 @@ def _dynamic_stages(
 class TubeSOCP:
     r"""The SOCP of the module docstring, built once; per step only values change.
 
-    Decision vector (:class:`robmpc.Layout`): ``z`` (N+1, nx), ``v`` (N, nu), ``s`` (N+1),
+    Decision vector (:class:`robmpc.programs.Layout`): ``z`` (N+1, nx), ``v`` (N, nu), ``s`` (N+1),
     ``t`` (N), ``zh`` (N, nx) = :math:`\hat z_1..\hat z_N` (:math:`\hat z_0 = x` is
     substituted). Cones, with the set/estimate-dependent coefficients in their values:
 
@@ -147,10 +147,10 @@ class TubeSOCP:
 
     Attributes
     ----------
-    program : robmpc.SOCP
+    program : robmpc.programs.SOCP
         The program, set up once; :meth:`load` writes the values of a step, :meth:`Ax`,
         :meth:`Gx` and :attr:`gvec` give them in the order the solver takes.
-    layout : robmpc.Layout
+    layout : robmpc.programs.Layout
         The decision vector.
     """
 

@@ -188,7 +188,7 @@ def _transcription_of(obj: Any) -> Any:
         return tr
     raise ValidationError(
         f"expected a controller with a .transcription (MPC, ConstraintTighteningMPC, TubeMPC), "
-        f"a robmpc.Transcription or a robmpc.OCP, got {type(obj).__name__}"
+        f"a robmpc.transcription.Transcription or a robmpc.OCP, got {type(obj).__name__}"
     )
 
 
@@ -199,7 +199,7 @@ def feasibility_set(obj: Any) -> FeasibilitySet:
     ----------
     obj : controller, Transcription or OCP
         A linear controller (its tightened problem, ``controller.transcription``), a
-        :class:`robmpc.Transcription`, or an :class:`robmpc.OCP` (transcribed sparsely).
+        :class:`robmpc.transcription.Transcription`, or an :class:`robmpc.OCP` (transcribed sparsely).
     """
     tr = _transcription_of(obj)
     return FeasibilitySet(
