@@ -311,7 +311,7 @@ def cstr(
     q0, q1 = r0 * s0, r1 * s0
 
     def cstr_scaled_generic(xs: Any, us: Any) -> Any:
-        """The same field without float buffers: runs on robmpc.interval.Interval / robmpc.interval.Jet too."""
+        """The same field without float buffers (runs on robmpc.interval.Interval and Jet)."""
         x0, x1 = xs[..., 0], xs[..., 1]
         g = np.exp(mE1 / (x1 + o1s)) * (x0 + o0s)
         y0 = c0 - a * x0 - q0 * g

@@ -199,7 +199,8 @@ def feasibility_set(obj: Any) -> FeasibilitySet:
     ----------
     obj : controller, Transcription or OCP
         A linear controller (its tightened problem, ``controller.transcription``), a
-        :class:`robmpc.transcription.Transcription`, or an :class:`robmpc.OCP` (transcribed sparsely).
+        :class:`robmpc.transcription.Transcription`, or an :class:`robmpc.OCP` (transcribed
+        sparsely).
     """
     tr = _transcription_of(obj)
     return FeasibilitySet(
