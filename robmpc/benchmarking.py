@@ -1,42 +1,59 @@
 """Solver comparison on MPC QPs, in the style of qpbenchmark (S. Caron et al.).
 
-Shared by ``robmpc bench``, notebook 02 and ``benchmarks/`` scripts:
+Shared by ``robmpc bench``, notebook 02 and ``benchmarks/`` scripts. :func:`compare_solvers`
+solves every problem with every solver at one tolerance ``preset``; *success* means a success
+status **and** residuals within the preset's tolerances, recomputed from the data by
+:class:`robmpc.Solution`'s residual methods (not taken from the solver):
 
-* :func:`mpc_problem` / :func:`mpc_problems`: random but reproducible linear MPC test
-  problems over ``nx, nu, N`` in sparse (multiple shooting) or condensed form, transcribed by
-  :mod:`robmpc.transcription` (box constraints on states and inputs, LQR terminal weight);
-* :func:`load_npz_problems`: every qpsolvers/qpbenchmark ``.npz`` problem of a folder;
-* :func:`compare_solvers`: solve every problem with every solver at one tolerance
-  ``preset``; *success* means a success status **and** residuals within the preset's
-  tolerances, recomputed from the data by :class:`robmpc.Solution`'s residual methods (not
-  taken from the solver):
+.. math::
 
-  .. math::
+   r_p \\le f(\\epsilon_a + \\epsilon_r \\max(\\|Ax\\|_\\infty, \\|(l, u)\\|_{\\infty}))
+   ,\\quad
+   r_d \\le f(\\epsilon_a + \\epsilon_r \\max(\\|Px\\|_\\infty, \\|A^T y\\|_\\infty,
+   \\|q\\|_\\infty)),\\quad
+   |gap| \\le f(\\epsilon_a + \\epsilon_r \\max(1, |J|))
 
-     r_p \\le f(\\epsilon_a + \\epsilon_r \\max(\\|Ax\\|_\\infty, \\|(l, u)\\|_{\\infty}))
-     ,\\quad
-     r_d \\le f(\\epsilon_a + \\epsilon_r \\max(\\|Px\\|_\\infty, \\|A^T y\\|_\\infty,
-     \\|q\\|_\\infty)),\\quad
-     |gap| \\le f(\\epsilon_a + \\epsilon_r \\max(1, |J|))
+with ``f = tolerance_factor`` (default 10: solvers scale their problems internally) and
+``(eps_a, eps_r)`` of the preset (``robmpc.backends.PRESETS``); accuracy is measured against a
+high-accuracy reference solve (``|J - J_ref| / (1 + |J_ref|)`` and ``||x - x_ref||_inf``).
+With ``criterion="qpbenchmark"`` it applies qpbenchmark's own test instead, to compare
+verdicts with its published tables: qpbenchmark's settings and solver configurations, and a
+solution passes when all three of its residuals, *absolute and unscaled*, are strictly below
+the setting's tolerance:
 
-  with ``f = tolerance_factor`` (default 10: solvers scale their problems internally) and
-  ``(eps_a, eps_r)`` of the preset (``robmpc.backends.PRESETS``); accuracy is measured
-  against a high-accuracy reference solve (``|J - J_ref| / (1 + |J_ref|)`` and
-  ``||x - x_ref||_inf``);
-* ``criterion="qpbenchmark"``: qpbenchmark's own test instead, to compare verdicts with its
-  published tables: the settings are qpbenchmark's (:data:`QPBENCHMARK_TOLERANCES`, each
-  solver configured as qpbenchmark configures it, :func:`qpbenchmark_options`) and a
-  solution passes when all three of its residuals, *absolute and unscaled*
-  (:func:`qpbenchmark_residuals`), are strictly below the setting's tolerance:
+.. math::
 
-  .. math::
+   r_p < t,\\quad r_d < t,\\quad r_g < t .
 
-     r_p < t,\\quad r_d < t,\\quad r_g < t ;
-* :func:`summarize`: per solver, success rate and the shifted geometric mean of the solve
-  time (failures counted at a penalty time, as qpbenchmark does), relative to the best;
-* :func:`parametric_overhead`: the MPC loop ``x0 -> (q, l, u) -> warm re-solve`` with a
-  persistent :class:`robmpc.Solver` versus a rebuilt one, median wall and solver times, i.e.
-  robmpc's own overhead.
+Public names
+------------
+:class:`BenchmarkProblem`
+    A named QP, with its transcription and ``x0`` for MPC problems.
+:func:`mpc_problem`, :func:`mpc_problems`
+    Random but reproducible linear MPC QPs over ``nx, nu, N`` in sparse (multiple shooting)
+    or condensed form, transcribed by :mod:`robmpc.transcription` (mildly unstable plant, box
+    constraints on states and inputs, LQR terminal weight); one, or one per size, form, seed.
+:func:`load_npz_problems`
+    Every qpsolvers/qpbenchmark ``.npz`` problem of a folder.
+:func:`compare_solvers`
+    One DataFrame row per (problem, solver): status, success, times, residuals, accuracy.
+:func:`summarize`
+    Per solver, success rate and the shifted geometric mean of the solve time (failures
+    counted at a penalty time, as qpbenchmark does), relative to the best.
+:func:`parametric_overhead`
+    The MPC loop ``x0 -> (q, l, u) -> warm re-solve`` with a persistent
+    :class:`robmpc.Solver` versus a rebuilt one: median wall and solver times, i.e. robmpc's
+    own overhead.
+:func:`success_tolerances`
+    ``(eps_abs, eps_rel)`` of a tolerance preset, as :func:`compare_solvers` judges success.
+:data:`QPBENCHMARK_TOLERANCES`, :data:`QPBENCHMARK_TIME_LIMIT`
+    qpbenchmark's settings (name to absolute tolerance) and its time limit in seconds.
+:func:`qpbenchmark_options`
+    The native options that configure a solver as a qpbenchmark setting does.
+:func:`qpbenchmark_residuals`
+    Primal residual, dual residual and duality gap as qpbenchmark measures them.
+:func:`markdown_table`
+    A GitHub-markdown table of a DataFrame (no ``tabulate`` dependency).
 """
 
 from __future__ import annotations

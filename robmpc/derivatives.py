@@ -48,6 +48,22 @@ Jacobian within :math:`\tau` of :math:`R_j` passes. At a kink of a piecewise-smo
 (for example ``np.maximum(x, 0)`` at 0) the one-sided extrapolations
 :math:`R^\pm_j = 2 D^\pm_j(h) - D^\pm_j(2h)` differ; every value between them (a Clarke
 generalized derivative) passes too.
+
+Public names
+------------
+:func:`complex_step_jacobians`
+    Values and Jacobians ``(F, A, B)`` of a batch by the complex step (one call of ``F``).
+:func:`central_difference_jacobians`
+    Values and Jacobians ``(F, A, B)`` by central differences (one call of ``F``).
+:func:`finite_difference_steps`
+    The central-difference steps :math:`h_{ij} = \epsilon^{1/3} \max(|z_{ij}|, s_j)`, exactly
+    representable.
+:func:`check_jacobians`
+    Checks Jacobians from any source against the Richardson reference above; raises
+    :class:`robmpc.exceptions.ModelError` naming the point and entry that disagree.
+:func:`rk4_chain_rule`
+    Values and exact Jacobians of ``substeps`` RK4 steps, from the vector field's Jacobians
+    by the chain rule through the RK4 stages.
 """
 
 from __future__ import annotations

@@ -3,13 +3,24 @@
 Every sampler has ``dim`` and ``sample(rng, shape) -> array (*shape, dim)``, so a whole Monte
 Carlo batch ``(runs, T, nw)`` is drawn in one vectorized call.
 
-* :class:`ZeroDisturbance`: ``w = 0``.
-* :class:`UniformDisturbance`: uniform over ``W``. Exact (independent coordinates) when ``W``
-  is a box; otherwise rejection sampling from the bounding box of ``W`` (computed by support
-  functions), vectorized in batches.
-* :class:`VertexDisturbance`: a uniformly random vertex of ``W`` at each step (worst-case
-  style excitation for polytopic ``W``).
-* :class:`FixedDisturbance`: a given sequence ``(T, nw)`` (the same for every run).
+Public names
+------------
+:class:`DisturbanceSampler`
+    The abstract base: ``dim``, ``sample(rng, shape)`` and ``sequence(steps, rng)``.
+:class:`ZeroDisturbance`
+    ``w = 0``.
+:class:`UniformDisturbance`
+    Uniform over ``W``. Exact (independent coordinates) when ``W`` is a box; otherwise
+    rejection sampling from the bounding box of ``W`` (computed by support functions),
+    vectorized in batches.
+:class:`VertexDisturbance`
+    A uniformly random vertex of ``W`` at each step (worst-case style excitation for
+    polytopic ``W``).
+:class:`FixedDisturbance`
+    A given sequence ``(T, nw)``, the same for every run.
+:func:`as_disturbance`
+    A sampler from ``None`` (zero), an array ``(T, nw)`` (fixed) or a sampler, its dimension
+    checked against ``nw``.
 """
 
 from __future__ import annotations

@@ -5,6 +5,32 @@ input are also :class:`ValueError` (or :class:`TypeError`) so that generic code 
 builtin classes keeps working. Numerical outcomes of a solve (infeasible, iteration limit,
 inaccurate) are *not* exceptions by default: they come back as a :class:`robmpc.Status` on the
 result, and ``raise_for_status()`` / ``check=True`` turns them into :class:`SolveError`.
+
+Public names
+------------
+:class:`RobMPCError`
+    Base class of every exception robmpc raises on purpose.
+:class:`DimensionError`, :class:`ValidationError` (both :class:`ValueError`)
+    A wrong shape, or an invalid value (not symmetric, not PSD/PD, out of range).
+:class:`ModelError`, :class:`IntervalError` (:class:`ValueError`)
+    An ill-posed model (wrong shape, NaN or inf from a model function); an expression that
+    cannot be enclosed in interval arithmetic (:mod:`robmpc.interval`).
+:class:`SetError`, :class:`TighteningError` (:class:`ValueError`)
+    An empty, unbounded or unusable set; a tightening that left an empty set.
+:class:`OptionError` (:class:`TypeError`)
+    An unknown keyword, misspelled option or option of the wrong type.
+:class:`EstimationError` (:class:`ValueError`)
+    Bad input to an estimator.
+:class:`BackendNotFound` (:class:`LookupError`)
+    The requested solver backend is unknown or not installed.
+:class:`BackendError` (:class:`RuntimeError`)
+    A solver raised; its exception is chained as ``__cause__``.
+:class:`SolveError`, :class:`InfeasibleError` (:class:`RuntimeError`)
+    A non-success (resp. infeasible) status where the caller asked for an error; carries
+    ``status``.
+:class:`RobMPCWarning`, :class:`SolverFailureWarning` (:class:`UserWarning`)
+    Base class of robmpc's warnings; a controller that keeps applying its fallback because
+    its solves keep failing (issued once per controller).
 """
 
 from __future__ import annotations

@@ -3,6 +3,15 @@ r"""Discrete-time LQR.
 Sign convention (used throughout robmpc): the feedback is :math:`u = -K x`, as in
 :func:`scipy.linalg.solve_discrete_are` and python-control's ``dlqr``. The closed loop is
 :math:`x^+ = (A - B K) x`.
+
+Public names
+------------
+:func:`dlqr`
+    Infinite-horizon LQR with optional cross weight: gain ``K``, stabilizing DARE solution
+    ``P`` (the cost-to-go :math:`x^T P x`) and the closed-loop poles ``eig(A - B K)``.
+:func:`is_stabilizable`
+    The PBH test: :math:`\operatorname{rank}[A - \lambda I,\ B] = n` for every eigenvalue
+    :math:`|\lambda| \ge 1` of ``A``.
 """
 
 from __future__ import annotations

@@ -6,6 +6,26 @@ disturbance sequences and initial states and returns arrays ``(runs, T+1, nx)`` 
 disturbances of a Monte Carlo study are drawn up front from one ``numpy.random.Generator``
 (one vectorized call), so results do not depend on how runs are distributed over workers; runs
 can go to any ``concurrent.futures`` executor (in chunks, one controller per chunk).
+
+Public names
+------------
+:func:`simulate`
+    One closed loop of ``T`` steps from ``x0`` with a controller or a feedback law
+    ``u = law(x)``, a disturbance sampler or sequence and optional references.
+:class:`Trajectory`
+    Its result: states, inputs, disturbances, statuses, times, fallbacks, softening and
+    nominal states per step, with ``violations``, ``closed_loop_cost``, ``to_pandas`` and
+    ``plot``.
+:func:`monte_carlo`
+    The closed loop over many disturbance sequences and initial states, serially, on an
+    executor, or (``vectorized=True``) as one batched plant step per time step for a
+    feedback law.
+:class:`MonteCarloResult`
+    Its result: the same quantities as arrays ``(runs, T, ...)``, with
+    ``recursively_feasible``, ``violations`` and ``trajectory(i)``.
+:class:`Violations`
+    Constraint violations ``max_j (H_j z - h_j)_+`` per step, with counts above ``tol``
+    (``n_state``, ``n_input``, ``count``) and maxima.
 """
 
 from __future__ import annotations

@@ -13,6 +13,16 @@ dual ``z_i`` in the (self-dual) second-order cone. The Lagrangian is
 ``y = y_+ - y_-``.
 
 Residuals are computed from the problem data, not taken from the solver, and only when asked.
+
+Public names
+------------
+:class:`Solution`
+    Status, primal ``x``, duals ``y`` and ``z``, objective, times and iterations of one solve;
+    the residuals (``primal_residual``, ``dual_residual``, ``duality_gap``,
+    ``kkt_residuals``) and ``raise_for_status``.
+:data:`CONSTRAINT_TOL`
+    The constraint excess (``1e-6``, the default preset's ``eps_abs``) below which
+    simulations, studies and input projections count no violation.
 """
 
 from __future__ import annotations

@@ -117,21 +117,6 @@ PACKAGES = [
     "robmpc.tubes",
 ]
 
-#: Packages whose module docstring already names every public name (the others are pending).
-DOCUMENTED = {
-    "robmpc.backends",
-    "robmpc.controllers",
-    "robmpc.controllers.sqp",
-    "robmpc.cost",
-    "robmpc.ocp",
-    "robmpc.programs",
-    "robmpc.sets",
-    "robmpc.status",
-    "robmpc.studies",
-    "robmpc.transcription",
-    "robmpc.tubes",
-}
-
 MOVED = sorted(robmpc._MOVED)
 
 
@@ -226,18 +211,7 @@ def test_every_new_path_is_in_its_package_all(target: str) -> None:
     assert attr in _module(module_name).__all__
 
 
-@pytest.mark.parametrize(
-    "package",
-    [
-        pytest.param(
-            p,
-            marks=()
-            if p in DOCUMENTED
-            else pytest.mark.xfail(reason="module docstring does not list every public name yet"),
-        )
-        for p in PACKAGES
-    ],
-)
+@pytest.mark.parametrize("package", PACKAGES)
 def test_package_docstring_names_its_public_names(package: str) -> None:
     module = _module(package)
     doc = module.__doc__ or ""

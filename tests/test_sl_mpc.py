@@ -482,18 +482,15 @@ class _EagerShiftSLMPC(SuccessiveLinearizationMPC):
 
 
 def _counting_cstr_ocp():
-    """CSTR OCP whose model counts its evaluations (every values or complex-step batch runs
-    ``_map``); returns ``(sysc, ocp, calls, uncounted_map)``."""
+    """CSTR OCP; its model counts its batched evaluations (``model.evaluations``: every values
+    or complex-step batch). Returns ``(sysc, ocp)``."""
     sysc = cstr(dt=0.1, T_bounds=(300.0, 351.0))
     model = sysc.model
-    calls = {"n": 0}
-    discrete_map = model._map
-
-    def counting(X, U):
-        calls["n"] += 1
-        return discrete_map(X, U)
-
-    model._map = counting
+    X, U = np.tile(sysc.x_ref, (N, 1)), np.tile(sysc.u_ref, (N, 1))
+    n0 = model.evaluations
+    model.step(X, U)  # one batch of values
+    model.linearize_stages(X, U)  # one complex-step batch for all N stages
+    assert model.evaluations == n0 + 2
     ocp = robmpc.OCP(
         model,
         N,
@@ -503,14 +500,14 @@ def _counting_cstr_ocp():
         state_reference=sysc.x_ref,
         input_reference=sysc.u_ref,
     )
-    return sysc, ocp, calls, discrete_map
+    return sysc, ocp
 
 
 def test_rate_stop_reuses_last_batch_as_next_linearization() -> None:
     """With the rate stop, the last line-search batch (stages + terminal point) linearizes the
     next step's shifted guess: the closed loop is the same as with an eager shift and fresh
     linearizations, and it needs fewer model evaluations."""
-    sysc, ocp, calls, _ = _counting_cstr_ocp()
+    sysc, ocp = _counting_cstr_ocp()
     model = sysc.model
     rng = np.random.default_rng(3)
     W = rng.uniform(-2e-3, 2e-3, (25, 2))
@@ -522,7 +519,7 @@ def test_rate_stop_reuses_last_batch_as_next_linearization() -> None:
             options=ControllerOptions(eps_abs=1e-9),
             settings=SQPSettings(step_tol=1e-6),
         )
-        calls["n"] = 0
+        n0 = model.evaluations
         x = sysc.to_scaled_state((0.3, 335.0))
         us, reused = [], 0
         for t in range(25):
@@ -530,8 +527,8 @@ def test_rate_stop_reuses_last_batch_as_next_linearization() -> None:
             assert st.success and st.info["sqp"].converged
             reused += st.info["shift_linearized"]
             us.append(st.u.copy())
-            x = model.step(x, st.u) + W[t]
-        runs[name] = (np.array(us), calls["n"], reused)
+            x = model.step(x, st.u) + W[t]  # counted too: one per step in both runs
+        runs[name] = (np.array(us), model.evaluations - n0, reused)
     (u_re, n_re, k_re), (u_ea, n_ea, k_ea) = runs["reuse"], runs["eager"]
     np.testing.assert_allclose(u_re, u_ea, rtol=0, atol=1e-10)
     # many steps stop on the rate test and hand on the batch (the others stop on a second
@@ -546,21 +543,23 @@ def test_rti_lazy_shift_equals_eager_shift() -> None:
     """RTI preparation takes the shifted plan's terminal step from its linearization batch:
     the same closed loop as the eager shift (a separate model evaluation), one evaluation less
     per step."""
-    sysc, ocp, calls, discrete_map = _counting_cstr_ocp()
+    sysc, ocp = _counting_cstr_ocp()
+    model = sysc.model
+    plant = cstr(dt=0.1, T_bounds=(300.0, 351.0)).model  # the same map, its own counter
     W = np.random.default_rng(4).uniform(-2e-3, 2e-3, (20, 2))
     runs, counts = [], []
     for cls in (SuccessiveLinearizationMPC, _EagerShiftSLMPC):
         ctrl = cls(ocp, "daqp", settings=SQPSettings(mode="rti"))
         x = sysc.to_scaled_state((0.3, 335.0))
         us = []
-        calls["n"] = 0
+        n0 = model.evaluations
         for t in range(20):
             st = ctrl.step(x)
             assert st.success
             us.append(st.u.copy())
-            x = discrete_map(x[None], st.u[None])[0] + W[t]  # the plant, not counted
+            x = plant.step(x, st.u) + W[t]  # the plant, not counted
         runs.append(np.array(us))
-        counts.append(calls["n"])
+        counts.append(model.evaluations - n0)
     np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-12)
     assert counts[0] <= counts[1] - 19  # every preparation after the first saves one
 

@@ -53,6 +53,28 @@ Supported ufuncs: ``add subtract multiply true_divide negative positive power sq
 reciprocal sqrt exp log sin cos tanh sinh cosh arctan`` (plus ``absolute maximum minimum``
 on plain intervals, which are not differentiable) and ``matmul`` (intervals or jets times
 constant matrices; interval times interval).
+
+Public names
+------------
+:class:`Interval`
+    Elementwise bounds ``lo <= x <= hi`` of a numpy array, with outward-rounded arithmetic.
+:class:`Jet`
+    An interval value with interval first (and optionally second) derivatives with respect
+    to ``n`` variables, propagated by the chain rule.
+:func:`linear_map`
+    A constant (or interval) matrix applied along one axis of an interval array, rounded
+    outward.
+:func:`jet_variables`
+    Independent variables over ``k`` boxes: value ``[lo, hi]``, derivative ``seed``.
+:func:`as_jet`
+    A model function's result (jet, interval, constant or object array) as a jet of a shape.
+:func:`discrete_map_jet`
+    Interval jet of a model's discrete map :math:`F(x, u)` over state and input boxes (the
+    RK4 map for continuous models).
+:func:`subdivide_box`, :func:`box_vertices`
+    A box split into a grid of sub-boxes that cover it exactly; the ``2^m`` vertices of a box.
+:class:`IntervalError`
+    Raised for what cannot be enclosed (re-exported from :mod:`robmpc.exceptions`).
 """
 
 from __future__ import annotations

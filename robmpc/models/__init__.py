@@ -28,6 +28,25 @@ model code). All ``k (nx + nu)`` perturbed points of a horizon are evaluated in 
 call of ``f`` (per Runge-Kutta stage). Complex-step and user Jacobians are checked against
 central differences at construction, since non-analytic code (``np.abs``) makes the complex
 step silently wrong (:mod:`robmpc.derivatives`).
+
+Public names
+------------
+:class:`LinearModel`
+    Discrete-time affine model :math:`x^+ = A x + B u + E w + c` (``from_continuous``:
+    exact zero-order-hold discretization).
+:class:`NonlinearModel`
+    :math:`x^+ = F(x, u) + E w` with ``F`` a discrete map or ``substeps`` RK4 steps of a
+    vector field; batched Jacobians and stage linearizations, a Jacobian check, and the
+    counter ``evaluations`` of batched map evaluations. ``NonlinearModel.from_casadi``
+    builds one from CasADi (:mod:`robmpc.models.casadi`, optional dependency).
+:class:`ParameterAffineModel`
+    :math:`x^+ = f_0(x, u) + G(x, u)\,\theta + E w` with unknown parameters
+    :math:`\theta` (forward Euler for continuous models, which keeps it affine).
+:class:`LinearParameterAffineModel`
+    :math:`x^+ = A(\theta) x + B(\theta) u + E w` with :math:`A, B` affine in
+    :math:`\theta`.
+:func:`rk4_step`
+    ``substeps`` classical RK4 steps of ``dx/dt = f(x, u)`` with ``u`` held constant.
 """
 
 from __future__ import annotations

@@ -173,6 +173,7 @@ class NonlinearModel:
         self.E.setflags(write=False)
         self.nw: int = self.E.shape[1]
         self.f = f
+        self._evaluations = 0
         self._perturbations: dict[int, tuple[Any, Any]] = {}
         if isinstance(jacobian, str):
             if jacobian not in _JACOBIAN_METHODS:
@@ -209,6 +210,7 @@ class NonlinearModel:
         self._validate(x0, u0)
         if jacobian_check:
             self._construction_check(x0, u0)
+        self._evaluations = 0  # the construction's own checks are not counted
 
     def __repr__(self) -> str:
         kind = "continuous, RK4" if self.continuous else "discrete"
@@ -428,8 +430,29 @@ class NonlinearModel:
 
     # -- discrete map --------------------------------------------------------------------------
 
+    @property
+    def evaluations(self) -> int:
+        """Number of batched evaluations of the discrete map ``F`` since construction.
+
+        Every evaluation of ``F`` on a batch of points counts once, whatever the batch size
+        and whether derivatives come with it: a :meth:`step` or :meth:`discrete_map`; a
+        complex-step or finite-difference batch of :meth:`jacobians` or
+        :meth:`linearize_stages` (all ``k (nx + nu)`` perturbed points go through ``F`` in one
+        call); a chain-rule batch through a user ``jacobian=``; and the difference stencil of
+        :meth:`check_jacobians` (one more). One evaluation of a continuous model runs ``f``
+        ``4 substeps`` times (once per point with ``vectorized=False``). The test evaluation
+        and Jacobian check of the construction are not counted: a new model reads 0.
+
+        Read-only; take the difference of two readings to count the evaluations of a piece
+        of code, for example one controller step. The cost is one integer increment per
+        evaluation. :class:`robmpc.models.casadi.CasadiModel` evaluates through its own
+        mapped CasADi functions and does not update the counter (it stays 0).
+        """
+        return self._evaluations
+
     def _map(self, X: Any, U: Any) -> Any:
         """Discrete map F on a batch (no disturbance); works on complex arrays too."""
+        self._evaluations += 1
         if not self.continuous:
             return self._call_f(X, U)
         assert self.dt is not None
@@ -465,6 +488,7 @@ class NonlinearModel:
         self, X: FloatArray, U: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Values and Jacobians of F from the user Jacobian of f (chain rule through RK4)."""
+        self._evaluations += 1
         if not self.continuous:
             F = np.asarray(self._call_f(X, U), dtype=float)
             A, B = self._call_jacobian(X, U)

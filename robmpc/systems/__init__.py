@@ -6,20 +6,49 @@ without building anything; :func:`load` builds one by name. Each factory returns
 and boxes); :meth:`ExampleSystem.state_set` & co. turn them into
 :class:`robmpc.sets.Polytope` objects on demand.
 
-======================  ============================================================  =======
-factory                 plant                                                          model
-======================  ============================================================  =======
-double_integrator()     tube-MPC example of Mayne et al. 2005 (docs/theory.md §E2)     linear
-oscillating_masses()    chain of masses and springs (Wang & Boyd 2010 style), ZOH      linear
-cstr()                  exothermic CSTR (docs/theory.md §4.5), scaled, RK4             nonlin.
-cartpole()              pendulum on a cart, upright equilibrium, RK4                   nonlin.
-cstr_physical()         CSTR in physical units, cold start at the low steady state     nonlin.
-zoo_linear              DC motor, aircraft pitch, AFTI-16, quadrotor at hover,         linear
-                        cart-pole and ball-and-beam linearizations
-zoo_linear_process      quadruple tank, paper machine headbox, building RC model       linear
-zoo_nonlinear           pendulum with drag, Van der Pol, kinematic car, planar         nonlin.
-                        quadrotor, two tanks, bioreactor
-======================  ============================================================  =======
+Public names
+------------
+:class:`ExampleSystem`
+    The bundle: model, constraints, disturbance box, weights ``Q, R``, horizon, ``x0``,
+    target ``x_ref, u_ref``, description and reference.
+:func:`catalog`, :class:`CatalogEntry`, :func:`load`
+    Every plant of the zoo described without building it (name, kind, ``nx, nu, nw``,
+    parameter-affine, open-loop stable, reference, factory); build one by name.
+:func:`box_constraints`
+    The rows ``(H, h)`` of a box ``lb <= x <= ub`` (infinite bounds give no row).
+
+Linear plants:
+
+:func:`double_integrator`
+    The tube-MPC example of Mayne et al. 2005 (docs/theory.md §E2).
+:func:`oscillating_masses`
+    A chain of masses and springs (Wang & Boyd 2010 style), zero-order hold.
+:func:`dc_motor`, :func:`aircraft_pitch`, :func:`ball_and_beam`
+    DC motor position servo with armature inductance (badly scaled), transport aircraft
+    pitch in cruise, ball and beam (CTMS data).
+:func:`afti16`
+    AFTI-16 longitudinal dynamics (Kapasouris, Athans, Stein; Bemporad's MPC example).
+:func:`quadrotor_hover`, :func:`cartpole_linear`
+    A quadrotor linearized at hover; the cart-pole linearized upright.
+:func:`quadruple_tank`, :func:`paper_machine`, :func:`building_thermal`
+    Johansson's quadruple-tank process (minimum-phase point), a paper machine headbox
+    (Ying, Rao, Sun 1992), two heated building zones as a thermal RC network.
+
+Nonlinear plants (RK4 of a vector field):
+
+:func:`cstr`, :class:`CSTRSystem`, :class:`CSTRParameters`
+    The exothermic CSTR of docs/theory.md §4.5 in scaled coordinates; its bundle (with the
+    physical model, scaling and parameter-affine model) and physical parameters.
+:func:`cstr_physical`
+    The CSTR in physical units, cold start at the low steady state.
+:func:`cartpole`, :class:`CartpoleParameters`
+    A pendulum on a cart at its upright equilibrium; its masses, length and gravity.
+:func:`pendulum_drag`, :func:`van_der_pol`, :func:`kinematic_car`
+    A torque-driven pendulum with quadratic drag held upright, the forced Van der Pol
+    oscillator at its unstable focus, a kinematic bicycle keeping a lane's centre line.
+:func:`planar_quadrotor`, :func:`two_tank`, :func:`bioreactor`
+    A planar quadrotor (PVTOL) at hover, two cascaded tanks with orifice outflow, a
+    chemostat with substrate inhibition at its unstable steady state.
 """
 
 from __future__ import annotations
