@@ -438,10 +438,11 @@ class NonlinearModel:
         and whether derivatives come with it: a :meth:`step` or :meth:`discrete_map`; a
         complex-step or finite-difference batch of :meth:`jacobians` or
         :meth:`linearize_stages` (all ``k (nx + nu)`` perturbed points go through ``F`` in one
-        call); a chain-rule batch through a user ``jacobian=``; and the difference stencil of
-        :meth:`check_jacobians` (one more). One evaluation of a continuous model runs ``f``
-        ``4 substeps`` times (once per point with ``vectorized=False``). The test evaluation
-        and Jacobian check of the construction are not counted: a new model reads 0.
+        call); a chain-rule batch through a user ``jacobian=``. :meth:`check_jacobians` counts
+        two (the Jacobians and the difference stencil; none for ``"finite-difference"``). One
+        evaluation of a continuous model runs ``f`` ``4 substeps`` times (and ``f`` runs once
+        per point with ``vectorized=False``). The test evaluation and Jacobian check of the
+        construction are not counted: a new model reads 0.
 
         Read-only; take the difference of two readings to count the evaluations of a piece
         of code, for example one controller step. The cost is one integer increment per
