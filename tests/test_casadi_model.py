@@ -414,3 +414,15 @@ def test_adaptive_sl_linearizes_with_the_models_augmented_map() -> None:
         runs.append(np.array(us))
     # (the SOCP solver's tolerance amplifies the 1e-15 differences of the two derivatives)
     np.testing.assert_allclose(runs[1], runs[0], rtol=0, atol=1e-8)
+
+
+def test_casadi_model_counts_its_evaluations():
+    """``evaluations`` counts batched calls, as for the numpy model (construction excluded)."""
+    s = cstr_casadi(compile=False)
+    m = s.model
+    assert m.evaluations == 0
+    X = np.tile(np.asarray(s.x_ref, float), (5, 1))
+    U = np.tile(np.asarray(s.u_ref, float), (5, 1))
+    m.step(X, U)
+    m.linearize_stages(X, U)
+    assert m.evaluations == 2

@@ -302,6 +302,7 @@ class CasadiModel(NonlinearModel):
         if jacobian_check:
             X, U = self._check_points(self.x_test, self.u_test)
             self.check_jacobians(X, U)
+        self._evaluations = 0  # the construction's own checks are not counted
 
     # -- construction --------------------------------------------------------------------------
 
@@ -459,6 +460,7 @@ class CasadiModel(NonlinearModel):
         X, U, k = _check_points(X, U, self.nx, self.nu, self.name)
         if k == 0:
             return np.zeros((0, self.nx))
+        self._evaluations += 1
         mf = self._mapped_values.get(k)
         if mf is None:
             mf = _remember(self._mapped_values, k, _Mapped(self._map_fun, k, self.nx, self.nu))
@@ -513,6 +515,7 @@ class CasadiModel(NonlinearModel):
         nx, nu = self.nx, self.nu
         if k == 0:
             return np.zeros((0, nx)), np.zeros((0, nx, nx)), np.zeros((0, nx, nu))
+        self._evaluations += 1
         mf = self._mapped_lin.get(k)
         if mf is None:
             mf = _remember(self._mapped_lin, k, _Mapped(self._lin_fun, k, nx, nu))

@@ -446,8 +446,8 @@ class NonlinearModel:
 
         Read-only; take the difference of two readings to count the evaluations of a piece
         of code, for example one controller step. The cost is one integer increment per
-        evaluation. :class:`robmpc.models.casadi.CasadiModel` evaluates through its own
-        mapped CasADi functions and does not update the counter (it stays 0).
+        evaluation. :class:`robmpc.models.casadi.CasadiModel` counts each mapped CasADi
+        call (values, or values with Jacobians) once in the same way.
         """
         return self._evaluations
 
