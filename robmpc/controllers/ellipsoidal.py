@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robmpc.controllers.base import ControllerOptions
-from robmpc.controllers.linear import TubeMPC
+from robmpc.controllers.linear import TubeMPC, require_ocp
 from robmpc.exceptions import TighteningError, ValidationError
 from robmpc.ocp import OCP, constraint_rows
 from robmpc.tubes import EllipsoidalTubeDesign, design_ellipsoidal_tube
@@ -138,8 +138,7 @@ class EllipsoidalTubeMPC(TubeMPC):
         max_iter_terminal: int = 200,
         **solver_keywords: Any,
     ) -> None:
-        if not isinstance(ocp, OCP):
-            raise ValidationError(f"ocp must be a robmpc.OCP, got {type(ocp).__name__}")
+        require_ocp(ocp)
         if ocp.kind != "linear":
             raise ValidationError(
                 f"EllipsoidalTubeMPC needs an OCP of a linear model (A, B), got a {ocp.kind} model"

@@ -43,21 +43,50 @@ __all__ = ["MPC", "ConstraintTighteningMPC", "LinearMPCBase", "TubeMPC"]
 FloatArray = NDArray[np.float64]
 
 
-def _require_ocp(ocp: Any) -> None:
+def require_ocp(ocp: Any) -> None:
+    """Raise unless ``ocp`` is a :class:`robmpc.OCP` (the first check of the constructors).
+
+    Raises
+    ------
+    ValidationError
+        ``ocp`` is of another type.
+    """
     if not isinstance(ocp, OCP):
         raise ValidationError(f"ocp must be a robmpc.OCP, got {type(ocp).__name__}")
 
 
-def _gain(ocp: OCP, K: ArrayLike | None) -> FloatArray:
+def stabilizing_gain(ocp: OCP, K: ArrayLike | None, *, consequence: str = "") -> FloatArray:
+    r"""The gain ``K`` of ``u = -K x``: the LQR gain of the cost, or ``K`` checked to stabilize.
+
+    Without ``K``, the infinite-horizon LQR gain of ``ocp.cost`` (``Q``, ``R``, ``S``) on
+    ``(A, B)``; a given ``K`` must make :math:`A_K = A - B K` Schur
+    (:math:`\max_i |\lambda_i(A_K)| < 1`).
+
+    Parameters
+    ----------
+    ocp : OCP
+        Of a linear model (``A``, ``B``).
+    K : (nu, nx) array_like or None
+    consequence : str, optional
+        Appended to the error message (what an unstable ``A_K`` would break), e.g.
+        ``"; the error covariance would grow without bound"``.
+
+    Raises
+    ------
+    DimensionError
+        ``K`` is not ``(nu, nx)``.
+    ValidationError
+        ``A - B K`` has spectral radius >= 1.
+    """
     if K is None:
         Kl, _ = riccati_terminal_weight(ocp.A, ocp.B, ocp.cost.Q, ocp.cost.R, ocp.cost.S)
-        return Kl
+        return np.asarray(Kl, dtype=float)
     Km = as_matrix("K", K, (ocp.nu, ocp.nx))
     rho = float(np.max(np.abs(np.linalg.eigvals(ocp.A - ocp.B @ Km))))
     if rho >= 1.0:
         raise ValidationError(
             f"K must stabilize the model: A - B K has spectral radius {rho:.4g} >= 1 "
-            "(robmpc uses u = -K x)"
+            f"(robmpc uses u = -K x){consequence}"
         )
     return Km
 
@@ -355,7 +384,7 @@ class MPC(LinearMPCBase):
         on_failure: str | None = None,
         **solver_keywords: Any,
     ) -> None:
-        _require_ocp(ocp)
+        require_ocp(ocp)
         opts = ControllerOptions.resolve(
             options,
             owner=type(self).__name__,
@@ -365,7 +394,7 @@ class MPC(LinearMPCBase):
             on_failure=on_failure,
             **solver_keywords,
         )
-        self._setup(ocp, _gain(ocp, K), opts)
+        self._setup(ocp, stabilizing_gain(ocp, K), opts)
 
 
 class ConstraintTighteningMPC(LinearMPCBase):
@@ -428,7 +457,7 @@ class ConstraintTighteningMPC(LinearMPCBase):
         max_iter_terminal: int = 200,
         **solver_keywords: Any,
     ) -> None:
-        _require_ocp(ocp)
+        require_ocp(ocp)
         opts = ControllerOptions.resolve(
             options,
             owner=type(self).__name__,
@@ -438,7 +467,7 @@ class ConstraintTighteningMPC(LinearMPCBase):
             on_failure=on_failure,
             **solver_keywords,
         )
-        Km = _gain(ocp, K)
+        Km = stabilizing_gain(ocp, K)
         N = ocp.horizon
         Wx = _disturbance_in_state_space(ocp.model, disturbance_set, ocp.nx)
         self.disturbance_set = disturbance_set
@@ -565,7 +594,7 @@ class TubeMPC(LinearMPCBase):
         max_iter_terminal: int = 200,
         **solver_keywords: Any,
     ) -> None:
-        _require_ocp(ocp)
+        require_ocp(ocp)
         opts = ControllerOptions.resolve(
             options,
             owner=type(self).__name__,
@@ -575,7 +604,7 @@ class TubeMPC(LinearMPCBase):
             on_failure=on_failure,
             **solver_keywords,
         )
-        Km = _gain(ocp, K)
+        Km = stabilizing_gain(ocp, K)
         N = ocp.horizon
         A_K = ocp.A - ocp.B @ Km
         self.disturbance_set = disturbance_set

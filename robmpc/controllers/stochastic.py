@@ -14,10 +14,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from robmpc._validation import as_matrix
 from robmpc.controllers.base import ControllerOptions, ControlStep, Plan, _Outcome
-from robmpc.controllers.linear import LinearMPCBase
-from robmpc.cost import riccati_terminal_weight
+from robmpc.controllers.linear import LinearMPCBase, require_ocp, stabilizing_gain
 from robmpc.exceptions import OptionError, SetError, TighteningError, ValidationError
 from robmpc.ocp import OCP
 from robmpc.sets import Polytope, max_positively_invariant
@@ -27,21 +25,6 @@ from robmpc.tubes import ProbabilisticTube, check_nonempty
 __all__ = ["StochasticMPC"]
 
 FloatArray = NDArray[np.float64]
-
-
-def _stabilizing_gain(ocp: OCP, K: ArrayLike | None) -> FloatArray:
-    """The LQR gain of the cost, or ``K`` checked to make ``A - B K`` Schur."""
-    if K is None:
-        Kl, _ = riccati_terminal_weight(ocp.A, ocp.B, ocp.cost.Q, ocp.cost.R, ocp.cost.S)
-        return np.asarray(Kl, dtype=float)
-    Km = as_matrix("K", K, (ocp.nu, ocp.nx))
-    rho = float(np.max(np.abs(np.linalg.eigvals(ocp.A - ocp.B @ Km))))
-    if rho >= 1.0:
-        raise ValidationError(
-            f"K must stabilize the model: A - B K has spectral radius {rho:.4g} >= 1 "
-            "(robmpc uses u = -K x); the error covariance would grow without bound"
-        )
-    return Km
 
 
 def _difference(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -175,8 +158,7 @@ class StochasticMPC(LinearMPCBase):
         max_iter_terminal: int = 200,
         **solver_keywords: Any,
     ) -> None:
-        if not isinstance(ocp, OCP):
-            raise ValidationError(f"ocp must be a robmpc.OCP, got {type(ocp).__name__}")
+        require_ocp(ocp)
         if ocp.kind != "linear":
             raise ValidationError(
                 f"StochasticMPC needs an OCP of a linear model, got a {ocp.kind} model"
@@ -202,7 +184,7 @@ class StochasticMPC(LinearMPCBase):
             on_failure=on_failure,
             **solver_keywords,
         )
-        Km = _stabilizing_gain(ocp, K)
+        Km = stabilizing_gain(ocp, K, consequence="; the error covariance would grow without bound")
         A_K = ocp.A - ocp.B @ Km
         self.tube = ProbabilisticTube(
             A_K,

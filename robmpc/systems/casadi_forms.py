@@ -48,6 +48,38 @@ def _casadi() -> Any:
     return casadi
 
 
+def _casadi_model_like(
+    system: ExampleSystem,
+    rhs: Any,
+    x: Any,
+    u: Any,
+    name: str,
+    compile: bool | None,
+    **keywords: Any,
+) -> CasadiModel:
+    """:func:`from_casadi` of the vector field ``rhs`` with the settings of ``system.model``.
+
+    Continuous time, integrated by RK4 with the numpy model's ``dt``, ``substeps`` and ``E``;
+    the state and input bounds of ``system``; ``keywords`` (e.g. ``u_test``) go on to
+    :func:`from_casadi`.
+    """
+    m = system.model
+    return from_casadi(
+        rhs,
+        x=x,
+        u=u,
+        dt=m.dt,
+        continuous=True,
+        substeps=m.substeps,
+        E=m.E,
+        name=name,
+        x_bounds=(system.x_lb, system.x_ub),
+        u_bounds=(system.u_lb, system.u_ub),
+        compile=compile,
+        **keywords,
+    )
+
+
 def cstr_casadi(*, compile: bool | None = None, **kwargs: Any) -> CSTRSystem:
     r"""The scaled CSTR of :func:`robmpc.systems.cstr` with a :class:`CasadiModel`.
 
@@ -87,20 +119,7 @@ def cstr_casadi(*, compile: bool | None = None, **kwargs: Any) -> CSTRSystem:
         (a * (p.CAf - C) - float(th[0]) * g) / float(xsc[0]),
         (a * (p.Tf - T) + b * (Tc - T) + float(th[1]) * g) / float(xsc[1]),
     )
-    m = system.model
-    model = from_casadi(
-        rhs,
-        x=x,
-        u=u,
-        dt=m.dt,
-        continuous=True,
-        substeps=m.substeps,
-        E=m.E,
-        name="cstr_scaled_casadi",
-        x_bounds=(system.x_lb, system.x_ub),
-        u_bounds=(system.u_lb, system.u_ub),
-        compile=compile,
-    )
+    model = _casadi_model_like(system, rhs, x, u, "cstr_scaled_casadi", compile)
     f0 = ca.vertcat(
         a * (p.CAf - C) / float(xsc[0]), (a * (p.Tf - T) + b * (Tc - T)) / float(xsc[1])
     )
@@ -148,20 +167,8 @@ def cartpole_casadi(*, compile: bool | None = None, **kwargs: Any) -> ExampleSys
     den = p.M + p.m * s**2
     pdd = (F + p.m * p.l * phidot**2 * s - p.m * p.g * s * c) / den
     phidd = ((p.M + p.m) * p.g * s - F * c - p.m * p.l * phidot**2 * s * c) / (p.l * den)
-    m = system.model
-    model = from_casadi(
-        ca.vertcat(pdot, phidot, pdd, phidd),
-        x=x,
-        u=u,
-        dt=m.dt,
-        continuous=True,
-        substeps=m.substeps,
-        E=m.E,
-        name="cartpole_casadi",
-        x_bounds=(system.x_lb, system.x_ub),
-        u_bounds=(system.u_lb, system.u_ub),
-        compile=compile,
-    )
+    rhs = ca.vertcat(pdot, phidot, pdd, phidd)
+    model = _casadi_model_like(system, rhs, x, u, "cartpole_casadi", compile)
     return with_casadi_model(system, model)
 
 
@@ -202,19 +209,7 @@ def planar_quadrotor_casadi(
         thrust * ca.cos(x[2]) - GRAVITY,
         (l / J) * (u[0] - u[1]),
     )
-    nm = system.model
-    model = from_casadi(
-        rhs,
-        x=x,
-        u=u,
-        dt=nm.dt,
-        continuous=True,
-        substeps=nm.substeps,
-        E=nm.E,
-        name="planar_quadrotor_casadi",
-        x_bounds=(system.x_lb, system.x_ub),
-        u_bounds=(system.u_lb, system.u_ub),
-        u_test=nm.u_test,
-        compile=compile,
+    model = _casadi_model_like(
+        system, rhs, x, u, "planar_quadrotor_casadi", compile, u_test=system.model.u_test
     )
     return with_casadi_model(system, model)

@@ -214,6 +214,30 @@ class _AdaptiveBase(Controller):
     _cost_target: tuple[FloatArray, FloatArray] | None = None
 
     # -- set up --------------------------------------------------------------------------------
+    def _init_from_problem(
+        self, pb: _Problem, settings: AdaptiveSettings | None, options: ControllerOptions
+    ) -> None:
+        """Run :meth:`_init_common` on the checked problem ``pb``; set ``self.ocp = pb.ocp``.
+
+        ``options`` are the constructor's resolved options (resolved there, over
+        :func:`_default_options`, so that a deprecation warning points at the caller); with
+        ``solver="clarabel"`` they start from ``CLARABEL_DEFAULT_OPTIONS``. The constructors
+        type-check ``pb.model`` first.
+        """
+        self._init_common(
+            pb.model,
+            pb.horizon,
+            pb.prior,
+            pb.w_bound,
+            pb.state_set,
+            pb.input_set,
+            pb.Q,
+            pb.R,
+            settings,
+            _with_clarabel_defaults(options),
+        )
+        self.ocp = pb.ocp
+
     def _init_common(
         self,
         model: Any,

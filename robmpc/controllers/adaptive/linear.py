@@ -23,7 +23,6 @@ from robmpc.controllers.adaptive.base import (
     _check_references,
     _default_options,
     _problem,
-    _with_clarabel_defaults,
 )
 from robmpc.controllers.adaptive.design import _box_vertices, _lmi, _sqrtm_psd
 from robmpc.controllers.adaptive.settings import AdaptiveSettings
@@ -130,19 +129,7 @@ class AdaptiveTubeMPC(_AdaptiveBase):
             on_failure=on_failure,
             **keywords,
         )
-        self._init_common(
-            model,
-            pb.horizon,
-            pb.prior,
-            pb.w_bound,
-            pb.state_set,
-            pb.input_set,
-            pb.Q,
-            pb.R,
-            settings,
-            _with_clarabel_defaults(opts),
-        )
-        self.ocp = pb.ocp
+        self._init_from_problem(pb, settings, opts)
         if self.settings.certified:
             raise OptionError(
                 "settings.certified is for AdaptiveSLMPC (nonlinear plants); the tube of "

@@ -26,7 +26,6 @@ from robmpc.controllers.adaptive.base import (
     _check_references,
     _default_options,
     _problem,
-    _with_clarabel_defaults,
 )
 from robmpc.controllers.adaptive.design import (
     _box_of,
@@ -213,19 +212,7 @@ class AdaptiveSLMPC(_AdaptiveBase):
             on_failure=on_failure,
             **keywords,
         )
-        self._init_common(
-            model,
-            pb.horizon,
-            pb.prior,
-            pb.w_bound,
-            pb.state_set,
-            pb.input_set,
-            pb.Q,
-            pb.R,
-            settings,
-            _with_clarabel_defaults(opts),
-        )
-        self.ocp = pb.ocp
+        self._init_from_problem(pb, settings, opts)
         P_terminal = pb.P_terminal
         nx, nu, p = self.nx, self.nu, self.p
         self.x_r = as_vector("x_ref", x_ref, nx)

@@ -2,7 +2,9 @@
 
 The check that a problem is an :class:`~robmpc.ocp.OCP` of a nonlinear model, the
 disturbance in state coordinates, the region box and its constraint rows, the input box,
-and the tightened OCP a tube controller runs its nominal SL-MPC on.
+the tightened OCP a tube controller runs its nominal SL-MPC on, the checks of a precomputed
+``design=``, and the read-only views of a controller's frozen design
+(:class:`TerminalDesignViews`, :class:`MetricDesignViews`).
 """
 
 from __future__ import annotations
@@ -24,6 +26,9 @@ if TYPE_CHECKING:
 FloatArray = NDArray[np.float64]
 
 __all__ = [
+    "MetricDesignViews",
+    "TerminalDesignViews",
+    "check_design_type",
     "check_no_design_keywords",
     "check_nonlinear_ocp",
     "disturbance_vertices",
@@ -184,3 +189,73 @@ def check_no_design_keywords(owner: str, given: dict[str, Any]) -> None:
             f"{owner}: design= is a precomputed design; the design keyword(s) {clash} would "
             "be ignored: pass them to the design function instead"
         )
+
+
+def check_design_type(design: Any, design_type: type) -> None:
+    """Raise unless a precomputed ``design=`` is an instance of ``design_type``.
+
+    Raises
+    ------
+    ValidationError
+        ``design`` is of another type (the message names the expected one).
+    """
+    if not isinstance(design, design_type):
+        raise ValidationError(
+            f"design must be a {design_type.__name__}, got {type(design).__name__}"
+        )
+
+
+class TerminalDesignViews:
+    """Read-only view of the terminal ingredients of a tube controller's frozen ``design``.
+
+    Mixed into the tube controllers (put it before the SL-MPC base), whose ``design`` has a
+    ``terminal`` field.
+    """
+
+    design: Any
+
+    @property
+    def terminal(self) -> TerminalDesign | None:
+        """The designed terminal ingredients (None for the OCP's own terminal set)."""
+        return self.design.terminal
+
+
+class MetricDesignViews(TerminalDesignViews):
+    """Read-only views of a contraction-metric design: ``design.metric``, ``rho``, ``w_bar``.
+
+    Mixed into the controllers whose ``design`` holds a
+    :class:`~robmpc.controllers.robust.MetricDesign` as ``metric`` and the rate ``rho`` and
+    disturbance bound ``w_bar`` in that metric (:class:`ContractionTubeMPC`,
+    :class:`RobustSLMPC`). The tube gain ``K`` stays on the controllers: it overrides the
+    controller's own ``K`` attribute.
+    """
+
+    @property
+    def metric(self) -> Any:
+        """The contraction metric (``P``, ``K``, ``rate``)."""
+        return self.design.metric.metric
+
+    @property
+    def metric_method(self) -> str:
+        """Provenance of the metric."""
+        return self.design.metric.method
+
+    @property
+    def jacobians(self) -> Any:
+        """The Jacobian polytope of the LMI (None for the grid or a given metric)."""
+        return self.design.metric.jacobians
+
+    @property
+    def metric_certified(self) -> bool:
+        """True if the LMI vertices come from a certified Jacobian enclosure."""
+        return self.design.metric.certified
+
+    @property
+    def rho(self) -> float:
+        """The contraction rate."""
+        return self.design.rho
+
+    @property
+    def w_bar(self) -> float:
+        """The disturbance bound in the metric."""
+        return self.design.w_bar

@@ -16,6 +16,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from robmpc.controllers.base import ControllerOptions
 from robmpc.controllers.robust.common import (
+    MetricDesignViews,
+    check_design_type,
     check_no_design_keywords,
     check_nonlinear_ocp,
     parent_keywords,
@@ -24,7 +26,12 @@ from robmpc.controllers.robust.common import (
     tightened_ocp,
     with_region_rows,
 )
-from robmpc.controllers.robust.metric import JACOBIAN_SAMPLES, MetricDesign, design_metric
+from robmpc.controllers.robust.metric import (
+    JACOBIAN_SAMPLES,
+    MetricDesign,
+    design_metric,
+    metric_keywords_given,
+)
 from robmpc.controllers.robust.terminal import (
     TerminalDesign,
     certify_terminal_design,
@@ -297,7 +304,7 @@ def design_contraction_tube(
     ) from first
 
 
-class ContractionTubeMPC(SuccessiveLinearizationMPC):
+class ContractionTubeMPC(MetricDesignViews, SuccessiveLinearizationMPC):
     r"""Robust SL-MPC with a contraction tube (Köhler, Soloperto, Müller, Allgöwer 2021).
 
     Köhler, Soloperto, Müller, Allgöwer, "A computationally efficient robust model predictive
@@ -465,21 +472,18 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
                 terminal_cost=terminal_cost, terminal_check=terminal_check, rng=rng,
             )  # fmt: skip
         else:
-            if not isinstance(design, ContractionTubeDesign):
-                raise ValidationError(
-                    f"design must be a ContractionTubeDesign, got {type(design).__name__}"
-                )
+            check_design_type(design, ContractionTubeDesign)
             check_no_design_keywords(
                 type(self).__name__,
                 {
-                    "metric": metric is not None, "region": region is not None,
-                    "rho": rho is not None, "grid_points": grid_points != 5,
-                    "jacobian_samples": jacobian_samples != JACOBIAN_SAMPLES,
-                    "jacobians": jacobians is not None,
-                    "subdivisions": not (isinstance(subdivisions, int) and subdivisions == 8),
-                    "interval_f": interval_f is not None,
+                    **metric_keywords_given(
+                        metric=metric, jacobians=jacobians, rho=rho, grid_points=grid_points,
+                        subdivisions=subdivisions, interval_f=interval_f,
+                        jacobian_samples=jacobian_samples, rng=rng,
+                    ),
+                    "region": region is not None,
                     "terminal_cost": terminal_cost != "auto",
-                    "terminal_check": terminal_check != "sampled", "rng": rng is not None,
+                    "terminal_check": terminal_check != "sampled",
                 },
             )  # fmt: skip
         self.design = design
@@ -487,44 +491,9 @@ class ContractionTubeMPC(SuccessiveLinearizationMPC):
         self.nominal_ocp = ocp
 
     @property
-    def metric(self) -> Any:
-        """The contraction metric (``P``, ``K``, ``rate``)."""
-        return self.design.metric.metric
-
-    @property
-    def metric_method(self) -> str:
-        """Provenance of the metric."""
-        return self.design.metric.method
-
-    @property
-    def jacobians(self) -> Any:
-        """The Jacobian polytope of the LMI (None for the grid or a given metric)."""
-        return self.design.metric.jacobians
-
-    @property
-    def metric_certified(self) -> bool:
-        """True if the LMI vertices come from a certified Jacobian enclosure."""
-        return self.design.metric.certified
-
-    @property
     def tube(self) -> Any:
         """The contraction tube."""
         return self.design.tube
-
-    @property
-    def rho(self) -> float:
-        """The contraction rate."""
-        return self.design.rho
-
-    @property
-    def w_bar(self) -> float:
-        """The disturbance bound in the metric."""
-        return self.design.w_bar
-
-    @property
-    def terminal(self) -> TerminalDesign | None:
-        """The designed terminal ingredients (None for the OCP's own terminal set)."""
-        return self.design.terminal
 
     @property
     def K(self) -> FloatArray:  # type: ignore[override]

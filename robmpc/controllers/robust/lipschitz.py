@@ -18,6 +18,8 @@ from numpy.typing import ArrayLike, NDArray
 from robmpc._validation import as_matrix
 from robmpc.controllers.base import ControllerOptions
 from robmpc.controllers.robust.common import (
+    TerminalDesignViews,
+    check_design_type,
     check_no_design_keywords,
     check_nonlinear_ocp,
     disturbance_vertices,
@@ -343,7 +345,7 @@ def design_lipschitz_tube(
     )
 
 
-class LipschitzTubeMPC(SuccessiveLinearizationMPC):
+class LipschitzTubeMPC(TerminalDesignViews, SuccessiveLinearizationMPC):
     r"""Robust SL-MPC with Lipschitz-based tightening (Limón Marruedo, Álamo, Camacho 2002).
 
     Limón Marruedo, Álamo, Camacho, "Input-to-state stable MPC for constrained discrete-time
@@ -442,10 +444,7 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
                 terminal_check=terminal_check, rng=rng,
             )  # fmt: skip
         else:
-            if not isinstance(design, LipschitzTubeDesign):
-                raise ValidationError(
-                    f"design must be a LipschitzTubeDesign, got {type(design).__name__}"
-                )
+            check_design_type(design, LipschitzTubeDesign)
             check_no_design_keywords(
                 type(self).__name__,
                 {
@@ -483,11 +482,6 @@ class LipschitzTubeMPC(SuccessiveLinearizationMPC):
     def lipschitz_method(self) -> str:
         """Provenance of :attr:`L`."""
         return self.design.lipschitz_method
-
-    @property
-    def terminal(self) -> TerminalDesign | None:
-        """The designed terminal ingredients (None for the OCP's own terminal set)."""
-        return self.design.terminal
 
     @property
     def K(self) -> FloatArray | None:  # type: ignore[override]

@@ -34,6 +34,7 @@ __all__ = [
     "bounded_subdivisions",
     "design_metric",
     "jacobian_samples",
+    "metric_keywords_given",
     "sampled_jacobians",
 ]
 
@@ -312,3 +313,33 @@ def design_metric(
     Wv = disturbance_vertices(ocp.model, disturbance_set)
     w_bar = float(disturbance_bound(Wv, np.asarray(m.P, dtype=float)))
     return MetricDesign(metric=m, method=method, jacobians=jp, w_bar=w_bar, region=box)
+
+
+def metric_keywords_given(
+    *,
+    metric: Any,
+    jacobians: Any,
+    rho: float | None,
+    grid_points: int,
+    subdivisions: Any,
+    interval_f: Any,
+    jacobian_samples: int,
+    rng: Any,
+) -> dict[str, bool]:
+    """Which keywords of :func:`design_metric` differ from their defaults.
+
+    For the tube controllers that design a metric and refuse these keywords next to a
+    precomputed ``design=`` (:func:`robmpc.controllers.robust.common.check_no_design_keywords`).
+    The defaults: no ``metric``, ``jacobians``, ``rho``, ``interval_f`` or ``rng``;
+    ``grid_points=5``, ``subdivisions=8``, ``jacobian_samples=JACOBIAN_SAMPLES``.
+    """
+    return {
+        "metric": metric is not None,
+        "jacobians": jacobians is not None,
+        "rho": rho is not None,
+        "grid_points": grid_points != 5,
+        "subdivisions": not (isinstance(subdivisions, int) and subdivisions == 8),
+        "interval_f": interval_f is not None,
+        "jacobian_samples": jacobian_samples != JACOBIAN_SAMPLES,
+        "rng": rng is not None,
+    }

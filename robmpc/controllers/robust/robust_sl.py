@@ -21,6 +21,8 @@ from numpy.typing import ArrayLike, NDArray
 from robmpc.backends import Solver, backend_capabilities
 from robmpc.controllers.base import ControllerOptions, Plan, _Outcome, resolve_solver
 from robmpc.controllers.robust.common import (
+    MetricDesignViews,
+    check_design_type,
     check_no_design_keywords,
     check_nonlinear_ocp,
     input_box,
@@ -34,6 +36,7 @@ from robmpc.controllers.robust.metric import (
     MetricDesign,
     bounded_subdivisions,
     design_metric,
+    metric_keywords_given,
 )
 from robmpc.controllers.robust.socp import RobustSOCP
 from robmpc.controllers.robust.terminal import (
@@ -382,7 +385,7 @@ def design_robust_sl(
     )
 
 
-class RobustSLMPC(SuccessiveLinearizationMPC):
+class RobustSLMPC(MetricDesignViews, SuccessiveLinearizationMPC):
     r"""Robust successive-linearization MPC with a linearization-error tube (SOCP).
 
     docs/theory.md §6.2-6.3, in the RTI spirit of Diehl, Bock, Schlöder (2005) and with the
@@ -541,23 +544,19 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
             )  # fmt: skip
             sq = design.socp
         else:
-            if not isinstance(design, RobustSLDesign):
-                raise ValidationError(
-                    f"design must be a RobustSLDesign, got {type(design).__name__}"
-                )
+            check_design_type(design, RobustSLDesign)
             check_no_design_keywords(
                 type(self).__name__,
                 {
-                    "region": region is not None, "metric": metric is not None,
-                    "L_tilde": L_tilde is not None, "rho": rho is not None,
-                    "grid_points": grid_points != 5,
-                    "jacobian_samples": jacobian_samples != JACOBIAN_SAMPLES,
-                    "jacobians": jacobians is not None,
-                    "subdivisions": not (isinstance(subdivisions, int) and subdivisions == 8),
-                    "interval_f": interval_f is not None,
+                    **metric_keywords_given(
+                        metric=metric, jacobians=jacobians, rho=rho, grid_points=grid_points,
+                        subdivisions=subdivisions, interval_f=interval_f,
+                        jacobian_samples=jacobian_samples, rng=rng,
+                    ),
+                    "region": region is not None, "L_tilde": L_tilde is not None,
                     "robust_settings": robust_settings is not None,
                     "terminal_cost": terminal_cost != "auto",
-                    "terminal_check": terminal_check != "sampled", "rng": rng is not None,
+                    "terminal_check": terminal_check != "sampled",
                 },
             )  # fmt: skip
             sq = copy.deepcopy(design.socp)  # its data buffers are written in place per solve
@@ -585,36 +584,6 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
     def robust_settings(self) -> RobustSLSettings:
         """Trust region, SOCPs per step, terminal slack, error model."""
         return self.design.robust_settings
-
-    @property
-    def metric(self) -> Any:
-        """The contraction metric (``P``, ``K``, ``rate``)."""
-        return self.design.metric.metric
-
-    @property
-    def metric_method(self) -> str:
-        """Provenance of the metric."""
-        return self.design.metric.method
-
-    @property
-    def jacobians(self) -> Any:
-        """The Jacobian polytope of the LMI (None for the grid or a given metric)."""
-        return self.design.metric.jacobians
-
-    @property
-    def metric_certified(self) -> bool:
-        """True if the LMI vertices come from a certified Jacobian enclosure."""
-        return self.design.metric.certified
-
-    @property
-    def rho(self) -> float:
-        """The contraction rate."""
-        return self.design.rho
-
-    @property
-    def w_bar(self) -> float:
-        """The disturbance bound in the metric."""
-        return self.design.w_bar
 
     @property
     def L_tilde(self) -> float:
@@ -645,11 +614,6 @@ class RobustSLMPC(SuccessiveLinearizationMPC):
     def s_bar(self) -> float:
         """The bound of the last tube size."""
         return self.design.s_bar
-
-    @property
-    def terminal(self) -> TerminalDesign | None:
-        """The designed terminal ingredients (None for the OCP's own terminal set)."""
-        return self.design.terminal
 
     @property
     def K(self) -> FloatArray:  # type: ignore[override]
