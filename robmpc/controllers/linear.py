@@ -282,12 +282,36 @@ class LinearMPCBase(Controller):
         self.solver = Solver(qp, name, **kwargs)
         self._refs = (ocp.state_reference, ocp.input_reference)
 
-    def _solve(self, x: FloatArray, state_reference: Any, input_reference: Any) -> _Outcome:
-        ocp = self.ocp
+    def _step_references(self, state_reference: Any, input_reference: Any) -> tuple[Any, Any]:
+        """The references of this step: the OCP's, or the per-step ones given to ``step``."""
         if state_reference is None and input_reference is None:
-            xr, ur = self._refs
-        else:
-            xr, ur = ocp.references(state_reference, input_reference)
+            return self._refs
+        return self.ocp.references(state_reference, input_reference)
+
+    def _outcome(
+        self, sol: Any, z0: FloatArray, xr: Any, ur: Any, info: dict[str, Any]
+    ) -> _Outcome:
+        """The :class:`_Outcome` of the QP solution ``sol`` of :attr:`transcription`.
+
+        A failed solve gives no plan; otherwise the plan unpacked from the initial state
+        ``z0`` of the QP, whose cost is the OCP's trajectory cost for ``xr, ur`` (kept as
+        the last references, for :meth:`_terminal_step`).
+        """
+        if not sol.status.is_success or sol.x is None:
+            return _Outcome(sol.status, None, sol.solve_time, info)
+        X, U, slacks = self.transcription.unpack(sol.x, z0)
+        assert xr is not None and ur is not None
+        self._last_refs = (xr, ur)
+        cost_model = self.ocp.cost
+
+        def cost_fn(p: Plan, xr: Any = xr, ur: Any = ur) -> float:
+            return cost_model.trajectory_cost(p.states, p.inputs, xr, ur)
+
+        plan = Plan(X, U, sol, slacks, 0, cost_fn)
+        return _Outcome(sol.status, plan, sol.solve_time, info)
+
+    def _solve(self, x: FloatArray, state_reference: Any, input_reference: Any) -> _Outcome:
+        xr, ur = self._step_references(state_reference, input_reference)
         tr = self.transcription
         q, l, u = tr.vectors(x, xr, ur, check=False)
         if tr.initial_cone is None:
@@ -296,18 +320,7 @@ class LinearMPCBase(Controller):
             g = tr.initial_cone.offset(x)
             sol = self.solver.solve(q=q, l=l, u=u, g=g, warm_start=self.options.warm_start)
         info: dict[str, Any] = {"iterations": sol.iterations, "solver_wall_time": sol.wall_time}
-        if not sol.status.is_success or sol.x is None:
-            return _Outcome(sol.status, None, sol.solve_time, info)
-        X, U, slacks = tr.unpack(sol.x, x)
-        assert xr is not None and ur is not None
-        self._last_refs = (xr, ur)
-        cost_model = ocp.cost
-
-        def cost_fn(p: Plan, xr: Any = xr, ur: Any = ur) -> float:
-            return cost_model.trajectory_cost(p.states, p.inputs, xr, ur)
-
-        plan = Plan(X, U, sol, slacks, 0, cost_fn)
-        return _Outcome(sol.status, plan, sol.solve_time, info)
+        return self._outcome(sol, x, xr, ur, info)
 
     def _terminal_step(self, z: FloatArray) -> tuple[FloatArray, FloatArray]:
         xr, ur = getattr(self, "_last_refs", self._refs)

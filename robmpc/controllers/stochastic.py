@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from robmpc.controllers.base import ControllerOptions, ControlStep, Plan, _Outcome
+from robmpc.controllers.base import ControllerOptions, ControlStep, _Outcome
 from robmpc.controllers.linear import LinearMPCBase, require_ocp, stabilizing_gain
 from robmpc.exceptions import OptionError, SetError, TighteningError, ValidationError
 from robmpc.ocp import OCP
@@ -329,12 +329,8 @@ class StochasticMPC(LinearMPCBase):
         return None if self._z is None else self._z.copy()
 
     def _solve(self, x: FloatArray, state_reference: Any, input_reference: Any) -> _Outcome:
-        ocp = self.ocp
         z = x if self._z is None else self._z
-        if state_reference is None and input_reference is None:
-            xr, ur = self._refs
-        else:
-            xr, ur = ocp.references(state_reference, input_reference)
+        xr, ur = self._step_references(state_reference, input_reference)
         tr = self.transcription
         q, l, u = tr.vectors(z, xr, ur, check=False)
         off = self._vector_offsets(self.n_steps)
@@ -346,17 +342,7 @@ class StochasticMPC(LinearMPCBase):
             "solver_wall_time": sol.wall_time,
             "time_index": self.n_steps,
         }
-        if not sol.status.is_success or sol.x is None:
-            return _Outcome(sol.status, None, sol.solve_time, info)
-        X, U, slacks = tr.unpack(sol.x, z)
-        assert xr is not None and ur is not None
-        self._last_refs = (xr, ur)
-        cost_model = ocp.cost
-
-        def cost_fn(p: Plan, xr: Any = xr, ur: Any = ur) -> float:
-            return cost_model.trajectory_cost(p.states, p.inputs, xr, ur)
-
-        return _Outcome(sol.status, Plan(X, U, sol, slacks, 0, cost_fn), sol.solve_time, info)
+        return self._outcome(sol, z, xr, ur, info)
 
     def step(
         self,
