@@ -73,10 +73,13 @@ class CondensedLinearizedQP:
     Cost per linearization: the solve with :math:`L` for :math:`N n_u + n_x + 1` right-hand
     sides, the products :math:`H M`, :math:`M^\top H M`, :math:`C M`, a Cholesky
     factorization of the :math:`n_w \times n_w` matrix :math:`H_c` and the product with
-    :math:`R^{-1}`; all dense, meant for small problems (dense solvers such as DAQP). The solve
-    with the unit lower block-bidiagonal :math:`L` (:math:`-A_k` at block :math:`(k, k-1)`) is
-    one BLAS ``dtrsm`` call; the solve with :math:`L^\top` for the multipliers is the block
-    back substitution :math:`v_k \mathrel{+}= A_{k+1}^\top v_{k+1}`.
+    :math:`R^{-1}`; meant for small problems (dense solvers such as DAQP). :math:`H` and the
+    constraint rows :math:`C` are constant and sparse (block diagonal, a few entries per row),
+    so :math:`H M` and :math:`C M` are sparse-times-dense products; the rest is dense. The
+    solve with the unit lower block-bidiagonal :math:`L` (:math:`-A_k` at block
+    :math:`(k, k-1)`) is one BLAS ``dtrsm`` call; the solve with :math:`L^\top` for the
+    multipliers (only in :meth:`expand`) is the block back substitution
+    :math:`v_k \mathrel{+}= A_{k+1}^\top v_{k+1}`.
 
     Parameters
     ----------
@@ -100,6 +103,8 @@ class CondensedLinearizedQP:
         n = lqp.n
         H = lqp.H.toarray()
         self._H = H
+        # H and C are constant and sparse: their products with the dense E are sparse products
+        self._Hs = sp.csr_matrix(lqp.H)
         # M (n, nw): u and slack rows are identities; the state rows 1..N get Gamma per QP
         M = np.zeros((n, nw))
         M[nX : nX + nU, :nU] = np.eye(nU)
@@ -109,7 +114,8 @@ class CondensedLinearizedQP:
         A = lqp.qp.A
         C = A[ineq.start : ineq.stop].toarray() if ineq.start < lqp.m else np.zeros((0, n))
         self._C = C
-        self._Cx = np.ascontiguousarray(C[:, nx:nX])  # states 1..N
+        self._CTs = sp.csr_matrix(C.T)
+        self._Cx = sp.csr_matrix(C[:, nx:nX])  # states 1..N
         self._Cx0 = np.ascontiguousarray(C[:, :nx])
         # E (n, nw + nx + 1): y = E (w, x0, 1); the x0 rows are [0 I 0], u and slack rows
         # identities, the state rows 1..N [Gamma 0 | Phi_0 | xi] (written per linearization)
@@ -129,11 +135,9 @@ class CondensedLinearizedQP:
         kk, ii, jj = np.meshgrid(np.arange(1, N), np.arange(nx), np.arange(nx), indexing="ij")
         self._Lr = (kk * nx + ii).reshape(-1)
         self._Lc = ((kk - 1) * nx + jj).reshape(-1)
-        # right-hand sides [blkdiag(B_k) | A_0 in block 0 | c]
-        # (and the identity: Z then also holds Psi = L^-1 for the multipliers, L^-T = Psi^T;
-        # the extra columns cost nothing in the block substitution, whose cost is per block)
-        self._rhs = np.zeros((Nx, nU + nx + 1 + Nx))
-        self._rhs[:, nU + nx + 1 :] = np.eye(Nx)
+        # right-hand sides [blkdiag(B_k) | A_0 in block 0 | c]; the entries outside those
+        # blocks stay zero, the blocks are overwritten per linearization
+        self._rhs = np.zeros((Nx, nU + nx + 1))
         kb, ib, jb = np.meshgrid(np.arange(N), np.arange(nx), np.arange(nu), indexing="ij")
         self._Br = (kb * nx + ib).reshape(-1)
         self._Bc = (kb * nu + jb).reshape(-1)
@@ -171,19 +175,16 @@ class CondensedLinearizedQP:
         A_stack, B_stack, c_s = self.lqp.scale_dynamics(A_stack, B_stack, c)
         assert c_s is not None
         c = c_s
-        rhs = self._rhs.copy()
+        rhs = self._rhs
         rhs[self._Br, self._Bc] = B_stack.reshape(-1)
         rhs[:nx, nU : nU + nx] = A_stack[0]
         rhs[:, nU + nx] = c.reshape(-1)
         self._A_stack = A_stack
-        Zall = self._solve_L(A_stack, rhs)  # (N nx, nU + nx + 1 + N nx): [Gamma|Phi_0|xi|Psi]
-        nz = nU + nx + 1
-        Z = Zall[:, :nz]
-        self._Psi = Zall[:, nz:]
+        Z = self._solve_L(A_stack, rhs)  # (N nx, nU + nx + 1): [Gamma | Phi_0 | xi]
         # y = E (w, x0, 1): E is constant but for the state rows 1..N
         E = self._E
         E[nx : self._nX, self._zcols] = Z
-        HE = self._H @ E
+        HE = self._Hs @ E
         G = E.T @ HE
         Hc = G[:nw, :nw]
         Lc = np.linalg.cholesky(Hc)  # LinAlgError if not positive definite (caller's status)
@@ -255,11 +256,11 @@ class CondensedLinearizedQP:
         if mu is None:
             return y, None
         mu = np.asarray(mu, dtype=float)
-        g = self._H @ y + (s["q"] if q is None else q)
+        g = self._Hs @ y + (s["q"] if q is None else q)
         if mu.size:
-            g += self._C.T @ mu
+            g += self._CTs @ mu
         om = g[:nX]
-        lam_dyn = self._Psi.T @ -om[nx:]
+        lam_dyn = self._solve_LT(-om[nx:])
         lam_init = A0.T @ lam_dyn[:nx] - om[:nx]
         lam = np.concatenate([lam_init, lam_dyn, mu])
         assert lam.size == lqp.m and N >= 1
@@ -278,10 +279,12 @@ class CondensedLinearizedQP:
         return np.asarray(self._dtrsm(1.0, S, rhs, lower=1, diag=1), dtype=float)
 
     def _solve_LT(self, v: FloatArray) -> FloatArray:
-        """``L^{-T} v`` for the Jacobians of the last :meth:`condense`."""
-        nx, N = self._nx, self._N
-        A = self._A_stack
-        out = np.array(v, dtype=float).reshape(N, nx)
-        for k in range(N - 2, -1, -1):
-            out[k] += A[k + 1].T @ out[k + 1]
-        return out.reshape(-1)
+        """``L^{-T} v`` for the Jacobians of the last :meth:`condense`.
+
+        The block back substitution :math:`v_k \\mathrel{+}= A_{k+1}^\\top v_{k+1}` as one
+        BLAS triangular solve with the transpose of the unit lower ``L`` (``_S`` still holds
+        the last :meth:`condense`'s ``-A_k``).
+        """
+        rhs = np.asarray(v, dtype=float).reshape(-1, 1)
+        out = self._dtrsm(1.0, self._S, rhs, lower=1, trans_a=1, diag=1)
+        return np.asarray(out, dtype=float).reshape(-1)

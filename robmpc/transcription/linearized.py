@@ -387,6 +387,23 @@ class LinearizedQP:
         d[self._nA :] = -B_stack.reshape(-1)
         return self.builder.data(d)
 
+    def load(
+        self, x0: FloatArray, A_stack: FloatArray, B_stack: FloatArray, c: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(Ax, l, u)`` for one linearization: :meth:`constraint_values` and :meth:`bounds`.
+
+        The physical Jacobians ``A (N,nx,nx)``, ``B (N,nx,nu)`` and offsets ``c (N,nx)`` are
+        scaled once (:meth:`scale_dynamics`) and shared by the constraint matrix and the
+        bounds; the result equals ``(constraint_values(A, B), *bounds(x0, c, A, B))``.
+        """
+        A_s, B_s, c_s = self.scale_dynamics(A_stack, B_stack, c)
+        assert c_s is not None  # c is given, so its image is
+        d = self._dyn
+        d[: self._nA] = -A_s.reshape(-1)
+        d[self._nA :] = -B_s.reshape(-1)
+        lo, up = self._bounds_scaled(self.initial_state(x0), c_s)
+        return self.builder.data(d), lo, up
+
     def cost_vector(self, xr: FloatArray, ur: FloatArray) -> FloatArray:
         """Linear cost ``q`` for references ``xr (N+1, nx)``, ``ur (N, nu)``."""
         N = self.horizon
@@ -416,8 +433,6 @@ class LinearizedQP:
         With offsets (``x_offset``, ``u_offset``) the dynamics rows' values depend on the
         Jacobians too: pass ``A_stack``, ``B_stack``.
         """
-        lo = self._l0s.copy()
-        up = self._u0s.copy()
         if self.scaled:
             if self.shifted:
                 if A_stack is None or B_stack is None:
@@ -428,6 +443,12 @@ class LinearizedQP:
             else:
                 c = c / self.x_scale
             x0 = self.initial_state(x0)
+        return self._bounds_scaled(x0, c)
+
+    def _bounds_scaled(self, x0: FloatArray, c: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:meth:`bounds` for ``x0`` and ``c`` already in the program's variables."""
+        lo = self._l0s.copy()
+        up = self._u0s.copy()
         lo[self.rows.init] = up[self.rows.init] = x0
         cc = c.reshape(-1)
         lo[self.rows.dyn] = cc
@@ -471,14 +492,21 @@ class LinearizedQP:
             return X * self.x_scale + self.x_offset, U * self.u_scale + self.u_offset
         return X, U
 
-    def violations(self, y: FloatArray, x0: FloatArray, Fv: FloatArray) -> FloatArray:
+    def violations(
+        self,
+        y: FloatArray,
+        x0: FloatArray,
+        Fv: FloatArray,
+        XU: tuple[FloatArray, FloatArray] | None = None,
+    ) -> FloatArray:
         r"""Violation of every row at ``y``, in the program's row units, shape ``(m,)``.
 
         Rows in the order of the program: ``|x_0 - \hat x| / s_x``,
         ``|F(x_k, u_k) - x_{k+1}| / s_x`` (``Fv`` the values ``F(x_k, u_k)``, physical),
-        then the inequality rows' excess over their bounds (0 where satisfied).
+        then the inequality rows' excess over their bounds (0 where satisfied). ``XU``: the
+        physical ``(X, U)`` of ``y`` (:meth:`unpack`) when the caller has them already.
         """
-        X, _ = self.unpack(y)
+        X = self.unpack(y)[0] if XU is None else XU[0]
         init = np.abs(X[0] - x0)
         dyn = np.abs(Fv - X[1:])
         if self.scaled:

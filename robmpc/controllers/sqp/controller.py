@@ -423,8 +423,7 @@ class SuccessiveLinearizationMPC(Controller):
         t1 = time.perf_counter()
         cqp = self.cqp
         if cqp is None:
-            Ax = self.lqp.constraint_values(A, B)
-            lo, up = self.lqp.bounds(x0, c, A, B)
+            Ax, lo, up = self.lqp.load(x0, A, B, c)
             t2 = time.perf_counter()
             sol = self.solver.solve(q=q, l=lo, u=up, Ax=Ax, warm_start=self.options.warm_start)
             t3 = time.perf_counter()

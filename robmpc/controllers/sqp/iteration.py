@@ -174,12 +174,14 @@ def merit(
     """
     lqp = sub.lqp
     if Fv is None:
-        X, U = lqp.unpack(y) if XU is None else XU
+        if XU is None:
+            XU = lqp.unpack(y)
+        X, U = XU
         try:
             Fv = np.asarray(sub.step(X[:-1], U), dtype=float)
         except ModelError:
             return math.inf, math.inf, None
-    v = lqp.violations(y, x0, Fv)
+    v = lqp.violations(y, x0, Fv, XU)
     h = float(v.sum())
     if not math.isfinite(h):
         return math.inf, math.inf, None
@@ -214,8 +216,7 @@ def elastic_step(
     A, B, c, _ = sub.linearize(X, U) if lin is None else lin
     rho = elastic_weight(nu, settings.elastic_weight)
     qe = np.concatenate([q, np.full(el.n_slack, rho)])
-    Ax = el.constraint_values(A, B)
-    lo, up = el.bounds(x0, c, A, B)
+    Ax, lo, up = el.load(x0, A, B, c)
     t1 = time.perf_counter()
     sol = solver.solve(q=qe, l=lo, u=up, Ax=Ax, warm_start=False)
     tm.upd += t1 - t0
@@ -358,7 +359,7 @@ def sqp_iterate(
             if at_y is not None:
                 h = float(at_y[0].sum())
             else:
-                h = merit(sub, y, x0, q, 0.0, Fv, want_objective=False)[1]
+                h = merit(sub, y, x0, q, 0.0, Fv, want_objective=False, XU=XU)[1]
             y = y + d
             XU = lqp.unpack(y)
             at_y = None
@@ -390,7 +391,7 @@ def sqp_iterate(
             if at_y is not None:
                 v0, J0, grad = at_y
             else:
-                v_at_y = merit(sub, y, x0, q, 0.0, Fv, want_objective=False)[2]
+                v_at_y = merit(sub, y, x0, q, 0.0, Fv, want_objective=False, XU=XU)[2]
                 assert v_at_y is not None  # y is an accepted iterate: the model evaluated there
                 v0 = v_at_y
                 J0, grad = lqp.objective(y, q)
