@@ -8,6 +8,8 @@ and a freshly built QP solved by a different backend.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -284,3 +286,72 @@ def test_bounds_with_offsets_need_the_jacobians() -> None:
     _, _, c = _jacobians(0)
     with pytest.raises(DimensionError):
         lqp.bounds(np.zeros(NX), c)
+
+
+_SCALINGS: tuple[dict[str, Any], ...] = (
+    {},
+    {"x_scale": np.array([2.0, 0.5]), "u_scale": np.array([0.4])},
+    {
+        "x_scale": np.array([2.0, 0.5]),
+        "u_scale": np.array([0.4]),
+        "x_offset": np.array([0.3, -0.1]),
+        "u_offset": np.array([0.05]),
+    },
+)
+
+
+@pytest.mark.parametrize("scaling", _SCALINGS)
+def test_load_holds_a_trajectory_of_the_linearized_dynamics(scaling: dict[str, Any]) -> None:
+    """``load`` (the Jacobians scaled once): a trajectory simulated with the physical
+    ``x_{k+1} = A_k x_k + B_k u_k + c_k`` from ``x_0`` satisfies the loaded equality rows in
+    the program's variables, and ``load`` equals ``constraint_values`` with ``bounds``."""
+    Q, R, P = _weights()
+    box: dict[str, Any] = dict(_boxes())
+    lqp = LinearizedQP(NX, NU, N, Q, R, P, **box, **scaling)
+    A, B, c = _jacobians(21)
+    x0 = np.array([0.7, -0.4])
+    U = np.random.default_rng(4).normal(size=(N, NU))
+    X = np.empty((N + 1, NX))
+    X[0] = x0
+    for k in range(N):
+        X[k + 1] = A[k] @ X[k] + B[k] @ U[k] + c[k]
+    Ax, lo, up = lqp.load(x0, A, B, c)
+    M = sp.csc_matrix((Ax, lqp.qp.A.indices, lqp.qp.A.indptr), shape=lqp.qp.A.shape)
+    r = M @ lqp.pack(X, U)
+    eq = slice(0, NX + N * NX)
+    np.testing.assert_array_equal(lo[eq], up[eq])
+    np.testing.assert_allclose(r[eq], lo[eq], rtol=0, atol=1e-12)
+    # a trajectory that misses the dynamics by 0.1 in u_2 violates them
+    U2 = U.copy()
+    U2[2] += 0.1
+    assert np.max(np.abs((M @ lqp.pack(X, U2))[eq] - lo[eq])) > 1e-3
+    np.testing.assert_array_equal(Ax, lqp.constraint_values(A, B))
+    for got, want in zip((lo, up), lqp.bounds(x0, c, A, B), strict=True):
+        np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("scaling", _SCALINGS)
+def test_violations_with_the_unpacked_iterate(scaling: dict[str, Any]) -> None:
+    """``violations(y, x0, F, XU)`` with ``XU = unpack(y)`` is the old call, and both are the
+    defects ``|x_0 - x0| / s_x``, ``|F_k - x_{k+1}| / s_x`` and the excess over the bounds."""
+    Q, R, P = _weights()
+    box: dict[str, Any] = dict(_boxes())
+    lqp = LinearizedQP(NX, NU, N, Q, R, P, **box, **scaling)
+    rng = np.random.default_rng(8)
+    X = rng.normal(size=(N + 1, NX))
+    X[1, 0] = 3.6  # above the state bound 3 by 0.6
+    U = np.full((N, NU), 0.1)
+    U[0] = 0.7  # above the input bound 0.4 by 0.3
+    Fv = X[1:] + 0.01 * rng.normal(size=(N, NX))
+    x0 = X[0] + 0.02
+    y = lqp.pack(X, U)
+    v_old = lqp.violations(y, x0, Fv)
+    v_new = lqp.violations(y, x0, Fv, lqp.unpack(y))
+    np.testing.assert_array_equal(v_new, v_old)
+    sx = lqp.x_scale
+    np.testing.assert_allclose(v_new[:NX], 0.02 / sx, rtol=1e-9)
+    np.testing.assert_allclose(
+        v_new[NX : NX + N * NX], (np.abs(Fv - X[1:]) / sx).reshape(-1), rtol=1e-9
+    )
+    excess = v_new[NX + N * NX :]
+    assert excess.sum() == pytest.approx(0.6 + 0.3, abs=1e-12)
