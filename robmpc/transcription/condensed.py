@@ -25,6 +25,30 @@ __all__ = ["CondensedLinearizedQP"]
 
 FloatArray = NDArray[np.float64]
 
+#: Multiply-adds of a dense product above which a constant operand with at most
+#: :data:`SPARSE_DENSITY` nonzeros is used as a sparse matrix (below it the fixed cost of a
+#: scipy.sparse product exceeds that of the dense BLAS product).
+SPARSE_PRODUCT_MIN = 200_000
+
+#: Largest fraction of nonzeros of a constant operand used as a sparse matrix.
+SPARSE_DENSITY = 0.25
+
+
+def product_operand(M: FloatArray, n_cols: int) -> Any:
+    """``M`` (dense) as the left operand of products with ``n_cols`` dense columns.
+
+    A CSR matrix when the dense product costs at least :data:`SPARSE_PRODUCT_MIN`
+    multiply-adds and ``M`` has at most :data:`SPARSE_DENSITY` nonzeros, else ``M``; either
+    way ``operand @ X`` is the dense array ``M @ X``.
+    """
+    rows, cols = M.shape
+    if (
+        rows * cols * n_cols >= SPARSE_PRODUCT_MIN
+        and np.count_nonzero(M) <= SPARSE_DENSITY * M.size
+    ):
+        return sp.csr_matrix(M)
+    return M
+
 
 class CondensedLinearizedQP:
     r"""The QP of :class:`LinearizedQP` with the states eliminated (condensed form).
@@ -103,8 +127,6 @@ class CondensedLinearizedQP:
         n = lqp.n
         H = lqp.H.toarray()
         self._H = H
-        # H and C are constant and sparse: their products with the dense E are sparse products
-        self._Hs = sp.csr_matrix(lqp.H)
         # M (n, nw): u and slack rows are identities; the state rows 1..N get Gamma per QP
         M = np.zeros((n, nw))
         M[nX : nX + nU, :nU] = np.eye(nU)
@@ -114,8 +136,13 @@ class CondensedLinearizedQP:
         A = lqp.qp.A
         C = A[ineq.start : ineq.stop].toarray() if ineq.start < lqp.m else np.zeros((0, n))
         self._C = C
-        self._CTs = sp.csr_matrix(C.T)
-        self._Cx = sp.csr_matrix(C[:, nx:nX])  # states 1..N
+        # H and C are constant and sparse (block diagonal, a few entries per row): their
+        # products with E (nw + nx + 1 columns) and with vectors are sparse where that pays
+        nE = nw + nx + 1
+        self._H_op = product_operand(H, nE)
+        self._Cx = product_operand(np.ascontiguousarray(C[:, nx:nX]), nE)  # states 1..N
+        self._H_vec = product_operand(H, 1)
+        self._CT_vec = product_operand(np.ascontiguousarray(C.T), 1)
         self._Cx0 = np.ascontiguousarray(C[:, :nx])
         # E (n, nw + nx + 1): y = E (w, x0, 1); the x0 rows are [0 I 0], u and slack rows
         # identities, the state rows 1..N [Gamma 0 | Phi_0 | xi] (written per linearization)
@@ -184,7 +211,7 @@ class CondensedLinearizedQP:
         # y = E (w, x0, 1): E is constant but for the state rows 1..N
         E = self._E
         E[nx : self._nX, self._zcols] = Z
-        HE = self._Hs @ E
+        HE = self._H_op @ E
         G = E.T @ HE
         Hc = G[:nw, :nw]
         Lc = np.linalg.cholesky(Hc)  # LinAlgError if not positive definite (caller's status)
@@ -256,9 +283,9 @@ class CondensedLinearizedQP:
         if mu is None:
             return y, None
         mu = np.asarray(mu, dtype=float)
-        g = self._Hs @ y + (s["q"] if q is None else q)
+        g = self._H_vec @ y + (s["q"] if q is None else q)
         if mu.size:
-            g += self._CTs @ mu
+            g += self._CT_vec @ mu
         om = g[:nX]
         lam_dyn = self._solve_LT(-om[nx:])
         lam_init = A0.T @ lam_dyn[:nx] - om[:nx]
