@@ -507,21 +507,22 @@ class LinearizedQP:
         physical ``(X, U)`` of ``y`` (:meth:`unpack`) when the caller has them already.
         """
         X = self.unpack(y)[0] if XU is None else XU[0]
-        init = np.abs(X[0] - x0)
-        dyn = np.abs(Fv - X[1:])
+        out = np.zeros(self.m)
+        ne = self._ineq.start  # the init and dynamics rows, (N+1) nx
+        eq = out[:ne].reshape(self.horizon + 1, self.nx)
+        np.subtract(X[0], x0, out=eq[0])
+        np.subtract(Fv, X[1:], out=eq[1:])
+        np.abs(eq, out=eq)
         if self.scaled:
-            init /= self.x_scale
-            dyn /= self.x_scale
-        parts = [init, dyn.reshape(-1)]
+            eq /= self.x_scale
         if self._A_ineq is not None:
             r = self._A_ineq @ y
-            v = np.zeros(r.size)
+            v = out[ne:]
             if self._ineq_has_u:
                 v += np.maximum(r - self._u_ineq, 0.0)
             if self._ineq_has_l:
                 v += np.maximum(self._l_ineq - r, 0.0)
-            parts.append(v)
-        return np.concatenate(parts)
+        return out
 
     def inequality_violation(self, y: FloatArray) -> float:
         """l1 violation of the (linear, constant) inequality rows at ``y``."""
