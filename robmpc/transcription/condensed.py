@@ -102,8 +102,9 @@ class CondensedLinearizedQP:
     so :math:`H M` and :math:`C M` are sparse-times-dense products; the rest is dense. The
     solve with the unit lower block-bidiagonal :math:`L` (:math:`-A_k` at block
     :math:`(k, k-1)`) is one BLAS ``dtrsm`` call; the solve with :math:`L^\top` for the
-    multipliers (only in :meth:`expand`) is the block back substitution
-    :math:`v_k \mathrel{+}= A_{k+1}^\top v_{k+1}`.
+    multipliers (only in :meth:`expand`), the block back substitution
+    :math:`v_k \mathrel{+}= A_{k+1}^\top v_{k+1}`, is another (one right-hand side), so
+    :math:`L^{-1}` itself is never formed.
 
     Parameters
     ----------
