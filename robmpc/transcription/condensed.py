@@ -224,7 +224,8 @@ class CondensedLinearizedQP:
         CE = self._CE0 + self._Cx @ E[nx : self._nX]
         # z = Lc' w: q_z = Lc^-1 q_c, A_z = C M Lc^-T
         Li = self._dtrsm(1.0, Lc, self._eye_w, lower=1)
-        Az = CE[:, :nw] @ Li.T
+        AzT = Li @ CE[:, :nw].T  # A_z', row-major: its rows are the CSC columns of A_z
+        Az = AzT.T
         self._state = {
             "Z": Z,
             "Lc": Lc,
@@ -236,7 +237,7 @@ class CondensedLinearizedQP:
             "CMx0": CE[:, nw : nw + nx],
             "q": q,
         }
-        return np.asarray(Az.T.reshape(-1), dtype=float)
+        return AzT.reshape(-1)
 
     def vectors(
         self, x0: FloatArray, w_bar: FloatArray | None = None
