@@ -25,6 +25,30 @@ __all__ = ["CondensedLinearizedQP"]
 
 FloatArray = NDArray[np.float64]
 
+#: Multiply-adds of a dense product above which a constant operand with at most
+#: :data:`SPARSE_DENSITY` nonzeros is used as a sparse matrix (below it the fixed cost of a
+#: scipy.sparse product exceeds that of the dense BLAS product).
+SPARSE_PRODUCT_MIN = 200_000
+
+#: Largest fraction of nonzeros of a constant operand used as a sparse matrix.
+SPARSE_DENSITY = 0.25
+
+
+def product_operand(M: FloatArray, n_cols: int) -> Any:
+    """``M`` (dense) as the left operand of products with ``n_cols`` dense columns.
+
+    A CSR matrix when the dense product costs at least :data:`SPARSE_PRODUCT_MIN`
+    multiply-adds and ``M`` has at most :data:`SPARSE_DENSITY` nonzeros, else ``M``; either
+    way ``operand @ X`` is the dense array ``M @ X``.
+    """
+    rows, cols = M.shape
+    if (
+        rows * cols * n_cols >= SPARSE_PRODUCT_MIN
+        and np.count_nonzero(M) <= SPARSE_DENSITY * M.size
+    ):
+        return sp.csr_matrix(M)
+    return M
+
 
 class CondensedLinearizedQP:
     r"""The QP of :class:`LinearizedQP` with the states eliminated (condensed form).
@@ -73,10 +97,14 @@ class CondensedLinearizedQP:
     Cost per linearization: the solve with :math:`L` for :math:`N n_u + n_x + 1` right-hand
     sides, the products :math:`H M`, :math:`M^\top H M`, :math:`C M`, a Cholesky
     factorization of the :math:`n_w \times n_w` matrix :math:`H_c` and the product with
-    :math:`R^{-1}`; all dense, meant for small problems (dense solvers such as DAQP). The solve
-    with the unit lower block-bidiagonal :math:`L` (:math:`-A_k` at block :math:`(k, k-1)`) is
-    one BLAS ``dtrsm`` call; the solve with :math:`L^\top` for the multipliers is the block
-    back substitution :math:`v_k \mathrel{+}= A_{k+1}^\top v_{k+1}`.
+    :math:`R^{-1}`; meant for small problems (dense solvers such as DAQP). :math:`H` and the
+    constraint rows :math:`C` are constant and sparse (block diagonal, a few entries per row),
+    so :math:`H M` and :math:`C M` are sparse-times-dense products; the rest is dense. The
+    solve with the unit lower block-bidiagonal :math:`L` (:math:`-A_k` at block
+    :math:`(k, k-1)`) is one BLAS ``dtrsm`` call; the solve with :math:`L^\top` for the
+    multipliers (only in :meth:`expand`), the block back substitution
+    :math:`v_k \mathrel{+}= A_{k+1}^\top v_{k+1}`, is another (one right-hand side), so
+    :math:`L^{-1}` itself is never formed.
 
     Parameters
     ----------
@@ -109,7 +137,13 @@ class CondensedLinearizedQP:
         A = lqp.qp.A
         C = A[ineq.start : ineq.stop].toarray() if ineq.start < lqp.m else np.zeros((0, n))
         self._C = C
-        self._Cx = np.ascontiguousarray(C[:, nx:nX])  # states 1..N
+        # H and C are constant and sparse (block diagonal, a few entries per row): their
+        # products with E (nw + nx + 1 columns) and with vectors are sparse where that pays
+        nE = nw + nx + 1
+        self._H_op = product_operand(H, nE)
+        self._Cx = product_operand(np.ascontiguousarray(C[:, nx:nX]), nE)  # states 1..N
+        self._H_vec = product_operand(H, 1)
+        self._CT_vec = product_operand(np.ascontiguousarray(C.T), 1)
         self._Cx0 = np.ascontiguousarray(C[:, :nx])
         # E (n, nw + nx + 1): y = E (w, x0, 1); the x0 rows are [0 I 0], u and slack rows
         # identities, the state rows 1..N [Gamma 0 | Phi_0 | xi] (written per linearization)
@@ -129,11 +163,9 @@ class CondensedLinearizedQP:
         kk, ii, jj = np.meshgrid(np.arange(1, N), np.arange(nx), np.arange(nx), indexing="ij")
         self._Lr = (kk * nx + ii).reshape(-1)
         self._Lc = ((kk - 1) * nx + jj).reshape(-1)
-        # right-hand sides [blkdiag(B_k) | A_0 in block 0 | c]
-        # (and the identity: Z then also holds Psi = L^-1 for the multipliers, L^-T = Psi^T;
-        # the extra columns cost nothing in the block substitution, whose cost is per block)
-        self._rhs = np.zeros((Nx, nU + nx + 1 + Nx))
-        self._rhs[:, nU + nx + 1 :] = np.eye(Nx)
+        # right-hand sides [blkdiag(B_k) | A_0 in block 0 | c]; the entries outside those
+        # blocks stay zero, the blocks are overwritten per linearization
+        self._rhs = np.zeros((Nx, nU + nx + 1))
         kb, ib, jb = np.meshgrid(np.arange(N), np.arange(nx), np.arange(nu), indexing="ij")
         self._Br = (kb * nx + ib).reshape(-1)
         self._Bc = (kb * nu + jb).reshape(-1)
@@ -171,19 +203,16 @@ class CondensedLinearizedQP:
         A_stack, B_stack, c_s = self.lqp.scale_dynamics(A_stack, B_stack, c)
         assert c_s is not None
         c = c_s
-        rhs = self._rhs.copy()
+        rhs = self._rhs
         rhs[self._Br, self._Bc] = B_stack.reshape(-1)
         rhs[:nx, nU : nU + nx] = A_stack[0]
         rhs[:, nU + nx] = c.reshape(-1)
         self._A_stack = A_stack
-        Zall = self._solve_L(A_stack, rhs)  # (N nx, nU + nx + 1 + N nx): [Gamma|Phi_0|xi|Psi]
-        nz = nU + nx + 1
-        Z = Zall[:, :nz]
-        self._Psi = Zall[:, nz:]
+        Z = self._solve_L(A_stack, rhs)  # (N nx, nU + nx + 1): [Gamma | Phi_0 | xi]
         # y = E (w, x0, 1): E is constant but for the state rows 1..N
         E = self._E
         E[nx : self._nX, self._zcols] = Z
-        HE = self._H @ E
+        HE = self._H_op @ E
         G = E.T @ HE
         Hc = G[:nw, :nw]
         Lc = np.linalg.cholesky(Hc)  # LinAlgError if not positive definite (caller's status)
@@ -195,7 +224,8 @@ class CondensedLinearizedQP:
         CE = self._CE0 + self._Cx @ E[nx : self._nX]
         # z = Lc' w: q_z = Lc^-1 q_c, A_z = C M Lc^-T
         Li = self._dtrsm(1.0, Lc, self._eye_w, lower=1)
-        Az = CE[:, :nw] @ Li.T
+        AzT = Li @ CE[:, :nw].T  # A_z', row-major: its rows are the CSC columns of A_z
+        Az = AzT.T
         self._state = {
             "Z": Z,
             "Lc": Lc,
@@ -207,7 +237,7 @@ class CondensedLinearizedQP:
             "CMx0": CE[:, nw : nw + nx],
             "q": q,
         }
-        return np.asarray(Az.T.reshape(-1), dtype=float)
+        return AzT.reshape(-1)
 
     def vectors(
         self, x0: FloatArray, w_bar: FloatArray | None = None
@@ -255,11 +285,11 @@ class CondensedLinearizedQP:
         if mu is None:
             return y, None
         mu = np.asarray(mu, dtype=float)
-        g = self._H @ y + (s["q"] if q is None else q)
+        g = self._H_vec @ y + (s["q"] if q is None else q)
         if mu.size:
-            g += self._C.T @ mu
+            g += self._CT_vec @ mu
         om = g[:nX]
-        lam_dyn = self._Psi.T @ -om[nx:]
+        lam_dyn = self._solve_LT(-om[nx:])
         lam_init = A0.T @ lam_dyn[:nx] - om[:nx]
         lam = np.concatenate([lam_init, lam_dyn, mu])
         assert lam.size == lqp.m and N >= 1
@@ -278,10 +308,12 @@ class CondensedLinearizedQP:
         return np.asarray(self._dtrsm(1.0, S, rhs, lower=1, diag=1), dtype=float)
 
     def _solve_LT(self, v: FloatArray) -> FloatArray:
-        """``L^{-T} v`` for the Jacobians of the last :meth:`condense`."""
-        nx, N = self._nx, self._N
-        A = self._A_stack
-        out = np.array(v, dtype=float).reshape(N, nx)
-        for k in range(N - 2, -1, -1):
-            out[k] += A[k + 1].T @ out[k + 1]
-        return out.reshape(-1)
+        """``L^{-T} v`` for the Jacobians of the last :meth:`condense`.
+
+        The block back substitution :math:`v_k \\mathrel{+}= A_{k+1}^\\top v_{k+1}` as one
+        BLAS triangular solve with the transpose of the unit lower ``L`` (``_S`` still holds
+        the last :meth:`condense`'s ``-A_k``).
+        """
+        rhs = np.asarray(v, dtype=float).reshape(-1, 1)
+        out = self._dtrsm(1.0, self._S, rhs, lower=1, trans_a=1, diag=1)
+        return np.asarray(out, dtype=float).reshape(-1)
