@@ -10,9 +10,9 @@ Controllers
 :class:`AdaptiveSLMPC`
     Nonlinear parameter-affine plants :math:`x^+ = f_0(x,u) + G(x,u)\theta + E w`
     (:class:`robmpc.ParameterAffineModel`, e.g. the CSTR of docs/theory.md §4.5), by successive
-    linearization along the previous plan (real-time iteration, Diehl, Bock, Schlöder 2005):
-    the linearized model is again parameter-affine, with stage-dependent matrices, and the
-    same SOCP is solved.
+    linearization along the previous point-estimate prediction (real-time iteration, Diehl,
+    Bock, Schlöder 2005; docs/theory.md §5.6): the linearized model is again parameter-affine,
+    with stage-dependent matrices, and the same SOCP is solved.
 
 Both take the problem as an :class:`robmpc.OCP` plus the prior parameter set and the
 disturbance bound, ``AdaptiveTubeMPC(ocp, parameter_set, disturbance_set)``.

@@ -397,6 +397,7 @@ class _AdaptiveBase(Controller):
         Controller.reset(self)
         self._make_estimators()
         self._prev: tuple[FloatArray, FloatArray] | None = None
+        self._last_prediction: Plan | None = None
         self.history = _History()
         self._set_center = self.prior_center.copy()
         self._set_shape = self.prior_shape.copy()
@@ -540,7 +541,7 @@ class _AdaptiveBase(Controller):
             solve_time += float(sol.solve_time) if sol.solve_time == sol.solve_time else 0.0
             if not sol.status.is_success or sol.x is None:
                 break
-            guess = (parts["z"].copy(), parts["v"].copy())
+            guess = self._relinearization_point(x, parts)
         info: dict[str, Any] = {"iterations": sol.iterations, "solver_wall_time": sol.wall_time}
         if not sol.status.is_success or sol.x is None:
             return _Outcome(sol.status, None, solve_time, info)
@@ -549,6 +550,7 @@ class _AdaptiveBase(Controller):
         info["param_terms"] = parts["t"].copy()
         info["mismatch"] = self.socp.mismatch(parts, tube, self._set_center)
         self._last_tube = (tube, Z, V)
+        self._last_prediction = Plan(*self.prediction(x, parts))
         self.history.tube.append(parts["s"].copy())
         self.history.param_terms.append(parts["t"].copy())
         cost = float(sol.objective) + self.socp.objective_constant
@@ -556,6 +558,32 @@ class _AdaptiveBase(Controller):
         return _Outcome(sol.status, plan, solve_time, info)
 
     _iterative = False
+
+    def prediction(
+        self, x: FloatArray, parts: dict[str, FloatArray]
+    ) -> tuple[FloatArray, FloatArray]:
+        r"""The point-estimate prediction of a solution: :math:`(\hat z_0..\hat z_N)`, inputs.
+
+        :math:`\hat z_0 = x`, :math:`\hat z_{1..N}` = ``parts["zh"]`` and the applied inputs
+        :math:`\hat u_k = v_k + K(z_k - \hat z_k)` (the tube law along the prediction). Unlike
+        the tube centre :math:`(z, v)`, which the cost sees only through :math:`K z` and which
+        is therefore not unique at the optimum, :math:`(\hat z, \hat u)` is (the cost is
+        strictly convex in :math:`\hat u` and :math:`\hat z` is a function of it;
+        docs/theory.md §5.6).
+        """
+        Zh = np.vstack([x[None, :], parts["zh"]])
+        Uh = parts["v"] + (parts["z"][:-1] - Zh[:-1]) @ self.design.K.T
+        return Zh, np.asarray(Uh, dtype=float)
+
+    def _relinearization_point(
+        self, x: FloatArray, parts: dict[str, FloatArray]
+    ) -> tuple[FloatArray, FloatArray]:
+        """Trajectory the next successive-linearization iterate is linearized along.
+
+        The point-estimate prediction :meth:`prediction` (unique at the optimum, so the
+        iterates do not depend on which optimal point the solver returns).
+        """
+        return self.prediction(x, parts)
 
     def _terminal_step(self, z: FloatArray) -> tuple[FloatArray, FloatArray]:
         v = self.u_r - self.design.K @ (z - self.x_r)

@@ -1,12 +1,13 @@
 r"""Robust adaptive MPC for nonlinear parameter-affine models by successive linearization.
 
 The plant is :math:`x^+ = f_0(x,u) + G(x,u)\theta + E w` (:class:`robmpc.ParameterAffineModel`,
-e.g. the CSTR of docs/theory.md §4.5). It is linearized at every step along the previous plan
-(real-time iteration, Diehl, Bock, Schlöder 2005); the linearization is again parameter-affine,
-with stage-dependent matrices, and the SOCP of the linear controller (docs/theory.md §5.5) is
-solved with those values. In the default mode the Jacobian box of the metric is sampled and
-the linearization error is not bounded; the certified mode bounds both (docs/theory.md
-§6.2-6.3; the class docstring states what it proves).
+e.g. the CSTR of docs/theory.md §4.5). It is linearized at every step along the previous
+point-estimate prediction (real-time iteration, Diehl, Bock, Schlöder 2005; the prediction,
+unlike the tube centre, is unique at the optimum: docs/theory.md §5.6); the linearization is
+again parameter-affine, with stage-dependent matrices, and the SOCP of the linear controller
+(docs/theory.md §5.5) is solved with those values. In the default mode the Jacobian box of
+the metric is sampled and the linearization error is not bounded; the certified mode bounds
+both (docs/theory.md §6.2-6.3; the class docstring states what it proves).
 """
 
 from __future__ import annotations
@@ -51,8 +52,13 @@ class AdaptiveSLMPC(_AdaptiveBase):
 
     The model :math:`x^+ = F(x, u, \theta) = f_0(x,u) + G(x,u)\theta + E w` (the discrete
     form of a :class:`robmpc.ParameterAffineModel`: forward Euler for continuous models) is
-    linearized at every step along the shifted previous plan :math:`(\bar z_k, \bar v_k)`
-    (real-time iteration: Diehl, Bock, Schlöder, *SIAM J. Control Optim.* 43(5), 2005).
+    linearized at every step along a trajectory :math:`(\bar z_k, \bar v_k)` (real-time
+    iteration: Diehl, Bock, Schlöder, *SIAM J. Control Optim.* 43(5), 2005): the shifted
+    point-estimate prediction :math:`(\hat z, \hat u)` of the previous step, then, for the
+    further ``iterations``, that of the last iterate. The returned plan is the tube centre
+    :math:`(z, v)`, which is not unique at the optimum (the cost sees it only through
+    :math:`K z`); the prediction is, so the iterates do not depend on the solver
+    (docs/theory.md §5.6). The certified mode linearizes along :math:`(z, v)` (below).
     Because :math:`F` is affine in :math:`\theta`, its Jacobian is too,
     :math:`J_k(\theta) = J_{0k} + \sum_i \theta_i J_{ik}` (exact Jacobians of all stages and
     all :math:`\theta = 0, e_1, \dots, e_p` in one batched complex-step call of
@@ -489,8 +495,28 @@ class AdaptiveSLMPC(_AdaptiveBase):
         )
         return StageModel(A=A0, B=B0, a=a0, Ai=Ai, Bi=Bi, di=di)
 
+    def _relinearization_point(
+        self, x: FloatArray, parts: dict[str, FloatArray]
+    ) -> tuple[FloatArray, FloatArray]:
+        r"""The point-estimate prediction; in certified mode the tube centre :math:`(z, v)`.
+
+        The certificate bounds the remainder at the tube centre :math:`(z_k, v_k)`, which the
+        trust region keeps within :math:`\bar\tau` of the linearization point, and the shifted
+        previous centre is the candidate that this trust region must admit; the certified
+        mode therefore linearizes along :math:`(z, v)` (docs/theory.md §5.6).
+        """
+        if self._certified_region is not None:
+            return parts["z"].copy(), parts["v"].copy()
+        return super()._relinearization_point(x, parts)
+
     def _guess(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        r"""Linearization trajectory: the shifted plan, else a rollout of the terminal law.
+        r"""Linearization trajectory: the shifted previous one, else a rollout of the terminal law.
+
+        The shifted previous trajectory is the point-estimate prediction :math:`(\hat z,
+        \hat u)` of the last solved plan (:meth:`prediction`, unique at the optimum), shifted
+        with the terminal law as often as the plan was (once, plus once per fallback since);
+        in certified mode it is the shifted plan :math:`(z, v)` itself
+        (:meth:`_relinearization_point`).
 
         The rollout :math:`z_{k+1} = f(z_k, \operatorname{proj}_U(u_r - K (z_k - x_r)),
         \hat\theta)` from ``x`` is abandoned as soon as it runs away (leaves
@@ -500,7 +526,13 @@ class AdaptiveSLMPC(_AdaptiveBase):
         """
         N = self.N
         if self._last_plan is not None:
-            plan = self.shift_plan(self._last_plan)
+            pred = self._last_prediction
+            if self._certified_region is not None or pred is None:
+                plan = self.shift_plan(self._last_plan)
+            else:
+                plan = pred
+                for _ in range(self._last_plan.shifted + 1):
+                    plan = self.shift_plan(plan)
             return plan.states[:N], plan.inputs
         Z = np.empty((N, self.nx))
         V = np.empty((N, self.nu))
