@@ -33,7 +33,8 @@ $|w_i| \le 0.005$ in scaled units) are **our** choices, and the plots reproduce 
 figures the book shows, not its data.
 
 Controller: `robmpc.AdaptiveSLMPC` — one SOCP per sample (clarabel through `robmpc.Solver`,
-values updated in place), successive linearization along the previous plan, a scalar tube in a
+values updated in place), successive linearization along the previous point-estimate prediction
+(unique, unlike the tube centre: docs/theory.md §5.6), a scalar tube in a
 contraction metric whose parametric part $\|S\,D_k(z,v)\,\Sigma^{1/2}\|_F$ shrinks as the
 ellipsoidal parameter set $E(c_t, \Sigma_t)$ of `robmpc.SetMembershipEstimator` shrinks (nested
 updates only), and a projected-LMS point estimate for the cost. For this nonlinear plant the
