@@ -205,6 +205,44 @@ def run_cvxpy_rti(sysc: Any, ocp: OCP, x0: np.ndarray, steps: int, seed: int = 0
 # -- CasADi + IPOPT ----------------------------------------------------------------------------
 
 
+def shooting_ipopt(step: Any, nx: int, nu: int, horizon: int, ocp: OCP, name: str) -> Any:
+    """Warm-startable IPOPT on the multiple-shooting NLP of ``ocp`` with the CasADi map ``step``.
+
+    Variables: the states (column by column) then the inputs; parameter: the initial state;
+    cost: the OCP's stage and terminal weights around its references; equality constraints:
+    ``x_0 = p`` and ``x_{k+1} = step(x_k, u_k)``. The bounds are the caller's.
+    """
+    import casadi as ca
+
+    Q, R, P = np.asarray(ocp.cost.Q), np.asarray(ocp.cost.R), np.asarray(ocp.cost.P)
+    xr, ur = ocp.state_reference, ocp.input_reference
+    X = ca.SX.sym("X", nx, horizon + 1)
+    U = ca.SX.sym("U", nu, horizon)
+    x0 = ca.SX.sym("x0", nx)
+    J = 0
+    g = [X[:, 0] - x0]
+    for k in range(horizon):
+        e = X[:, k] - xr[k]
+        v = U[:, k] - ur[k]
+        J += ca.mtimes([e.T, Q, e]) + ca.mtimes([v.T, R, v])
+        g.append(X[:, k + 1] - step(X[:, k], U[:, k]))
+    e = X[:, horizon] - xr[horizon]
+    J += ca.mtimes([e.T, P, e])
+    w = ca.vertcat(ca.reshape(X, -1, 1), ca.reshape(U, -1, 1))
+    nlp = {"x": w, "p": x0, "f": J, "g": ca.vertcat(*g)}
+    opts: dict[str, Any] = {
+        "ipopt.print_level": 0,
+        "print_time": 0,
+        "ipopt.tol": 1e-8,
+        "ipopt.warm_start_init_point": "yes",
+        "ipopt.warm_start_bound_push": 1e-9,
+        "ipopt.warm_start_mult_bound_push": 1e-9,
+        "ipopt.mu_init": 1e-5,
+        "ipopt.sb": "yes",
+    }
+    return ca.nlpsol(name, "ipopt", nlp, opts)  # type: ignore[arg-type]
+
+
 def casadi_solver(sysc: Any, ocp: OCP) -> Any:
     import casadi as ca
 
@@ -232,33 +270,7 @@ def casadi_solver(sysc: Any, ocp: OCP) -> Any:
         k4 = f(x + dt * k3, u)
         return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
-    Q, R, P = np.asarray(ocp.cost.Q), np.asarray(ocp.cost.R), np.asarray(ocp.cost.P)
-    xr, ur = ocp.state_reference, ocp.input_reference
-    X = ca.SX.sym("X", 2, N + 1)
-    U = ca.SX.sym("U", 1, N)
-    x0 = ca.SX.sym("x0", 2)
-    J = 0
-    g = [X[:, 0] - x0]
-    for k in range(N):
-        e = X[:, k] - xr[k]
-        v = U[:, k] - ur[k]
-        J += ca.mtimes([e.T, Q, e]) + ca.mtimes([v.T, R, v])
-        g.append(X[:, k + 1] - rk4(X[:, k], U[:, k]))
-    e = X[:, N] - xr[N]
-    J += ca.mtimes([e.T, P, e])
-    w = ca.vertcat(ca.reshape(X, -1, 1), ca.reshape(U, -1, 1))
-    nlp = {"x": w, "p": x0, "f": J, "g": ca.vertcat(*g)}
-    opts: dict[str, Any] = {
-        "ipopt.print_level": 0,
-        "print_time": 0,
-        "ipopt.tol": 1e-8,
-        "ipopt.warm_start_init_point": "yes",
-        "ipopt.warm_start_bound_push": 1e-9,
-        "ipopt.warm_start_mult_bound_push": 1e-9,
-        "ipopt.mu_init": 1e-5,
-        "ipopt.sb": "yes",
-    }
-    solver = ca.nlpsol("cstr", "ipopt", nlp, opts)  # type: ignore[arg-type]
+    solver = shooting_ipopt(rk4, 2, 1, N, ocp, "cstr")
     nX = 2 * (N + 1)
     lbw = np.full(nX + N, -np.inf)
     ubw = np.full(nX + N, np.inf)
@@ -379,37 +391,9 @@ def linearization_microbenchmark(calls: int = 300, repeats: int = 7) -> None:
 
 def ipopt_from_model(cmodel: Any, ocp: OCP, sysq: Any, N_h: int) -> Any:
     """Warm-started IPOPT (multiple shooting) on the RK4 map of a CasADi model."""
-    import casadi as ca
 
     nx, nu = cmodel.nx, cmodel.nu
-    Fmap = cmodel.map_function
-    Q, R, P = np.asarray(ocp.cost.Q), np.asarray(ocp.cost.R), np.asarray(ocp.cost.P)
-    xr, ur = ocp.state_reference, ocp.input_reference
-    X = ca.SX.sym("X", nx, N_h + 1)
-    U = ca.SX.sym("U", nu, N_h)
-    x0 = ca.SX.sym("x0", nx)
-    J = 0
-    g = [X[:, 0] - x0]
-    for k in range(N_h):
-        e = X[:, k] - xr[k]
-        v = U[:, k] - ur[k]
-        J += ca.mtimes([e.T, Q, e]) + ca.mtimes([v.T, R, v])
-        g.append(X[:, k + 1] - Fmap(X[:, k], U[:, k]))
-    e = X[:, N_h] - xr[N_h]
-    J += ca.mtimes([e.T, P, e])
-    w = ca.vertcat(ca.reshape(X, -1, 1), ca.reshape(U, -1, 1))
-    opts: dict[str, Any] = {
-        "ipopt.print_level": 0,
-        "print_time": 0,
-        "ipopt.tol": 1e-8,
-        "ipopt.warm_start_init_point": "yes",
-        "ipopt.warm_start_bound_push": 1e-9,
-        "ipopt.warm_start_mult_bound_push": 1e-9,
-        "ipopt.mu_init": 1e-5,
-        "ipopt.sb": "yes",
-    }
-    nlp = {"x": w, "p": x0, "f": J, "g": ca.vertcat(*g)}
-    solver = ca.nlpsol("quad", "ipopt", nlp, opts)  # type: ignore[arg-type]
+    solver = shooting_ipopt(cmodel.map_function, nx, nu, N_h, ocp, "quad")
     nX = nx * (N_h + 1)
     lbw = np.concatenate([np.full(nx, -np.inf), np.tile(sysq.x_lb, N_h), np.tile(sysq.u_lb, N_h)])
     ubw = np.concatenate([np.full(nx, np.inf), np.tile(sysq.x_ub, N_h), np.tile(sysq.u_ub, N_h)])
